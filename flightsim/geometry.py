@@ -1,0 +1,133 @@
+"""Analytic geometry of the scenario's obstacle shapes, in the local NED frame.
+
+Used for validation (is a start or checkpoint inside an obstacle?), coverage estimates and as
+the reference that the FCL-based world and ray sensor are tested against. Pure numpy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def rotation_ned_from_body(roll_rad: float, pitch_rad: float, yaw_rad: float) -> FloatArray:
+    """Rotation matrix (3, 3) taking body-frame vectors to NED: R = Rz(yaw) Ry(pitch) Rx(roll).
+
+    The aerospace Z-Y-X (yaw, pitch, roll) convention, the same as JSBSim's Euler angles.
+    """
+    cr, sr = np.cos(roll_rad), np.sin(roll_rad)
+    cp, sp = np.cos(pitch_rad), np.sin(pitch_rad)
+    cy, sy = np.cos(yaw_rad), np.sin(yaw_rad)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def _to_local(points_ned_m: ArrayLike, center_ned_m: ArrayLike, rot_ned_body: FloatArray) -> FloatArray:
+    """Points (..., 3) in NED to the shape's own frame (R^T (p - c))."""
+    p = np.asarray(points_ned_m, dtype=float) - np.asarray(center_ned_m, dtype=float)
+    return np.asarray(p @ rot_ned_body)
+
+
+def inside_box(
+    points_ned_m: ArrayLike, center_ned_m: ArrayLike, size_m: ArrayLike, rot_ned_body: FloatArray
+) -> NDArray[np.bool_]:
+    """True where points (..., 3) lie inside (or on) an oriented box of full edge lengths size_m (3,)."""
+    local = _to_local(points_ned_m, center_ned_m, rot_ned_body)
+    half = 0.5 * np.asarray(size_m, dtype=float)
+    return np.asarray(np.all(np.abs(local) <= half, axis=-1))
+
+
+def inside_cylinder(
+    points_ned_m: ArrayLike, center_ned_m: ArrayLike, radius_m: float, height_m: float, rot_ned_body: FloatArray
+) -> NDArray[np.bool_]:
+    """True where points (..., 3) lie inside a cylinder whose axis is its local z (NED down, unrotated)."""
+    local = _to_local(points_ned_m, center_ned_m, rot_ned_body)
+    radial = np.hypot(local[..., 0], local[..., 1])
+    return np.asarray((radial <= radius_m) & (np.abs(local[..., 2]) <= 0.5 * height_m))
+
+
+def inside_sphere(points_ned_m: ArrayLike, center_ned_m: ArrayLike, radius_m: float) -> NDArray[np.bool_]:
+    """True where points (..., 3) lie inside a sphere."""
+    d = np.asarray(points_ned_m, dtype=float) - np.asarray(center_ned_m, dtype=float)
+    return np.asarray(np.linalg.norm(d, axis=-1) <= radius_m)
+
+
+def ray_box(
+    origin_m: ArrayLike, dir_unit: ArrayLike, center_ned_m: ArrayLike, size_m: ArrayLike, rot_ned_body: FloatArray
+) -> FloatArray:
+    """Distance along rays to an oriented box (slab method); inf where missed, 0 where the origin is inside.
+
+    origin_m, dir_unit: (..., 3) in NED; dir_unit must be unit length. Returns (...,).
+    """
+    o = _to_local(origin_m, center_ned_m, rot_ned_body)
+    d = np.asarray(np.asarray(dir_unit, dtype=float) @ rot_ned_body)
+    half = 0.5 * np.asarray(size_m, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / d
+        t1 = (-half - o) * inv
+        t2 = (half - o) * inv
+    # a zero direction component: the slab is either always or never crossed
+    parallel = d == 0.0
+    inside_slab = np.abs(o) <= half
+    tmin_ax = np.where(parallel, np.where(inside_slab, -np.inf, np.inf), np.minimum(t1, t2))
+    tmax_ax = np.where(parallel, np.where(inside_slab, np.inf, -np.inf), np.maximum(t1, t2))
+    t_near = np.max(tmin_ax, axis=-1)
+    t_far = np.min(tmax_ax, axis=-1)
+    hit = (t_near <= t_far) & (t_far >= 0.0)
+    return np.where(hit, np.maximum(t_near, 0.0), np.inf)
+
+
+def ray_sphere(origin_m: ArrayLike, dir_unit: ArrayLike, center_ned_m: ArrayLike, radius_m: float) -> FloatArray:
+    """Distance along unit rays (..., 3) to a sphere; inf where missed, 0 where the origin is inside."""
+    oc = np.asarray(origin_m, dtype=float) - np.asarray(center_ned_m, dtype=float)
+    d = np.asarray(dir_unit, dtype=float)
+    b = np.sum(oc * d, axis=-1)
+    c = np.sum(oc * oc, axis=-1) - radius_m**2
+    disc = b * b - c
+    sq = np.sqrt(np.maximum(disc, 0.0))
+    t0, t1 = -b - sq, -b + sq
+    t = np.where(c <= 0.0, 0.0, np.where(t0 >= 0.0, t0, np.inf))
+    return np.where((disc >= 0.0) & (t1 >= 0.0), t, np.inf)
+
+
+def ray_cylinder(
+    origin_m: ArrayLike,
+    dir_unit: ArrayLike,
+    center_ned_m: ArrayLike,
+    radius_m: float,
+    height_m: float,
+    rot_ned_body: FloatArray,
+) -> FloatArray:
+    """Distance along unit rays (..., 3) to a capped cylinder (axis = local z); inf where missed."""
+    o = _to_local(origin_m, center_ned_m, rot_ned_body)
+    d = np.asarray(np.asarray(dir_unit, dtype=float) @ rot_ned_body)
+    h = 0.5 * height_m
+    inf = np.full(o.shape[:-1], np.inf)
+    # side surface: |(o + t d)_xy| = r
+    a = d[..., 0] ** 2 + d[..., 1] ** 2
+    b = o[..., 0] * d[..., 0] + o[..., 1] * d[..., 1]
+    c = o[..., 0] ** 2 + o[..., 1] ** 2 - radius_m**2
+    disc = b * b - a * c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sq = np.sqrt(np.maximum(disc, 0.0))
+        t_side = (-b - sq) / a
+    z_side = o[..., 2] + t_side * d[..., 2]
+    side_ok = (a > 0) & (disc >= 0) & (t_side >= 0) & (np.abs(z_side) <= h) & (c > 0)
+    best = np.where(side_ok, t_side, inf)
+    # caps: z = ±h
+    for zc in (-h, h):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_cap = (zc - o[..., 2]) / d[..., 2]
+        x = o[..., 0] + t_cap * d[..., 0]
+        y = o[..., 1] + t_cap * d[..., 1]
+        cap_ok = (d[..., 2] != 0) & (t_cap >= 0) & (x * x + y * y <= radius_m**2) & (np.abs(o[..., 2]) > h)
+        best = np.where(cap_ok & (t_cap < best), t_cap, best)
+    inside = (c <= 0) & (np.abs(o[..., 2]) <= h)
+    return np.where(inside, 0.0, best)

@@ -1,0 +1,5 @@
+import sys
+
+from swarmcli.main import main
+
+sys.exit(main())
