@@ -3,7 +3,6 @@ PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
-DEMO_OUT ?= runs/demo
 
 .PHONY: setup test lint typecheck unit demo bench clean
 
@@ -28,7 +27,7 @@ unit: setup
 test: lint typecheck unit
 
 demo: setup
-	$(BIN)/swarm simulate scenarios/course3d.toml --out $(DEMO_OUT)
+	$(BIN)/swarm simulate scenarios/course3d.toml
 
 bench: setup
 	$(BIN)/python bench/flightsim_step.py

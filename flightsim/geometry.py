@@ -65,11 +65,13 @@ def ray_box(
     """Distance along rays to an oriented box (slab method); inf where missed, 0 where the origin is inside.
 
     origin_m, dir_unit: (..., 3) in NED; dir_unit must be unit length. Returns (...,).
+    A batch of P boxes, R rays each: origin_m, dir_unit (P, R, 3), center_ned_m and size_m
+    (P, 1, 3), rot_ned_body (P, 3, 3); returns (P, R).
     """
     o = _to_local(origin_m, center_ned_m, rot_ned_body)
     d = np.asarray(np.asarray(dir_unit, dtype=float) @ rot_ned_body)
     half = 0.5 * np.asarray(size_m, dtype=float)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         inv = 1.0 / d
         t1 = (-half - o) * inv
         t2 = (half - o) * inv
@@ -84,12 +86,18 @@ def ray_box(
     return np.where(hit, np.maximum(t_near, 0.0), np.inf)
 
 
-def ray_sphere(origin_m: ArrayLike, dir_unit: ArrayLike, center_ned_m: ArrayLike, radius_m: float) -> FloatArray:
-    """Distance along unit rays (..., 3) to a sphere; inf where missed, 0 where the origin is inside."""
+def ray_sphere(
+    origin_m: ArrayLike, dir_unit: ArrayLike, center_ned_m: ArrayLike, radius_m: float | ArrayLike
+) -> FloatArray:
+    """Distance along unit rays (..., 3) to a sphere; inf where missed, 0 where the origin is inside.
+
+    A batch of P spheres, R rays each: origin_m, dir_unit (P, R, 3), center_ned_m (P, 1, 3),
+    radius_m (P, 1); returns (P, R).
+    """
     oc = np.asarray(origin_m, dtype=float) - np.asarray(center_ned_m, dtype=float)
     d = np.asarray(dir_unit, dtype=float)
     b = np.sum(oc * d, axis=-1)
-    c = np.sum(oc * oc, axis=-1) - radius_m**2
+    c = np.sum(oc * oc, axis=-1) - np.asarray(radius_m, dtype=float) ** 2
     disc = b * b - c
     sq = np.sqrt(np.maximum(disc, 0.0))
     t0, t1 = -b - sq, -b + sq
@@ -101,33 +109,55 @@ def ray_cylinder(
     origin_m: ArrayLike,
     dir_unit: ArrayLike,
     center_ned_m: ArrayLike,
-    radius_m: float,
-    height_m: float,
+    radius_m: float | ArrayLike,
+    height_m: float | ArrayLike,
     rot_ned_body: FloatArray,
 ) -> FloatArray:
-    """Distance along unit rays (..., 3) to a capped cylinder (axis = local z); inf where missed."""
+    """Distance along unit rays (..., 3) to a capped cylinder (axis = local z); inf where missed.
+
+    0 where the origin is inside. A batch of P cylinders, R rays each: origin_m, dir_unit
+    (P, R, 3), center_ned_m (P, 1, 3), radius_m and height_m (P, 1), rot_ned_body (P, 3, 3);
+    returns (P, R).
+    """
+    radius_m = np.asarray(radius_m, dtype=float)
     o = _to_local(origin_m, center_ned_m, rot_ned_body)
     d = np.asarray(np.asarray(dir_unit, dtype=float) @ rot_ned_body)
-    h = 0.5 * height_m
+    h = 0.5 * np.asarray(height_m, dtype=float)
     inf = np.full(o.shape[:-1], np.inf)
     # side surface: |(o + t d)_xy| = r
     a = d[..., 0] ** 2 + d[..., 1] ** 2
     b = o[..., 0] * d[..., 0] + o[..., 1] * d[..., 1]
     c = o[..., 0] ** 2 + o[..., 1] ** 2 - radius_m**2
     disc = b * b - a * c
+    # a ray parallel to the axis (a = 0) or to the caps (d_z = 0) gives inf / nan here, masked below
     with np.errstate(divide="ignore", invalid="ignore"):
         sq = np.sqrt(np.maximum(disc, 0.0))
         t_side = (-b - sq) / a
-    z_side = o[..., 2] + t_side * d[..., 2]
+        z_side = o[..., 2] + t_side * d[..., 2]
     side_ok = (a > 0) & (disc >= 0) & (t_side >= 0) & (np.abs(z_side) <= h) & (c > 0)
     best = np.where(side_ok, t_side, inf)
     # caps: z = ±h
     for zc in (-h, h):
         with np.errstate(divide="ignore", invalid="ignore"):
             t_cap = (zc - o[..., 2]) / d[..., 2]
-        x = o[..., 0] + t_cap * d[..., 0]
-        y = o[..., 1] + t_cap * d[..., 1]
-        cap_ok = (d[..., 2] != 0) & (t_cap >= 0) & (x * x + y * y <= radius_m**2) & (np.abs(o[..., 2]) > h)
+            x = o[..., 0] + t_cap * d[..., 0]
+            y = o[..., 1] + t_cap * d[..., 1]
+            r2 = x * x + y * y
+        cap_ok = (d[..., 2] != 0) & (t_cap >= 0) & (r2 <= radius_m**2) & (np.abs(o[..., 2]) > h)
         best = np.where(cap_ok & (t_cap < best), t_cap, best)
     inside = (c <= 0) & (np.abs(o[..., 2]) <= h)
     return np.where(inside, 0.0, best)
+
+
+def rotations_ned_from_body(euler_rad: ArrayLike) -> FloatArray:
+    """Vectorised :func:`rotation_ned_from_body`: euler_rad (..., 3) roll, pitch, yaw -> (..., 3, 3)."""
+    e = np.asarray(euler_rad, dtype=float)
+    cr, sr = np.cos(e[..., 0]), np.sin(e[..., 0])
+    cp, sp = np.cos(e[..., 1]), np.sin(e[..., 1])
+    cy, sy = np.cos(e[..., 2]), np.sin(e[..., 2])
+    rows = [
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ]
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)

@@ -16,6 +16,7 @@ from swarmcli.errors import UserError
 # subcommand name -> module (each exposes add_parser(subparsers) and its handlers)
 SUBCOMMANDS: dict[str, str] = {
     "scenario": "swarmcli.scenario_cmd",
+    "simulate": "swarmcli.simulate_cmd",
 }
 
 
