@@ -224,11 +224,12 @@ class Swarm:
             contacts.append(fc)
             if self.alive[fc.uav]:
                 self.alive[fc.uav] = False
-                what = {
-                    "obstacle": f"obstacle {other} ({self.world.obstacles[other].shape})" if other >= 0 else "",
-                    "ground": "ground",
-                    "uav": f"UAV {other}",
-                }[c.kind]
+                if c.kind == "obstacle":
+                    what = f"obstacle {other} ({self.world.obstacles[other].shape})"
+                elif c.kind == "uav":
+                    what = f"UAV {other}"
+                else:
+                    what = "ground"
                 events.append(SwarmEvent(self.time_s, fc.uav, "collision", what, fc))
         alt = -self._pos[:, 2]
         ceiling = self.scenario.world.ceiling_m

@@ -1,0 +1,102 @@
+"""Benchmark: Swarm stepping against raw JSBSim stepping of the same aircraft, in one process.
+
+For N = 1, 6, 20 and 100 UAVs in a world of 200 obstacles it times
+(a) raw ``FGFDMExec.run()`` of N bundled UAVs (the baseline), and
+(b) ``Swarm.step`` with held controls: collisions (swept) every physics step, rays and sensors at
+    the control rate,
+and prints one JSON line per N with both figures, their ratio (b / a) and the real-time factor of
+(b). Target: ratio <= 1.5 at N = 20. Usage: ``python bench/flightsim_step.py [--seconds S]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from flightsim.scenario import parse_scenario
+from flightsim.swarm import Swarm
+
+
+def scenario(n: int, n_obstacles: int = 200, seed: int = 0) -> Any:
+    """N UAVs in a grid at 150 m, heading north, over 200 random obstacles (all below 120 m)."""
+    rng = np.random.default_rng(seed)
+    cols = math.ceil(math.sqrt(n))
+    starts = [{"pos_ned_m": [-1500.0 + 40.0 * (i // cols), -600.0 + 40.0 * (i % cols), -150.0]} for i in range(n)]
+    obstacles = []
+    for k in range(n_obstacles):
+        c = [float(rng.uniform(-1500, 1500)), float(rng.uniform(-1500, 1500))]
+        if k % 3 == 0:
+            obstacles.append({"shape": "box", "center_ned_m": [*c, -40.0], "size_m": [30.0, 30.0, 80.0],
+                              "rotation_deg": float(rng.uniform(0, 90))})
+        elif k % 3 == 1:
+            obstacles.append({"shape": "cylinder", "center_ned_m": [*c, -50.0], "radius_m": 10.0, "height_m": 100.0})
+        else:
+            obstacles.append({"shape": "sphere", "center_ned_m": [*c, -80.0], "radius_m": 20.0})
+    return parse_scenario({
+        "name": f"bench{n}",
+        "origin": {"lat_deg": 47.4, "lon_deg": 8.5, "alt_m": 400.0},
+        "world": {"north_m": [-2000.0, 3000.0], "east_m": [-2000.0, 2000.0], "ceiling_m": 500.0},
+        "obstacles": obstacles,
+        "fleet": {"count": n, "min_separation_m": 5.0, "starts": starts},
+        "course": {"goal": {"pos_ned_m": [2500.0, 0.0, -150.0], "radius_m": 30.0}},
+    })
+
+
+def trim_controls(n: int) -> np.ndarray:
+    """Roughly level cruise: a little up elevator, cruise throttle (from the trim test)."""
+    c = np.zeros((n, 4))
+    c[:, 1] = -0.25
+    c[:, 3] = 0.73
+    return c
+
+
+def time_raw(scn: Any, seconds: float) -> float:
+    """Wall seconds per simulated second for N bare FGFDMExec.run() loops (controls held)."""
+    sw = Swarm(scn)
+    fdms = [ac.fdm for ac in sw.aircraft]
+    for ac, c in zip(sw.aircraft, trim_controls(sw.count), strict=True):
+        ac.set_controls(*c)
+    steps = int(seconds * sw.physics_hz)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        for fdm in fdms:
+            fdm.run()
+    return (time.perf_counter() - t0) / seconds
+
+
+def time_swarm(scn: Any, seconds: float) -> tuple[float, int]:
+    """Wall seconds per simulated second of Swarm.step, and the number of UAVs still flying."""
+    sw = Swarm(scn)
+    controls = trim_controls(sw.count)
+    steps = int(seconds * sw.control_hz)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        st = sw.step(controls)
+    return (time.perf_counter() - t0) / seconds, int(st.truth.alive.sum())
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per measurement")
+    parser.add_argument("--counts", type=int, nargs="+", default=[1, 6, 20, 100], help="fleet sizes")
+    args = parser.parse_args()
+    for n in args.counts:
+        scn = scenario(n)
+        secs = args.seconds if n <= 20 else args.seconds / 2
+        raw = time_raw(scn, secs)
+        swarm, alive = time_swarm(scn, secs)
+        print(json.dumps({
+            "uavs": n, "obstacles": len(scn.obstacles), "sim_seconds": secs,
+            "raw_jsbsim_wall_per_sim_s": round(raw, 5), "swarm_wall_per_sim_s": round(swarm, 5),
+            "ratio_swarm_over_raw": round(swarm / raw, 3), "swarm_real_time_factor": round(1.0 / swarm, 2),
+            "raw_real_time_factor": round(1.0 / raw, 2), "uavs_alive_at_end": alive,
+        }), flush=True)
+
+
+if __name__ == "__main__":
+    main()
