@@ -383,9 +383,15 @@ class Aircraft:
         return self._g_lat(), self._g_lon(), self._g_alt_ft() * M_PER_FT
 
     def euler_rad(self) -> tuple[float, float, float]:
-        """(roll, pitch, yaw) in rad, cheap (three property reads), for per-step collision poses."""
+        """(roll, pitch, yaw) in rad, cheap (three property reads)."""
         g = self._g_euler
         return g[0](), g[1](), g[2]()
+
+    def pose_raw(self) -> tuple[float, float, float, float, float, float]:
+        """(lat_deg, lon_deg, alt_geod_m, roll_rad, pitch_rad, yaw_rad): :meth:`lla` and
+        :meth:`euler_rad` in one call, for a swarm's per-physics-step collision poses."""
+        g = self._g_euler
+        return self._g_lat(), self._g_lon(), self._g_alt_ft() * M_PER_FT, g[0](), g[1](), g[2]()
 
     # --- commands -----------------------------------------------------------------------------
 
@@ -484,6 +490,26 @@ class Aircraft:
             # One chained comparison is false for NaN and for +-inf.
             if not -_HUGE < vt() + udot() + rpm() < _HUGE:
                 self._fail(self._nan_report())
+
+    def advance(self) -> None:
+        """One physics step without the per-step NaN watch of :meth:`step`.
+
+        For :class:`flightsim.swarm.Swarm`, which tests every aircraft's pose for NaN after each
+        physics step in one vectorised check and calls :meth:`check_finite` to name the culprit.
+        """
+        if self._failure is not None:
+            raise AircraftError(f"UAV {self.name!r}: cannot step, simulation already failed: {self._failure}")
+        try:
+            ok = self._fdm.run()
+        except jsbsim.BaseError as exc:
+            self._fail(f"JSBSim raised during a step: {exc}")
+        if not ok:
+            self._fail("JSBSim run() returned false")
+
+    def check_finite(self) -> None:
+        """Raise AircraftError (naming the UAV and the non-finite properties) if the state is not finite."""
+        if not -_HUGE < self._g_vt() + self._g_udot() + self._g_watch3() + self._g_alt_ft() + self._g_lat() < _HUGE:
+            self._fail(self._nan_report())
 
     def _fail(self, what: str) -> None:
         self._failure = f"{what} (t = {self._g_time():.4f} s)"

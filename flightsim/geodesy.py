@@ -36,19 +36,40 @@ class GeodeticOrigin:
                 raise ValueError(f"GeodeticOrigin.{name} must be finite, got {getattr(self, name)!r}")
         if not -90.0 <= self.lat_deg <= 90.0:
             raise ValueError(f"GeodeticOrigin.lat_deg must be in [-90, 90], got {self.lat_deg!r}")
+        self.__post_init_fast__()
+
+    def __post_init_fast__(self) -> None:
+        """Constants of the fast forward conversion: the origin in ECEF and the ECEF->NED rotation."""
+        ell = pymap3d.Ellipsoid.from_name("wgs84")
+        x0, y0, z0 = pymap3d.geodetic2ecef(self.lat_deg, self.lon_deg, self.alt_m, ell)
+        lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
+        sl, cl, so, co = math.sin(lat0), math.cos(lat0), math.sin(lon0), math.cos(lon0)
+        rot = np.array([[-sl * co, -sl * so, cl], [-so, co, 0.0], [-cl * co, -cl * so, -sl]])
+        object.__setattr__(self, "_ecef0", np.array([x0, y0, z0]))
+        object.__setattr__(self, "_ned_from_ecef", rot)
+        object.__setattr__(self, "_a2", ell.semimajor_axis**2)
+        object.__setattr__(self, "_ab", (ell.semimajor_axis, ell.semiminor_axis))
 
     def geodetic_to_ned(self, lat_deg: ArrayLike, lon_deg: ArrayLike, alt_m: ArrayLike) -> FloatArray:
         """Geodetic points (lat, lon in degrees, ellipsoidal height in m; matching shapes (...))
-        to local NED positions (..., 3) in metres."""
-        n, e, d = pymap3d.geodetic2ned(
-            np.asarray(lat_deg, dtype=float),
-            np.asarray(lon_deg, dtype=float),
-            np.asarray(alt_m, dtype=float),
-            self.lat_deg,
-            self.lon_deg,
-            self.alt_m,
+        to local NED positions (..., 3) in metres.
+
+        The same WGS-84 geodetic -> ECEF -> NED chain as pymap3d.geodetic2ned (which the tests
+        compare against), with the origin's constants computed once: it runs every physics step.
+        """
+        lat = np.radians(np.asarray(lat_deg, dtype=float))
+        lon = np.radians(np.asarray(lon_deg, dtype=float))
+        h = np.asarray(alt_m, dtype=float)
+        a, b = self._ab  # type: ignore[attr-defined]
+        cl, sl = np.cos(lat), np.sin(lat)
+        n_prime = self._a2 / np.hypot(a * cl, b * sl)  # type: ignore[attr-defined]
+        ecef = np.stack(
+            np.broadcast_arrays(
+                (n_prime + h) * cl * np.cos(lon), (n_prime + h) * cl * np.sin(lon), (n_prime * (b / a) ** 2 + h) * sl
+            ),
+            axis=-1,
         )
-        return np.stack(np.broadcast_arrays(n, e, d), axis=-1).astype(np.float64)
+        return np.asarray((ecef - self._ecef0) @ self._ned_from_ecef.T)  # type: ignore[attr-defined]
 
     def ned_to_geodetic(self, pos_ned_m: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Local NED positions (..., 3) in metres to (lat_deg, lon_deg, alt_m), each of shape (...)."""

@@ -17,7 +17,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from flightsim.aircraft import Aircraft, AircraftState
+from flightsim.aircraft import Aircraft, AircraftError, AircraftState
 from flightsim.geodesy import GeodeticOrigin
 from flightsim.geometry import rotations_ned_from_body
 from flightsim.rays import RayHits, RayLayout, RaySensor
@@ -148,19 +148,23 @@ class Swarm:
         self._out = np.zeros(self.count, dtype=bool)
         self.controls = np.zeros((self.count, 4))
         self.controls[:, 3] = 0.5
-        self._pos = self._read_positions()
-        self._euler = self._read_euler()
+        self._read_poses()
         self._states: list[AircraftState] | None = None
         return self._finish_step([], [])
 
     # --- state access -------------------------------------------------------------------------
 
-    def _read_positions(self) -> FloatArray:
-        lla = np.array([ac.lla() for ac in self.aircraft])
-        return self.origin.geodetic_to_ned(lla[:, 0], lla[:, 1], lla[:, 2])
-
-    def _read_euler(self) -> FloatArray:
-        return np.array([ac.euler_rad() for ac in self.aircraft])
+    def _read_poses(self) -> None:
+        """Read every aircraft's position and attitude; a non-finite pose raises, naming the UAV."""
+        raw = np.array([ac.pose_raw() for ac in self.aircraft])
+        if not np.isfinite(raw).all():
+            for i in np.flatnonzero(~np.isfinite(raw).all(axis=1)):
+                self.aircraft[i].check_finite()
+                raise AircraftError(
+                    f"UAV {self.aircraft[i].name!r}: non-finite position or attitude at t = {self.time_s:.4f} s"
+                )
+        self._pos = self.origin.geodetic_to_ned(raw[:, 0], raw[:, 1], raw[:, 2])
+        self._euler = raw[:, 3:]
 
     @property
     def pos_ned_m(self) -> FloatArray:
@@ -193,22 +197,29 @@ class Swarm:
             self.set_controls(controls)  # type: ignore[arg-type]
         contacts: list[Contact] = []
         events: list[SwarmEvent] = []
-        for _ in range(self.substeps):
+        flying = [self.aircraft[i] for i in np.flatnonzero(self.alive)]
+        for sub in range(self.substeps):
             if controller is not None:
                 self.set_controls(controller(self))
-            c = self.controls
-            for i in np.flatnonzero(self.alive):
-                ac = self.aircraft[i]
-                ac.set_controls(c[i, 0], c[i, 1], c[i, 2], c[i, 3])
-                ac.step()
+            if controller is not None or sub == 0:
+                # JSBSim holds a command until it is changed: held controls are sent once per period
+                c = self.controls
+                for i in np.flatnonzero(self.alive):
+                    self.aircraft[i].set_controls(c[i, 0], c[i, 1], c[i, 2], c[i, 3])
+            for ac in flying:
+                ac.advance()
             self.steps += 1
             self.time_s = self.steps / self.physics_hz
             self._states = None
             # crashed aircraft are no longer stepped, so they read back where they hit
             prev = self._pos
-            self._pos = self._read_positions()
-            self._euler = self._read_euler()
+            self._read_poses()
             self._check(prev, contacts, events)
+            if len(flying) != int(self.alive.sum()):
+                flying = [self.aircraft[i] for i in np.flatnonzero(self.alive)]
+        # the cheap per-step test sees poses only; the full watch once per control period
+        for ac in flying:
+            ac.check_finite()
         return self._finish_step(contacts, events)
 
     def _check(self, prev: FloatArray, contacts: list[Contact], events: list[SwarmEvent]) -> None:
