@@ -11,7 +11,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from swarmcli.errors import UserError
+from swarmcli.errors import RunFailed, UserError
 
 # subcommand name -> module (each exposes add_parser(subparsers) and its handlers)
 SUBCOMMANDS: dict[str, str] = {
@@ -49,6 +49,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UserError as exc:
         print(f"swarm: error: {exc}", file=sys.stderr)
         return 2
+    except RunFailed as exc:
+        print(f"swarm: failed: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("swarm: interrupted", file=sys.stderr)
         return 130

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from swarmcli.errors import UserError
+from swarmcli.errors import RunFailed, UserError
 from swarmcli.runs import new_run_dir
 
 
@@ -69,7 +69,12 @@ def run(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else new_run_dir(scn.name, "pilot", seed)
     out.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(args.scenario, out / "scenario.toml")
-    result = fly(scn, count=args.count, seed=seed, max_time_s=args.max_time, progress=not args.quiet)
+    from flightsim.aircraft import AircraftError
+
+    try:
+        result = fly(scn, count=args.count, seed=seed, max_time_s=args.max_time, progress=not args.quiet)
+    except AircraftError as exc:
+        raise RunFailed(f"{args.scenario}: {exc}") from None
     report = write_outputs(scn, result, out)
     m = result["metrics"]
     print(
