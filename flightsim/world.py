@@ -347,6 +347,11 @@ class World:
         self.uav_manager.setup()
         self._pairs_iu, self._pairs_ju = np.triu_indices(n, 1)
         self._n_uavs = n
+        # conservative-advancement references (see _obstacles_possible); a -inf margin forces a refresh
+        self._ob_ref_pos = np.zeros((n, 3))
+        self._ob_ref_dist = np.full(n, -np.inf)
+        self._uav_ref_pos: FloatArray | None = None
+        self._uav_ref_sep = 0.0
 
     def _place_box(self, i: int, pos: FloatArray, rot: FloatArray) -> fcl.CollisionObject:
         tf = self._box_tfs[i]
@@ -430,23 +435,57 @@ class World:
         start = pos - step
         self._alloc_uavs(n)
         contacts: list[Contact] = []
-        if self.obstacle_objects and n:
+        if self.obstacle_objects and n and self._obstacles_possible(pos, start):
             contacts += self._obstacle_contacts(pos, rot, step)
         if self.ground_alt_m is not None and n:
             contacts += self._ground_contacts(pos, rot)
-        if n > 1:
+        if n > 1 and self._uavs_possible(pos, start, step):
             contacts += self._uav_contacts(pos, rot, start, step)
         return contacts
 
+    # Conservative advancement as the broadphase of the per-step check: at a reference position
+    # each UAV's distance to the nearest obstacle bounding box (and the fleet's smallest
+    # separation) is known; by the triangle inequality no contact is possible while the UAVs have
+    # moved less than that margin from their references, whatever the call sequence. Most steps
+    # then cost two vector norms; the FCL tests run only when a margin is used up.
+
+    def _obstacles_possible(self, pos: FloatArray, start: FloatArray) -> bool:
+        """True if some UAV's swept bounding sphere may touch an obstacle's bounding box."""
+        reach = self.airframe.bounding_radius_m * (1.0 + 1e-9) + 1e-9
+        moved = np.maximum(
+            np.linalg.norm(pos - self._ob_ref_pos, axis=1), np.linalg.norm(start - self._ob_ref_pos, axis=1)
+        )
+        low = self._ob_ref_dist - moved
+        need = low <= reach
+        if not need.any():
+            return False
+        # refresh the references of the UAVs that used up their margin, at their current position
+        self._ob_ref_pos[need] = pos[need]
+        self._ob_ref_dist[need] = self._aabb_distance(pos[need])
+        low[need] = self._ob_ref_dist[need] - np.linalg.norm(pos[need] - start[need], axis=1)
+        return bool((low <= reach).any())
+
+    def _aabb_distance(self, points: FloatArray) -> FloatArray:
+        """(K,) distance from points (K, 3) to the nearest obstacle bounding box, metres (0 inside)."""
+        gap = np.maximum(self._obstacle_lo[None] - points[:, None, :], points[:, None, :] - self._obstacle_hi[None])
+        return np.asarray(np.linalg.norm(np.maximum(gap, 0.0), axis=2).min(axis=1))
+
+    def _uavs_possible(self, pos: FloatArray, start: FloatArray, step: FloatArray) -> bool:
+        """True if two UAVs' swept bounding spheres may touch."""
+        reach = 2.0 * self.airframe.bounding_radius_m * (1.0 + 1e-9) + 1e-9
+        ref = self._uav_ref_pos
+        if ref is not None:
+            moved = max(
+                float(np.linalg.norm(pos - ref, axis=1).max()), float(np.linalg.norm(start - ref, axis=1).max())
+            )
+            if self._uav_ref_sep - 2.0 * moved > reach:
+                return False
+        self._uav_ref_pos = pos.copy()
+        d = np.linalg.norm(pos[self._pairs_iu] - pos[self._pairs_ju], axis=1)
+        self._uav_ref_sep = float(d.min())
+        return self._uav_ref_sep - 2.0 * float(np.linalg.norm(step, axis=1).max()) <= reach
+
     def _obstacle_contacts(self, pos: FloatArray, rot: FloatArray, step: FloatArray) -> list[Contact]:
-        # A numpy broadphase first: the AABB of each UAV's swept bounding sphere against every
-        # obstacle's AABB. Most steps have no candidate at all and never reach FCL.
-        r_b = self.airframe.bounding_radius_m
-        lo = np.minimum(pos, pos - step) - r_b
-        hi = np.maximum(pos, pos - step) + r_b
-        near = np.all((lo[:, None, :] <= self._obstacle_hi[None]) & (hi[:, None, :] >= self._obstacle_lo[None]), axis=2)
-        if not near.any():
-            return []
         half = self.airframe.half_extents_body_m
         step_body = np.einsum("nji,nj->ni", rot, step)  # R^T step
         # a box in the body frame that holds the airframe over the whole step
