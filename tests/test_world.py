@@ -477,3 +477,36 @@ def test_box_box_gap_closed_form() -> None:
         [h, h],
     )
     np.testing.assert_allclose(got, [2.0, np.sqrt(5.0)], atol=1e-12)
+
+
+def test_stateful_broadphase_agrees_with_a_fresh_world_on_random_walks() -> None:
+    """The conservative-advancement margins never hide a contact, whatever the call sequence."""
+    from flightsim.geometry import rotation_ned_from_body
+    from flightsim.scenario import ResolvedObstacle
+
+    rng = np.random.default_rng(42)
+    obs = []
+    for _ in range(12):
+        c = rng.uniform(-60.0, 60.0, 3)
+        if rng.random() < 0.5:
+            obs.append(
+                ResolvedObstacle(
+                    "box", c, rotation_ned_from_body(*rng.uniform(-1, 1, 3)), size_m=rng.uniform(2.0, 15.0, 3)
+                )
+            )
+        else:
+            obs.append(ResolvedObstacle("sphere", c, np.eye(3), radius_m=float(rng.uniform(1.0, 8.0))))
+    kept = World(obs, ground_alt_m=None)
+    n = 5
+    pos = rng.uniform(-80.0, 80.0, (n, 3))
+    rot = np.repeat(np.eye(3)[None], n, axis=0)
+    touched = 0
+    for k in range(1500):
+        # mostly small steps, sometimes a jump (a reset or a teleport)
+        step = rng.normal(0.0, 0.6, (n, 3)) if k % 97 else rng.uniform(-80.0, 80.0, (n, 3)) - pos
+        prev, pos = pos, pos + step
+        got = {(c.kind, c.uav, c.other) for c in kept.check(pos, rot, prev)}
+        want = {(c.kind, c.uav, c.other) for c in World(obs, ground_alt_m=None).check(pos, rot, prev)}
+        assert got == want, k
+        touched += bool(want)
+    assert touched > 20  # the walk really met obstacles and other UAVs
