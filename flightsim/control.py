@@ -128,9 +128,43 @@ class AttitudeSpeedHold:
         self, state: AircraftState, roll_cmd_rad: float, pitch_cmd_rad: float, airspeed_cmd_m_s: float, dt_s: float
     ) -> tuple[float, float, float, float]:
         """One update; returns (aileron, elevator, rudder, throttle) for Aircraft.set_controls."""
-        g = self.gains
         roll, pitch, _ = (float(x) for x in state.euler_rad)
         p, q, r = (float(x) for x in state.body_rates_rad_s)
+        return self.update_values(
+            roll,
+            pitch,
+            p,
+            q,
+            r,
+            state.beta_rad,
+            state.airspeed_m_s,
+            roll_cmd_rad,
+            pitch_cmd_rad,
+            airspeed_cmd_m_s,
+            dt_s,
+        )
+
+    def update_values(
+        self,
+        roll_rad: float,
+        pitch_rad: float,
+        p_rad_s: float,
+        q_rad_s: float,
+        r_rad_s: float,
+        beta_rad: float,
+        airspeed_m_s: float,
+        roll_cmd_rad: float,
+        pitch_cmd_rad: float,
+        airspeed_cmd_m_s: float,
+        dt_s: float,
+    ) -> tuple[float, float, float, float]:
+        """:meth:`update` from plain floats (Euler angles, body rates, sideslip, true airspeed; SI units).
+
+        For inner loops that read only these few values each physics step (see
+        :meth:`flightsim.swarm.Swarm.hold_inputs`) instead of a full :class:`AircraftState`.
+        """
+        g = self.gains
+        roll, pitch, p, q, r = roll_rad, pitch_rad, p_rad_s, q_rad_s, r_rad_s
         # Euler-angle rates from body rates (Z-Y-X); cos(pitch) is far from 0 in normal flight.
         cr, sr = math.cos(roll), math.sin(roll)
         roll_rate = p + (q * sr + r * cr) * math.tan(pitch)
@@ -139,9 +173,9 @@ class AttitudeSpeedHold:
         pitch_cmd = min(g.pitch_limit_rad, max(-g.pitch_limit_rad, pitch_cmd_rad))
         aileron = self.roll_pid.update(roll_cmd - roll, dt_s, rate=roll_rate)
         elevator = -self.pitch_pid.update(pitch_cmd - pitch, dt_s, rate=pitch_rate)
-        rudder = self.beta_pid.update(-state.beta_rad, dt_s)
+        rudder = self.beta_pid.update(-beta_rad, dt_s)
         rudder = min(1.0, max(-1.0, rudder + g.yaw_damper_kd * r))
-        throttle = self.speed_pid.update(airspeed_cmd_m_s - state.airspeed_m_s, dt_s)
+        throttle = self.speed_pid.update(airspeed_cmd_m_s - airspeed_m_s, dt_s)
         return aileron, elevator, rudder, throttle
 
 

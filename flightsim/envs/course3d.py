@@ -1,0 +1,618 @@
+"""Course3D: the paper's 3D checkpoint race (section 4.1.2) on flightsim's JSBSim swarm.
+
+Each agent ``uav{i}`` is one fixed-wing UAV of a :class:`~flightsim.swarm.Swarm`. Every decision
+step (one control period, 0.1 s at the default 10 Hz) an agent sends (yaw_cmd, pitch_cmd);
+:class:`~flightsim.policy_io.AttitudeCommander` turns them into roll/pitch/airspeed setpoints that
+an :class:`~flightsim.control.AttitudeSpeedHold` per UAV tracks at the physics rate (120 Hz). The
+observation is :func:`~flightsim.policy_io.build_observations` (54 values for 15 rays).
+
+Rewards (values in ``presets/course3d.toml``, see :class:`RewardConfig`): + per checkpoint and
+for the goal, -1 on a collision, a 1/d near-miss penalty from the closest ray hit, a time penalty
+every step, -0.5 on a checkpoint timeout.
+
+An agent ends when it reaches its goal, crashes or leaves the world (``terminated``), or when its
+next checkpoint times out or the episode limit is reached (``truncated``: both are time limits the
+observation does not show). Agents that ended keep flying straight and level under the hold (they
+are still physical aircraft that others can hit) but no longer act or earn rewards. The episode ends
+when every agent has ended.
+
+Options (both classes): ``scenario`` (path or :class:`~flightsim.scenario.Scenario`; default the
+shipped ``scenarios/course3d.toml``), ``count`` (fly the first N UAVs of the fleet), ``seed``,
+``discrete`` (actions {0, 1, 2} per component for {-1, 0, +1} instead of [-1, 1]),
+``obs_source`` ('truth': true state, the default for training; 'sensors': position and velocity
+from the noisy, delayed GPS fix, attitude and rays still true, as flightsim has no attitude
+estimator or ray noise yet), ``preset`` (path or :class:`Course3DPreset`) and
+``episode_limit_s`` (default the scenario's ``timing.episode_limit_s``).
+
+:class:`Course3DParallelEnv` is the PettingZoo ParallelEnv; :class:`Course3DBatched` steps B copies
+with arrays as :mod:`flightsim.envs.api` specifies. Both drive the same :class:`Course3DCore`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import gymnasium
+import numpy as np
+from numpy.typing import NDArray
+from pettingzoo import ParallelEnv
+
+from flightsim import properties as P
+from flightsim.aircraft import M_PER_FT
+from flightsim.control import AttitudeSpeedGains, AttitudeSpeedHold
+from flightsim.course import CourseProgress
+from flightsim.envs.api import BatchStep, SpaceSpec
+from flightsim.policy_io import (
+    ACTION_NAMES,
+    AttitudeCommander,
+    CommandConfig,
+    ObservationConfig,
+    build_observations,
+    discrete_to_command,
+    obs_dim,
+    observation_names,
+    ray_hits_body_m,
+)
+from flightsim.rays import HIT_NONE
+from flightsim.scenario import Scenario, load_scenario
+from flightsim.swarm import Controls, Swarm, SwarmStep
+
+FloatArray = NDArray[np.float64]
+ObsSource = Literal["truth", "sensors"]
+
+DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "course3d.toml"
+"""The shipped Course3D scenario (in the source tree)."""
+DEFAULT_PRESET = Path(__file__).resolve().parent / "presets" / "course3d.toml"
+"""The shipped preset of rewards, command mapping and observation normalisation."""
+
+OUTCOME_NAMES = ("flying", "goal", "collision", "timeout", "out_of_bounds", "episode_limit")
+"""Names of the per-agent outcome codes (index = code; 0-3 mean what P2D's codes mean)."""
+FLYING, GOAL, COLLISION, TIMEOUT, OUT_OF_BOUNDS, EPISODE_LIMIT = range(6)
+
+
+# --- preset --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Per-step reward terms of one agent (paper section 4.1.2)."""
+
+    checkpoint: float = 0.5
+    """Reward for each intermediate checkpoint reached (paper: +0.5)."""
+    goal: float = 0.5
+    """Reward for reaching the final goal, which ends the agent (the goal is the course's last checkpoint)."""
+    collision: float = -1.0
+    """Reward on a direct hit of an obstacle, the ground or another UAV, which ends the agent (paper: -1)."""
+    out_of_bounds: float = -1.0
+    """Reward on leaving the world's bounds or ceiling (ends the agent if EpisodeConfig.end_on_out_of_bounds)."""
+    timeout: float = -0.5
+    """Reward when the next checkpoint is not reached within the scenario's checkpoint_timeout_s (paper: -0.5)."""
+    time_penalty: float = 0.0002
+    """Subtracted from every flying agent every step (the paper's per-step time penalty)."""
+    near_miss_distance_m: float = 50.0
+    """Near misses are penalised while the closest ray hit (obstacle, ground, UAV) is nearer than this, m."""
+    near_miss_scale_m: float = 0.5
+    """k of the near-miss penalty k * (1/d - 1/near_miss_distance_m): inverse-distance shaped, 0 at the threshold, m."""
+    near_miss_min_distance_m: float = 1.0
+    """d is floored at this in the near-miss penalty (bounds it), m."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.near_miss_min_distance_m <= self.near_miss_distance_m:
+            raise ValueError("expected 0 < near_miss_min_distance_m <= near_miss_distance_m")
+        if self.near_miss_scale_m < 0.0 or self.time_penalty < 0.0:
+            raise ValueError("near_miss_scale_m and time_penalty must be >= 0")
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """When agents end."""
+
+    end_on_out_of_bounds: bool = True
+    """Leaving the world's bounds or ceiling ends the agent (terminated) with RewardConfig.out_of_bounds."""
+
+
+@dataclass(frozen=True)
+class Course3DPreset:
+    """Everything tunable of Course3D that is not in the scenario."""
+
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    """Reward terms."""
+    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+    """Ending rules."""
+    command: CommandConfig = field(default_factory=CommandConfig)
+    """Action -> attitude setpoint mapping."""
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
+    """Observation frame and normalisation (ray_range_m is replaced by the scenario's ray range)."""
+
+
+class PresetError(ValueError):
+    """A preset file problem: ``FILE: SECTION.KEY: what was expected``."""
+
+
+def _section(cls: type[Any], table: Any, file: str, name: str) -> Any:
+    if not isinstance(table, dict):
+        raise PresetError(f"{file}: {name}: expected a table, got {table!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    values: dict[str, Any] = {}
+    for key, value in table.items():
+        if key not in fields:
+            close = difflib.get_close_matches(key, list(fields), n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            raise PresetError(f"{file}: {name}.{key}: unknown key{hint}; expected one of: {', '.join(fields)}")
+        default = getattr(cls(), key)
+        if isinstance(default, bool):
+            ok = isinstance(value, bool)
+        elif isinstance(default, float):
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+            value = float(value) if ok else value
+        else:
+            ok = isinstance(value, type(default))
+        if not ok:
+            raise PresetError(f"{file}: {name}.{key}: expected {type(default).__name__}, got {value!r}")
+        values[key] = value
+    try:
+        return cls(**values)
+    except ValueError as exc:
+        raise PresetError(f"{file}: {name}: {exc}") from None
+
+
+def load_preset(path: str | Path = DEFAULT_PRESET) -> Course3DPreset:
+    """Read a preset TOML file ([reward], [episode], [command], [observation]; each optional)."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise PresetError(f"{p}: cannot read: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise PresetError(f"{p}: not valid TOML: {exc}") from None
+    sections = {"reward": RewardConfig, "episode": EpisodeConfig, "command": CommandConfig}
+    sections_obs = {"observation": ObservationConfig}
+    unknown = set(data) - set(sections) - set(sections_obs)
+    if unknown:
+        raise PresetError(f"{p}: {sorted(unknown)[0]}: unknown section; expected reward, episode, command, observation")
+    parts = {
+        name: _section(cls, data.get(name, {}), str(p), name) for name, cls in {**sections, **sections_obs}.items()
+    }
+    return Course3DPreset(**parts)
+
+
+# --- the core ------------------------------------------------------------------------------------
+
+
+def _resolve_scenario(scenario: str | Path | Scenario | None) -> Scenario:
+    if isinstance(scenario, Scenario):
+        return scenario
+    return load_scenario(DEFAULT_SCENARIO if scenario is None else scenario)
+
+
+def _resolve_preset(preset: str | Path | Course3DPreset | None) -> Course3DPreset:
+    if isinstance(preset, Course3DPreset):
+        return preset
+    return load_preset(DEFAULT_PRESET if preset is None else preset)
+
+
+# what AttitudeSpeedHold reads each physics step: roll, pitch, p, q, r, beta (rad, rad/s), vt (ft/s); bound
+# property readers cost ~0.1 us each, a full Swarm.states() ~40 us per UAV
+_HOLD_PROPS = (
+    P.ATT_PHI_RAD,
+    P.ATT_THETA_RAD,
+    P.VEL_P_RAD_S,
+    P.VEL_Q_RAD_S,
+    P.VEL_R_RAD_S,
+    P.AERO_BETA_RAD,
+    P.VEL_VT_FPS,
+)
+
+
+class Course3DCore:
+    """One swarm of N agents with arrays: the engine behind both environment classes.
+
+    :meth:`step` takes actions (N, 2) (float in [-1, 1], or int in {0, 1, 2} when discrete) and
+    returns obs (N, obs_dim) float32 and rewards, terminated, truncated, active (N,).
+    """
+
+    def __init__(
+        self,
+        scenario: str | Path | Scenario | None = None,
+        count: int | None = None,
+        seed: int | None = None,
+        discrete: bool = False,
+        obs_source: ObsSource = "truth",
+        preset: str | Path | Course3DPreset | None = None,
+        episode_limit_s: float | None = None,
+    ) -> None:
+        self.scenario = _resolve_scenario(scenario)
+        if obs_source not in ("truth", "sensors"):
+            raise ValueError(f"obs_source must be 'truth' or 'sensors', got {obs_source!r}")
+        self.obs_source = obs_source
+        self.discrete = bool(discrete)
+        p = _resolve_preset(preset)
+        rays = self.scenario.sensors.rays
+        self.preset = dataclasses.replace(p, observation=dataclasses.replace(p.observation, ray_range_m=rays.range_m))
+        self.swarm = Swarm(self.scenario, count=count, seed=seed)
+        self.n = self.swarm.count
+        self.course = CourseProgress(self.scenario, self.n)
+        self.commander = AttitudeCommander(self.preset.command, self.n)
+        cmd = self.preset.command
+        gains = AttitudeSpeedGains(
+            roll_limit_rad=math.radians(cmd.bank_limit_deg), pitch_limit_rad=math.radians(cmd.pitch_limit_deg)
+        )
+        self.holds = [AttitudeSpeedHold(gains) for _ in range(self.n)]
+        self.dirs_body = self.swarm.rays.layout.dirs_body
+        self.n_rays = self.swarm.rays.layout.n_rays
+        self.obs_dim = obs_dim(self.n_rays)
+        self.control_dt_s = 1.0 / self.swarm.control_hz
+        self.physics_dt_s = 1.0 / self.swarm.physics_hz
+        limit_s = self.scenario.timing.episode_limit_s if episode_limit_s is None else float(episode_limit_s)
+        self.max_steps = max(1, int(round(limit_s * self.swarm.control_hz)))
+        self.base_seed = self.swarm.seed
+        self._rng = np.random.default_rng(self.base_seed)
+        self._first_reset = True
+        self._controls = np.zeros((self.n, 4))
+        self._roll_sp: list[float] = [0.0] * self.n
+        self._pitch_sp: list[float] = [0.0] * self.n
+        self._speed_sp: list[float] = [cmd.airspeed_cmd_m_s] * self.n
+        self.reset(seed)
+        self._first_reset = True  # the first reset() without a seed replays this episode's seed
+
+    @property
+    def spec(self) -> SpaceSpec:
+        """What a policy must know to act here."""
+        return SpaceSpec(
+            env="course3d",
+            obs_dim=self.obs_dim,
+            act_dim=2,
+            discrete=self.discrete,
+            n_choices=3 if self.discrete else 0,
+            obs_names=observation_names(self.n_rays),
+            act_names=ACTION_NAMES,
+        )
+
+    # --- lifecycle ---
+
+    def reset(self, seed: int | None = None) -> NDArray[np.float32]:
+        """Start a new episode; returns obs (N, obs_dim).
+
+        seed: reseed (sensor noise, turbulence, and the seeds of later unseeded resets); None
+        keeps the constructor's seed on the first reset and draws a fresh one afterwards.
+        """
+        if seed is not None:
+            self._rng = np.random.default_rng(int(seed))
+            swarm_seed = int(seed)
+        elif self._first_reset:
+            swarm_seed = self.base_seed
+        else:
+            swarm_seed = int(self._rng.integers(2**31 - 1))
+        self._first_reset = False
+        step = self.swarm.reset(seed=swarm_seed)
+        self._getters = [
+            tuple(ac.fdm.get_property_manager().get_node(prop).get_double_value for prop in _HOLD_PROPS)
+            for ac in self.swarm.aircraft
+        ]
+        for h in self.holds:
+            h.reset()
+        self.course.reset(step.truth.time_s)
+        self.course.update(step.truth.time_s, step.truth.pos_ned_m)  # the first segment starts at the start
+        self.commander.reset(yaw_rad=step.truth.euler_rad[:, 2])
+        self.steps = 0
+        self.ended = np.zeros(self.n, dtype=bool)
+        self.outcome = np.zeros(self.n, dtype=np.int8)
+        self.episode_return = np.zeros(self.n)
+        self.episode_length = np.zeros(self.n, dtype=np.int64)
+        self.last_step: SwarmStep = step
+        self.obs = self._observe(step)
+        return self.obs.copy()
+
+    # --- stepping ---
+
+    def _commands(self, actions: Any) -> tuple[FloatArray, FloatArray]:
+        a = np.asarray(actions)
+        if a.shape != (self.n, 2):
+            raise ValueError(f"expected actions of shape ({self.n}, 2), got {a.shape}")
+        if self.discrete:
+            if not np.issubdtype(a.dtype, np.integer):
+                raise ValueError(f"discrete actions must be integers in {{0, 1, 2}}, got dtype {a.dtype}")
+            c = discrete_to_command(a)
+        else:
+            c = np.clip(a.astype(float), -1.0, 1.0)
+        c[self.ended] = 0.0  # agents that ended fly straight and level
+        return c[:, 0], c[:, 1]
+
+    def _control(self, swarm: Swarm) -> Controls:
+        """The swarm's Controller: one AttitudeSpeedHold update per flying UAV, every physics step."""
+        out = self._controls
+        dt = self.physics_dt_s
+        getters, holds = self._getters, self.holds
+        roll_sp, pitch_sp, speed_sp = self._roll_sp, self._pitch_sp, self._speed_sp
+        for i in self._flying:
+            roll, pitch, p, q, r, beta, vt_fps = [read() for read in getters[i]]
+            out[i] = holds[i].update_values(
+                roll, pitch, p, q, r, beta, vt_fps * M_PER_FT, roll_sp[i], pitch_sp[i], speed_sp[i], dt
+            )
+        return out
+
+    def step(
+        self, actions: Any
+    ) -> tuple[NDArray[np.float32], FloatArray, NDArray[np.bool_], NDArray[np.bool_], NDArray[np.bool_]]:
+        """One decision step; returns obs (N, obs_dim), rewards, terminated, truncated, active (N,).
+
+        active: agents that acted in this step (had not ended before it). Agents that ended
+        earlier get reward 0, frozen obs and False flags.
+        """
+        yaw_cmd, pitch_cmd = self._commands(actions)
+        truth = self.last_step.truth
+        sp = self.commander.update(
+            yaw_cmd, pitch_cmd, self.control_dt_s, airspeed_m_s=truth.airspeed_m_s, yaw_rad=truth.euler_rad[:, 2]
+        )
+        self._roll_sp = sp.roll_rad.tolist()
+        self._pitch_sp = sp.pitch_rad.tolist()
+        self._speed_sp = sp.airspeed_cmd_m_s.tolist()
+        self._flying = np.flatnonzero(self.swarm.alive).tolist()
+        step = self.swarm.step(self._control)
+        self.last_step = step
+        rew = self.preset.reward
+        active = ~self.ended
+        r = np.zeros(self.n)
+        r[active] -= rew.time_penalty
+
+        t = step.truth
+        for ev in self.course.update(t.time_s, t.pos_ned_m, active=active):
+            r[ev.uav] += rew.goal if ev.is_goal else rew.checkpoint
+        collided = np.zeros(self.n, dtype=bool)
+        out = np.zeros(self.n, dtype=bool)
+        for e in step.events:
+            if e.kind == "collision":
+                collided[e.uav] = True
+            elif self.preset.episode.end_on_out_of_bounds:
+                out[e.uav] = True
+        collided &= active
+        out &= active & ~collided
+        r[collided] += rew.collision
+        r[out] += rew.out_of_bounds
+
+        # near misses: the closest ray hit of UAVs still flying
+        d = np.where(step.rays.hit_kind != HIT_NONE, step.rays.distance_m, np.inf).min(axis=1)
+        near = active & ~collided & (d < rew.near_miss_distance_m)
+        if near.any():
+            dn = np.maximum(d[near], rew.near_miss_min_distance_m)
+            r[near] -= rew.near_miss_scale_m * (1.0 / dn - 1.0 / rew.near_miss_distance_m)
+
+        goal = active & self.course.done
+        terminated = collided | out | goal
+        timeout = active & self.course.timed_out & ~terminated
+        r[timeout] += rew.timeout
+        self.steps += 1
+        limit = active & ~terminated & ~timeout & (self.steps >= self.max_steps)
+        truncated = timeout | limit
+        for code, mask in ((EPISODE_LIMIT, limit), (TIMEOUT, timeout), (GOAL, goal), (OUT_OF_BOUNDS, out)):
+            self.outcome[mask] = code
+        self.outcome[collided] = COLLISION
+
+        obs = self._observe(step)
+        obs[~active] = self.obs[~active]  # agents that ended earlier keep their last observation
+        self.obs = obs
+        self.ended |= terminated | truncated
+        self.episode_return += r
+        self.episode_length += active
+        return obs.copy(), r, terminated, truncated, active
+
+    @property
+    def done(self) -> bool:
+        """True when every agent has ended."""
+        return bool(self.ended.all())
+
+    def _observe(self, step: SwarmStep) -> NDArray[np.float32]:
+        t = step.truth
+        pos, vel = t.pos_ned_m, t.vel_ned_m_s
+        gps = step.readings.gps
+        if self.obs_source == "sensors" and gps is not None:
+            pos, vel = gps.pos_ned_m, gps.vel_ned_m_s
+        target, _ = self.course.target()
+        hits = ray_hits_body_m(step.rays.distance_m, self.dirs_body)
+        return build_observations(vel, pos, t.euler_rad, target, hits, self.preset.observation, np.float32)
+
+
+def _spaces(core: Course3DCore) -> tuple[gymnasium.spaces.Box, gymnasium.spaces.Space[Any]]:
+    """One agent's observation space Box(-clip, clip, (obs_dim,)) and action space."""
+    clip = core.preset.observation.clip
+    obs = gymnasium.spaces.Box(-clip, clip, (core.obs_dim,), np.float32)
+    act: gymnasium.spaces.Space[Any] = (
+        gymnasium.spaces.MultiDiscrete([3, 3]) if core.discrete else gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    )
+    return obs, act
+
+
+# --- PettingZoo ----------------------------------------------------------------------------------
+
+
+class Course3DParallelEnv(ParallelEnv):  # type: ignore[misc]
+    """PettingZoo ParallelEnv of Course3D; see the module docstring for the options."""
+
+    metadata = {"name": "course3d_v0", "render_modes": [], "is_parallelizable": True}
+
+    def __init__(
+        self,
+        scenario: str | Path | Scenario | None = None,
+        count: int | None = None,
+        seed: int | None = None,
+        discrete: bool = False,
+        obs_source: ObsSource = "truth",
+        preset: str | Path | Course3DPreset | None = None,
+        episode_limit_s: float | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        if render_mode is not None:
+            raise ValueError(f"Course3D has no render modes, got {render_mode!r}")
+        self.render_mode = render_mode
+        self.core = Course3DCore(scenario, count, seed, discrete, obs_source, preset, episode_limit_s)
+        self.possible_agents = [f"uav{i}" for i in range(self.core.n)]
+        self.agents = list(self.possible_agents)
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self.spec = self.core.spec
+        clip = self.core.preset.observation.clip
+        self._obs_space, self._act_space = _spaces(self.core)
+        self.state_space = gymnasium.spaces.Box(-clip, clip, (self.core.n * self.core.obs_dim,), np.float32)
+        self._act_spaces = {a: self._act_space for a in self.possible_agents}
+        self._obs_spaces = {a: self._obs_space for a in self.possible_agents}
+
+    def observation_space(self, agent: str) -> gymnasium.spaces.Space[Any]:
+        """Box(-clip, clip, (obs_dim,)), the same object for every call and agent."""
+        return self._obs_spaces[agent]
+
+    def action_space(self, agent: str) -> gymnasium.spaces.Space[Any]:
+        """Box(-1, 1, (2,)) or MultiDiscrete([3, 3]) for (yaw_cmd, pitch_cmd), the same object every call."""
+        return self._act_spaces[agent]
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, NDArray[np.float32]], dict[str, dict[str, Any]]]:
+        obs = self.core.reset(seed)
+        self.agents = list(self.possible_agents)
+        return {a: obs[i] for i, a in enumerate(self.agents)}, {a: self._info(i) for i, a in enumerate(self.agents)}
+
+    def step(
+        self, actions: dict[str, Any]
+    ) -> tuple[
+        dict[str, NDArray[np.float32]],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, Any]],
+    ]:
+        """Actions for the live agents (a missing one flies a zero command); returns dicts for them."""
+        core = self.core
+        dtype = np.int64 if core.discrete else np.float64
+        a = np.full((core.n, 2), 1 if core.discrete else 0, dtype=dtype)
+        for agent, act in actions.items():
+            a[self._index[agent]] = act
+        obs, rew, term, trunc, _ = core.step(a)
+        live = self.agents
+        idx = [self._index[x] for x in live]
+        out = (
+            {x: obs[i] for x, i in zip(live, idx, strict=True)},
+            {x: float(rew[i]) for x, i in zip(live, idx, strict=True)},
+            {x: bool(term[i]) for x, i in zip(live, idx, strict=True)},
+            {x: bool(trunc[i]) for x, i in zip(live, idx, strict=True)},
+            {x: self._info(i) for x, i in zip(live, idx, strict=True)},
+        )
+        self.agents = [x for x, i in zip(live, idx, strict=True) if not (term[i] or trunc[i])]
+        return out
+
+    def _info(self, i: int) -> dict[str, Any]:
+        return {
+            "next_checkpoint": int(self.core.course.next_index[i]),
+            "outcome": OUTCOME_NAMES[int(self.core.outcome[i])],
+        }
+
+    def state(self) -> NDArray[np.float32]:
+        """Global state for centralised critics: every agent's observation, concatenated (N * obs_dim,)."""
+        return self.core.obs.reshape(-1).copy()
+
+    def render(self) -> None:
+        return None
+
+    def close(self) -> None:
+        return None
+
+
+# --- batched -------------------------------------------------------------------------------------
+
+
+class Course3DBatched:
+    """B independent copies of Course3D with arrays (:class:`flightsim.envs.api.BatchedEnv`).
+
+    Copy b is seeded ``seed + b`` (``seed`` defaults to the scenario's), so copy 0 is the
+    ParallelEnv of the same seed. Discrete actions are (B, N, 2) int64 in {0, 1, 2} (two components).
+    terminated / truncated are True on the step an agent's episode ends; ``active`` marks the agents
+    that acted in the step. ``info`` always holds ``reset`` (B,): the copies that ended and restarted
+    in this step, and ``next_checkpoint`` (B, N); when any copy reset, also ``final_obs``
+    (B, N, obs_dim), ``episode_return`` (B, N), ``episode_length`` (B, N) steps per agent and
+    ``outcome`` (B, N) codes (:data:`OUTCOME_NAMES`), whose rows of copies that did not reset are
+    undefined (as P2DBatched's).
+    """
+
+    def __init__(
+        self,
+        scenario: str | Path | Scenario | None = None,
+        num_envs: int = 1,
+        count: int | None = None,
+        seed: int | None = None,
+        discrete: bool = False,
+        obs_source: ObsSource = "truth",
+        preset: str | Path | Course3DPreset | None = None,
+        episode_limit_s: float | None = None,
+    ) -> None:
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        scn = _resolve_scenario(scenario)
+        pre = _resolve_preset(preset)
+        base = scn.seed if seed is None else int(seed)
+        self.cores = [
+            Course3DCore(scn, count, base + b, discrete, obs_source, pre, episode_limit_s) for b in range(num_envs)
+        ]
+        self.num_envs = num_envs
+        self.num_agents = self.cores[0].n
+        self.spec = self.cores[0].spec
+        self.discrete = bool(discrete)
+        self.observation_space, self.action_space = _spaces(self.cores[0])
+
+    def reset(self, seed: int | None = None) -> NDArray[np.float32]:
+        """Reset every copy (copy b with seed + b when a seed is given); returns obs (B, N, obs_dim)."""
+        return np.stack([c.reset(None if seed is None else seed + b) for b, c in enumerate(self.cores)])
+
+    def step(self, actions: NDArray[Any]) -> BatchStep:
+        """Step every copy with actions (B, N, 2); copies whose agents have all ended reset themselves."""
+        a = np.asarray(actions)
+        b_, n, d = self.num_envs, self.num_agents, self.spec.obs_dim
+        if a.shape != (b_, n, 2):
+            raise ValueError(f"expected actions of shape ({b_}, {n}, 2), got {a.shape}")
+        obs = np.empty((b_, n, d), dtype=np.float32)
+        rew = np.empty((b_, n), dtype=np.float32)
+        term = np.empty((b_, n), dtype=bool)
+        trunc = np.empty((b_, n), dtype=bool)
+        active = np.empty((b_, n), dtype=bool)
+        reset = np.zeros(b_, dtype=bool)
+        next_cp = np.empty((b_, n), dtype=np.int64)
+        info: dict[str, Any] = {"reset": reset, "next_checkpoint": next_cp}
+        for b, core in enumerate(self.cores):
+            o, r, te, tr, ac = core.step(a[b])
+            rew[b], term[b], trunc[b], active[b] = r, te, tr, ac
+            if core.done:
+                if not reset.any():
+                    info["final_obs"] = np.zeros((b_, n, d), dtype=np.float32)
+                    info["episode_return"] = np.zeros((b_, n), dtype=np.float32)
+                    info["episode_length"] = np.zeros((b_, n), dtype=np.int64)
+                    info["outcome"] = np.zeros((b_, n), dtype=np.int8)
+                reset[b] = True
+                info["final_obs"][b] = o
+                info["episode_return"][b] = core.episode_return
+                info["episode_length"][b] = core.episode_length
+                info["outcome"][b] = core.outcome
+                o = core.reset()
+            obs[b] = o
+            next_cp[b] = core.course.next_index
+        return BatchStep(obs=obs, rewards=rew, terminated=term, truncated=trunc, active=active, info=info)
+
+    def close(self) -> None:
+        return None
+
+
+__all__ = [
+    "DEFAULT_PRESET",
+    "DEFAULT_SCENARIO",
+    "OUTCOME_NAMES",
+    "Course3DBatched",
+    "Course3DCore",
+    "Course3DParallelEnv",
+    "Course3DPreset",
+    "EpisodeConfig",
+    "PresetError",
+    "RewardConfig",
+    "load_preset",
+]

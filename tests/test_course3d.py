@@ -1,0 +1,287 @@
+"""Course3D on the JSBSim swarm: PettingZoo conformance, determinism, the batched API, rewards, flight."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test
+
+from flightsim.envs import make, make_batched
+from flightsim.envs.course3d import (
+    DEFAULT_PRESET,
+    OUTCOME_NAMES,
+    Course3DBatched,
+    Course3DCore,
+    Course3DParallelEnv,
+    Course3DPreset,
+    PresetError,
+    load_preset,
+)
+from flightsim.scenario import Scenario, parse_scenario
+
+G = 9.80665
+TP = Course3DPreset().reward.time_penalty
+
+
+def corridor(
+    obstacles: list[dict[str, Any]] | None = None,
+    checkpoints: list[float] | None = None,
+    east_m: tuple[float, ...] = (0.0,),
+) -> Scenario:
+    """UAVs at 100 m heading north from (0, east); checkpoints (the last one the goal) at the given north distances."""
+    starts = [{"pos_ned_m": [0.0, e, -100.0], "heading_deg": 0.0} for e in east_m]
+    cps = [{"pos_ned_m": [n, 0.0, -100.0], "radius_m": 10.0} for n in (checkpoints or [])]
+    return parse_scenario(
+        {
+            "name": "corridor",
+            "origin": {"lat_deg": 47.4, "lon_deg": 8.5, "alt_m": 400.0},
+            "world": {"north_m": [-500.0, 2000.0], "east_m": [-500.0, 500.0], "ceiling_m": 400.0},
+            "obstacles": obstacles or [],
+            "fleet": {"count": len(starts), "starts": starts},
+            "course": {
+                "checkpoints": cps[:-1],
+                "goal": cps[-1] if cps else {"pos_ned_m": [1900.0, 0.0, -100.0], "radius_m": 10.0},
+            },
+        }
+    )
+
+
+def fly(core: Course3DCore, action: list[float], steps: int) -> list[tuple[float, ...]]:
+    """Steps with one constant action for every agent; records (t, N, E, D, roll, pitch, yaw, airspeed) of UAV 0."""
+    rec = []
+    for _ in range(steps):
+        core.step(np.tile(np.asarray(action, dtype=float), (core.n, 1)))
+        t = core.last_step.truth
+        rec.append((t.time_s, *t.pos_ned_m[0], *t.euler_rad[0], float(t.airspeed_m_s[0])))
+    return rec
+
+
+# --- API -----------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("discrete", [False, True])
+def test_parallel_api(discrete: bool) -> None:
+    env = Course3DParallelEnv(discrete=discrete, episode_limit_s=2.0)
+    parallel_api_test(env, num_cycles=25)
+    obs, _ = env.reset(seed=0)
+    assert set(obs) == set(env.possible_agents) == {f"uav{i}" for i in range(6)}
+    for agent, o in obs.items():
+        assert o.shape == (54,) and o.dtype == np.float32 and env.observation_space(agent).contains(o)
+    assert env.state().shape == (6 * 54,) and env.state_space.contains(env.state())
+
+
+def test_registry_and_spec() -> None:
+    env = make("course3d", count=2)
+    assert isinstance(env, Course3DParallelEnv) and env.possible_agents == ["uav0", "uav1"]
+    spec = env.spec
+    assert (spec.env, spec.obs_dim, spec.act_dim, spec.discrete, spec.n_choices) == ("course3d", 54, 2, False, 0)
+    assert len(spec.obs_names) == 54 and spec.act_names == ("yaw_cmd", "pitch_cmd")
+    batched = make_batched("course3d", num_envs=2, count=2, discrete=True)
+    assert isinstance(batched, Course3DBatched) and batched.spec.discrete and batched.spec.n_choices == 3
+    assert batched.reset(seed=0).shape == (2, 2, 54)
+
+
+def test_shipped_preset_matches_the_documented_defaults(tmp_path: Path) -> None:
+    assert load_preset(DEFAULT_PRESET) == Course3DPreset()
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[reward]\ncheckpont = 0.5\n")
+    with pytest.raises(PresetError, match=r"bad.toml: reward.checkpont: unknown key \(did you mean 'checkpoint'\?\)"):
+        load_preset(bad)
+    bad.write_text('[command]\nbank_limit_deg = "45"\n')
+    with pytest.raises(PresetError, match="command.bank_limit_deg: expected float"):
+        load_preset(bad)
+
+
+# --- determinism and the batched API -------------------------------------------------------------
+
+
+def random_actions(rng: np.random.Generator, b: int, n: int) -> np.ndarray:
+    return rng.uniform(-1.0, 1.0, (b, n, 2))
+
+
+def test_same_seed_same_actions_give_bitwise_equal_observations() -> None:
+    # noisy sensors make the seed matter
+    envs = [Course3DParallelEnv(count=3, seed=11, obs_source="sensors") for _ in range(2)]
+    other = Course3DParallelEnv(count=3, seed=12, obs_source="sensors")
+    outs = [e.reset(seed=11)[0] for e in envs]
+    other.reset(seed=12)
+    rng = np.random.default_rng(0)
+    differs = False
+    for _ in range(15):
+        a = random_actions(rng, 1, 3)[0]
+        acts = {f"uav{i}": a[i] for i in range(3)}
+        outs = [e.step(acts)[0] for e in envs]
+        o2 = other.step(acts)[0]
+        for agent in outs[0]:
+            np.testing.assert_array_equal(outs[0][agent], outs[1][agent])
+            differs |= not np.array_equal(outs[0][agent], o2[agent])
+    assert differs, "a different seed should give different noisy observations"
+
+
+def test_batched_copy_matches_the_parallel_env() -> None:
+    n = 3
+    batched = Course3DBatched(num_envs=2, count=n, seed=5)
+    single = [Course3DParallelEnv(count=n, seed=5), Course3DParallelEnv(count=n, seed=6)]
+    obs = batched.reset()
+    for b, env in enumerate(single):
+        o, _ = env.reset()
+        np.testing.assert_array_equal(obs[b], np.stack([o[a] for a in env.possible_agents]))
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        a = random_actions(rng, 2, n).astype(np.float32)
+        step = batched.step(a)
+        assert step.obs.shape == (2, n, 54) and step.rewards.shape == (2, n) and step.active.all()
+        for b, env in enumerate(single):
+            o, r, te, tr, _ = env.step({f"uav{i}": a[b, i] for i in range(n)})
+            np.testing.assert_array_equal(step.obs[b], np.stack([o[x] for x in env.possible_agents]))
+            np.testing.assert_array_equal(step.rewards[b], np.array([r[x] for x in env.possible_agents], np.float32))
+            assert not (te["uav0"] or tr["uav0"] or step.terminated.any() or step.truncated.any())
+
+
+def test_batched_copies_reset_by_themselves_at_the_episode_limit() -> None:
+    batched = Course3DBatched(num_envs=2, count=2, seed=0, episode_limit_s=0.5)
+    first = batched.reset()
+    zero = np.zeros((2, 2, 2), dtype=np.float32)
+    for k in range(5):
+        step = batched.step(zero)
+        if k < 4:
+            assert not step.info["reset"].any() and not step.truncated.any() and "final_obs" not in step.info
+    assert step.truncated.all() and step.active.all() and step.info["reset"].all()
+    np.testing.assert_array_equal(step.obs, first)  # the new episode's first observations (seeded as before)
+    assert not np.array_equal(step.info["final_obs"], first)
+    np.testing.assert_allclose(step.info["episode_return"], -5 * TP, rtol=1e-5)
+    assert (step.info["episode_length"] == 5).all()
+    assert all(OUTCOME_NAMES[c] == "episode_limit" for c in step.info["outcome"].ravel())
+
+
+def test_batched_discrete_actions_shape() -> None:
+    batched = Course3DBatched(num_envs=1, count=2, discrete=True)
+    batched.reset()
+    assert batched.step(np.ones((1, 2, 2), dtype=np.int64)).obs.shape == (1, 2, 54)
+    with pytest.raises(ValueError, match="integers"):
+        batched.step(np.zeros((1, 2, 2), dtype=np.float32))
+    with pytest.raises(ValueError, match="shape"):
+        batched.step(np.ones((1, 2), dtype=np.int64))
+
+
+# --- rewards on hand-made situations -------------------------------------------------------------
+
+
+def test_reaching_a_checkpoint_gives_its_reward_in_that_step_and_the_goal_ends_the_uav() -> None:
+    env = Course3DParallelEnv(corridor(checkpoints=[60.0, 120.0]))  # a checkpoint, then the goal
+    env.reset()
+    rewards, infos = [], []
+    for _ in range(80):
+        _, r, te, tr, info = env.step({"uav0": np.zeros(2)})
+        rewards.append(r["uav0"])
+        infos.append(info["uav0"])
+        if te["uav0"] or tr["uav0"]:
+            break
+    k_cp = next(i for i, inf in enumerate(infos) if inf["next_checkpoint"] == 1)
+    # 50 m to the 10 m sphere at 23 m/s: reached after ~2.2 s
+    assert 18 <= k_cp <= 26
+    assert rewards[k_cp] == pytest.approx(0.5 - TP)
+    assert infos[-1]["outcome"] == "goal" and te["uav0"] and env.agents == []
+    assert rewards[-1] == pytest.approx(0.5 - TP)
+    others = [r for i, r in enumerate(rewards) if i not in (k_cp, len(rewards) - 1)]
+    np.testing.assert_allclose(others, -TP)  # no obstacles, ground 200 m down the lowest rays
+
+
+def test_hitting_an_obstacle_gives_minus_one_and_ends_the_uav_with_near_misses_before() -> None:
+    wall = {"shape": "box", "center_ned_m": [80.0, 0.0, -100.0], "size_m": [10.0, 60.0, 60.0]}
+    env = Course3DParallelEnv(corridor([wall]))
+    env.reset()
+    rew = env.core.preset.reward
+    rewards, expected = [], []
+    for _ in range(60):
+        _, r, te, tr, info = env.step({"uav0": np.zeros(2)})
+        rewards.append(r["uav0"])
+        rays = env.core.last_step.rays
+        d = float(rays.distance_m[0][rays.hit_kind[0] != 0].min())
+        expected.append(-TP - (rew.near_miss_scale_m * (1 / max(d, 1.0) - 1 / 50.0) if d < 50.0 else 0.0))
+        if te["uav0"] or tr["uav0"]:
+            break
+    assert te["uav0"] and not tr["uav0"] and info["uav0"]["outcome"] == "collision" and env.agents == []
+    assert rewards[-1] == pytest.approx(-1.0 - TP)
+    np.testing.assert_allclose(rewards[:-1], expected[:-1], rtol=1e-9)
+    near = [r for r in rewards[:-1] if r < -TP - 1e-12]
+    assert len(near) >= 10 and near == sorted(near, reverse=True), "near-miss penalty grows as the wall nears"
+
+
+def test_checkpoint_timeout_gives_minus_half_and_truncates() -> None:
+    scn = corridor(checkpoints=[1900.0])
+    scn = scn.model_copy(update={"course": scn.course.model_copy(update={"checkpoint_timeout_s": 1.0})})
+    env = Course3DParallelEnv(scn)
+    env.reset()
+    for _ in range(15):
+        _, r, te, tr, info = env.step({"uav0": np.zeros(2)})
+        if tr["uav0"]:
+            break
+    assert tr["uav0"] and not te["uav0"] and info["uav0"]["outcome"] == "timeout"
+    assert r["uav0"] == pytest.approx(-0.5 - TP)
+
+
+# --- flight --------------------------------------------------------------------------------------
+
+
+def test_zero_action_holds_roughly_level_flight() -> None:
+    core = Course3DCore(count=1)
+    rec = np.array(fly(core, [0.0, 0.0], 200))  # 20 s
+    alt = -rec[:, 3]
+    assert np.abs(alt - 100.0).max() < 3.0
+    assert np.degrees(np.abs(rec[50:, 4])).max() < 2.0  # wings level after the start transient
+    assert abs(math.degrees(rec[-1, 6] - rec[0, 6])) < 3.0
+    assert np.abs(rec[:, 7] - 23.0).max() < 1.0
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_full_yaw_turns_at_the_coordinated_turn_rate(sign: float) -> None:
+    core = Course3DCore(count=1)
+    rec = np.array(fly(core, [sign, 0.0], 160))  # 16 s; the last 8 s are the steady turn
+    steady = rec[80:]
+    rate = float(np.polyfit(steady[:, 0], np.unwrap(steady[:, 6]), 1)[0])
+    bank_limit = math.radians(core.preset.command.bank_limit_deg)
+    commanded = sign * G * math.tan(bank_limit) / core.preset.command.airspeed_cmd_m_s
+    assert rate == pytest.approx(commanded, rel=0.05)
+    assert math.degrees(float(steady[:, 4].mean())) == pytest.approx(sign * 45.0, abs=2.0)
+    phi, v = float(steady[:, 4].mean()), float(steady[:, 7].mean())
+    assert rate == pytest.approx(G * math.tan(phi) / v, rel=0.05)
+
+
+def test_pitch_command_moves_the_pitch_attitude_by_the_integrated_amount() -> None:
+    core = Course3DCore(count=1)
+    fly(core, [0.0, 1.0], 5)  # +15 deg on the 4.4 deg trim
+    rec = np.array(fly(core, [0.0, 0.0], 30))
+    target = math.degrees(float(core.commander.pitch_target_rad[0]))
+    assert target == pytest.approx(4.4 + 15.0)
+    assert math.degrees(float(rec[-10:, 5].mean())) == pytest.approx(target, abs=2.5)
+    assert -rec[-1, 3] > -rec[0, 3] + 5.0  # climbing
+
+
+def test_noisy_observations_differ_from_truth_only_in_position_and_velocity() -> None:
+    truth = Course3DCore(count=2, seed=3)
+    noisy = Course3DCore(count=2, seed=3, obs_source="sensors")
+    for core in (truth, noisy):
+        fly(core, [0.3, 0.0], 5)
+    assert not np.array_equal(truth.obs[:, :9], noisy.obs[:, :9])
+    np.testing.assert_array_equal(truth.obs[:, 9:], noisy.obs[:, 9:])  # rays and attitude stay true
+    np.testing.assert_allclose(truth.obs[:, :3], noisy.obs[:, :3], atol=0.1)  # GPS: 0.1 m/s, 0.1 s late
+
+
+def test_ended_agents_stay_frozen_inactive_and_unrewarded() -> None:
+    wall = {"shape": "box", "center_ned_m": [80.0, 0.0, -100.0], "size_m": [10.0, 60.0, 60.0]}
+    core = Course3DCore(corridor([wall], east_m=(0.0, 200.0)))  # UAV 1 flies past the wall
+    core.reset()
+    for _ in range(60):
+        obs, r, te, tr, active = core.step(np.zeros((2, 2)))
+        if te[0]:
+            break
+    assert te[0] and core.ended[0] and not core.ended[1]
+    frozen = obs[0].copy()
+    obs, r, te, tr, active = core.step(np.ones((2, 2)))
+    assert not active[0] and active[1] and r[0] == 0.0 and not te[0] and not tr[0]
+    np.testing.assert_array_equal(obs[0], frozen)
