@@ -1,0 +1,913 @@
+"""P2D: the paper's 2D environment (section 4.1.1), N point UAVs on an occupancy-grid map.
+
+Frames and units. Positions are the scenario's 2D frame ``[north, east]`` in metres; headings are
+radians clockwise from north (velocity = speed * [cos psi, sin psi]). One step is one decision,
+``1 / timing.control_hz`` seconds; a UAV flies ``fleet.airspeed_m_s / timing.control_hz`` metres
+per step (the maximum speed; P2D UAVs always fly at it) and the time limit is
+``timing.episode_limit_s * timing.control_hz`` steps. Everything else (turn limit, safe distances,
+observation, reward) is :class:`P2DParams`, loaded from ``presets/p2d.toml``.
+
+Action (per UAV): a heading change a in [-1, 1] (continuous, shape (1,)), scaled to
+[-max_turn_deg, +max_turn_deg] per step; or, with ``discrete=True``, one of ``n_choices`` evenly
+spaced heading changes (index k means a = -1 + 2k / (n_choices - 1)).
+
+Observation (per UAV, float32, length ``G*G + 4`` with G = ``obs_grid_size``):
+
+- ``grid_rR_cC`` (G*G values, row-major, row 0 the northern-most): a G x G grid of cells of
+  ``obs_cell_m``, north up and centred on the UAV; each value is the distance from the cell's
+  centre to the nearest obstacle (obstacle cells, the world's edge, and the other UAVs still
+  flying, which are moving obstacles) divided by ``obs_range_m`` and clipped to [0, 1]. Cells whose
+  centre lies more than fov_deg/2 off the heading read 1. Static distances come from a table at
+  1/8 of a map cell (error < 0.09 map cells); distances to UAVs are exact.
+- ``target_north``, ``target_east``: goal minus position, divided by the world's north and east
+  extents (so in [-1, 1]).
+- ``vel_north``, ``vel_east``: velocity divided by the maximum speed (cos psi, sin psi).
+
+Reward (per UAV, per step it flies): ``reward_step`` + ``reward_progress_per_m`` * (decrease of the
+shortest-path distance to the goal, m) + ``reward_clearance`` * (change of the normalised clearance
+to the nearest obstacle or UAV) - ``reward_turn`` * a^2, plus ``reward_target`` on the step it
+reaches its goal and ``reward_collision`` on the step it crashes. The progress and clearance terms
+are potential-based (differences of a function of the state), so they shape without changing
+which policy is optimal.
+
+Episode. A UAV's episode ends when it reaches its goal disc (terminated), crashes (terminated:
+closer than ``safe_dist_obstacle_m`` to an obstacle cell or the world's edge at mid-step or
+step end, or closer than ``safe_dist_uav_m`` to another UAV at any time in the step; both UAVs of a
+pair crash), or at the time limit (truncated). Ended UAVs leave the world. The swarm's episode ends
+when every UAV has ended.
+
+Classes: :class:`P2DParallelEnv` (PettingZoo ParallelEnv, records trajectories for the metrics)
+and :class:`P2DBatched` (B copies x N agents in numpy arrays, :mod:`flightsim.envs.api`); both
+drive the same vectorised engine, so they give identical trajectories for the same seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, get_type_hints
+
+import gymnasium
+import numpy as np
+from numpy.typing import NDArray
+from pettingzoo import ParallelEnv
+
+from flightsim.envs.api import BatchStep, SpaceSpec
+from flightsim.envs.astar import distance_field
+from flightsim.envs.p2d_maps import GridFrame, paper_map_layout, reference_path, scenario_toml
+from flightsim.scenario import Scenario, goals, load_scenario, parse_scenario, start_poses
+from ground_station.metrics import Outcome, Trajectory
+
+PRESET_PATH = Path(__file__).resolve().parent / "presets" / "p2d.toml"
+"""The default parameter preset."""
+
+F64 = NDArray[np.float64]
+
+# outcome codes in the arrays (info["outcome"])
+FLYING, DONE, CRASHED, TIMEOUT = 0, 1, 2, 3
+OUTCOME_NAMES: tuple[Outcome, ...] = ("running", "done", "crashed", "timeout")
+"""Metrics outcome of each code."""
+
+_TABLE_PER_CELL = 8  # static-distance table samples per map cell and axis
+
+
+# --- parameters ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class P2DParams:
+    """P2D parameters; the values live in ``presets/p2d.toml`` (no defaults here, on purpose)."""
+
+    max_turn_deg: float
+    """Largest heading change per step, degrees: the action [-1, 1] maps to [-max, +max]."""
+    safe_dist_uav_m: float
+    """Two UAVs closer than this at any time within a step both crash, metres."""
+    safe_dist_obstacle_m: float
+    """A UAV closer than this to an obstacle cell or the world's edge crashes, metres (< half a map cell)."""
+    obs_grid_size: int
+    """G: the local observation grid is G x G cells (odd)."""
+    obs_cell_m: float
+    """Edge length of one local-grid cell, metres."""
+    obs_range_m: float
+    """Distances in the grid are divided by this and clipped to [0, 1], metres."""
+    fov_deg: float
+    """Field of view centred on the heading, degrees (360: all cells seen); unseen cells read 1."""
+    reward_collision: float
+    """Reward on the step a UAV crashes (negative)."""
+    reward_target: float
+    """Reward on the step a UAV reaches its goal."""
+    reward_step: float
+    """Reward on every step a UAV flies (negative: a time penalty)."""
+    reward_progress_per_m: float
+    """Reward per metre by which the distance to the goal decreased in the step (potential-based)."""
+    progress_geodesic: bool
+    """Measure that distance along the shortest grid path around obstacles (True) or straight (False)."""
+    reward_clearance: float
+    """Reward per unit change of the normalised clearance min(d_nearest, cap) / cap (potential-based)."""
+    clearance_cap_m: float
+    """Clearance normalisation and cap, metres (at most one map cell)."""
+    reward_turn: float
+    """Penalty factor on (heading change / max turn)^2, subtracted every step."""
+    start_jitter_m: float
+    """Starts move by up to this each episode (uniform in a disc), metres."""
+    heading_jitter_deg: float
+    """Initial headings move by up to +- this each episode, degrees."""
+    ray_count: int
+    """Rays recorded per UAV and step for the OHP metric (not observed)."""
+    ray_fov_deg: float
+    """Angle the recorded rays span, centred on the heading, degrees."""
+    ray_range_m: float
+    """Range of the recorded rays, metres."""
+
+    @classmethod
+    def from_toml(cls, path: str | Path | None = None) -> P2DParams:
+        """Load a preset file (default :data:`PRESET_PATH`); every field required, unknown keys rejected."""
+        p = Path(path) if path is not None else PRESET_PATH
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        return cls.from_mapping(data, source=str(p))
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any], source: str = "<params>") -> P2DParams:
+        """Build from a flat mapping of field -> value, checking names and types."""
+        hints = get_type_hints(cls)
+        names = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(data) - set(names))
+        missing = [n for n in names if n not in data]
+        if unknown:
+            raise ValueError(f"{source}: unknown P2D parameter(s) {unknown}; expected: {', '.join(names)}")
+        if missing:
+            raise ValueError(f"{source}: missing P2D parameter(s) {missing}")
+        values: dict[str, Any] = {}
+        for n in names:
+            v, t = data[n], hints[n]
+            if t is bool:
+                ok = isinstance(v, bool)
+            elif t is int:
+                ok = isinstance(v, int) and not isinstance(v, bool)
+            else:
+                ok = isinstance(v, int | float) and not isinstance(v, bool)
+                v = float(v)
+            if not ok:
+                raise ValueError(f"{source}: {n}: expected {t.__name__}, got {data[n]!r}")
+            values[n] = v
+        params = cls(**values)
+        params.check()
+        return params
+
+    def replace(self, **overrides: Any) -> P2DParams:
+        """A copy with some fields changed (checked like a preset)."""
+        return P2DParams.from_mapping({**dataclasses.asdict(self), **overrides}, source="overrides")
+
+    def check(self) -> None:
+        """Raise ValueError on values outside their meaningful range."""
+        if not 0.0 < self.max_turn_deg <= 180.0:
+            raise ValueError(f"max_turn_deg must be in (0, 180], got {self.max_turn_deg}")
+        if self.obs_grid_size < 1 or self.obs_grid_size % 2 == 0:
+            raise ValueError(f"obs_grid_size must be odd and positive, got {self.obs_grid_size}")
+        for name in ("obs_cell_m", "obs_range_m", "clearance_cap_m", "ray_range_m"):
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not 0.0 < self.fov_deg <= 360.0:
+            raise ValueError(f"fov_deg must be in (0, 360], got {self.fov_deg}")
+        if self.ray_count < 1:
+            raise ValueError(f"ray_count must be at least 1, got {self.ray_count}")
+        if self.safe_dist_uav_m < 0.0 or self.safe_dist_obstacle_m < 0.0:
+            raise ValueError("safe distances must be >= 0")
+
+
+@functools.lru_cache(maxsize=8)
+def default_params() -> P2DParams:
+    """The shipped preset."""
+    return P2DParams.from_toml(PRESET_PATH)
+
+
+def _resolve_params(params: P2DParams | str | Path | None, overrides: dict[str, Any]) -> P2DParams:
+    if params is None:
+        p = default_params()
+    elif isinstance(params, P2DParams):
+        p = params
+    else:
+        p = P2DParams.from_toml(params)
+    return p.replace(**overrides) if overrides else p
+
+
+@functools.lru_cache(maxsize=4)
+def _default_scenario() -> Scenario:
+    # paper map 1 with 6 UAVs, generated in memory (identical to scenarios/p2d/map01_n6.toml)
+    return parse_scenario(tomllib.loads(scenario_toml(paper_map_layout(1), "map01_n6", 6)), "map01_n6 (generated)")
+
+
+def _resolve_scenario(scenario: Scenario | str | Path | None) -> Scenario:
+    if scenario is None:
+        return _default_scenario()
+    scn = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    if scn.dim != 2:
+        raise ValueError(f"scenario {scn.name!r} is {scn.dim}D; P2D needs a 2D map (world.dimension = 2)")
+    return scn
+
+
+# --- the map: static geometry ----------------------------------------------------------------
+
+
+@functools.lru_cache(maxsize=64)
+def _distance_table(occ_bytes: bytes, shape: tuple[int, int], reach_cells: int) -> NDArray[np.float32]:
+    """Distance (in cells) from sample points to the nearest occupied cell, up to reach_cells + ~1.
+
+    Samples are at ((u + 0.5) / S, (v + 0.5) / S) in cell coordinates, S = _TABLE_PER_CELL.
+    Exact by separability: d^2 = min over columns c of dx(c)^2 + min over occupied rows r of dy(r)^2.
+    """
+    occ = np.frombuffer(occ_bytes, dtype=bool).reshape(shape)
+    h, w = shape
+    s = _TABLE_PER_CELL
+    y = (np.arange(h * s) + 0.5) / s
+    x = (np.arange(w * s) + 0.5) / s
+    ry = np.floor(y).astype(np.int64)
+    cx = np.floor(x).astype(np.int64)
+    k = reach_cells + 1
+    g = np.full((h * s, w), np.inf)
+    for off in range(-k, k + 1):
+        r = ry + off
+        ok = (r >= 0) & (r < h)
+        rc = np.clip(r, 0, h - 1)
+        dy = np.maximum(np.abs(y - (rc + 0.5)) - 0.5, 0.0)
+        g = np.minimum(g, np.where(occ[rc] & ok[:, None], (dy * dy)[:, None], np.inf))
+    d2 = np.full((h * s, w * s), np.inf)
+    for off in range(-k, k + 1):
+        c = cx + off
+        ok = (c >= 0) & (c < w)
+        cc = np.clip(c, 0, w - 1)
+        dx = np.maximum(np.abs(x - (cc + 0.5)) - 0.5, 0.0)
+        d2 = np.minimum(d2, np.where(ok[None, :], g[:, cc] + (dx * dx)[None, :], np.inf))
+    return np.minimum(np.sqrt(d2), float(k)).astype(np.float32)
+
+
+@functools.lru_cache(maxsize=256)
+def _geodesic(occ_bytes: bytes, shape: tuple[int, int], goal_cell: tuple[int, int]) -> F64:
+    occ = np.frombuffer(occ_bytes, dtype=bool).reshape(shape)
+    return distance_field(occ, goal_cell)
+
+
+class P2DMap:
+    """A scenario's static geometry for P2D: occupancy, starts, goals, distance tables, A* references.
+
+    Grid coordinates used inside: (row, col) floats in cells of the *padded* grid, which adds
+    ``pad`` occupied cells around the map so that the world's edge acts as an obstacle.
+    """
+
+    def __init__(self, scn: Scenario, params: P2DParams, count: int | None = None) -> None:
+        self.scenario = scn
+        self.params = params
+        self.frame = GridFrame.of(scn)
+        assert scn.world.grid is not None
+        self.occupied: NDArray[np.bool_] = scn.world.grid.occupancy()
+        n_all = scn.fleet.count
+        n = n_all if count is None else count
+        if not 1 <= n <= n_all:
+            raise ValueError(f"count must be in 1..{n_all} (the scenario's fleet.count), got {count}")
+        self.n_agents = n
+        poses = start_poses(scn)[:n]
+        gls = goals(scn)[:n]
+        self.starts_m: F64 = np.array([p.pos_ned_m[:2] for p in poses], dtype=float)
+        """(N, 2) scenario start positions, metres."""
+        self.headings_rad: F64 = np.radians([p.heading_deg for p in poses])
+        """(N,) scenario initial headings, radians clockwise from north."""
+        self.goals_m: F64 = np.array([g.pos_ned_m[:2] for g in gls], dtype=float)
+        """(N, 2) goal positions, metres."""
+        self.goal_radius_m: F64 = np.array([g.radius_m for g in gls], dtype=float)
+        """(N,) goal acceptance radii, metres."""
+        self.dt_s = 1.0 / scn.timing.control_hz
+        """Seconds per step."""
+        self.speed_m = scn.fleet.airspeed_m_s * self.dt_s
+        """Distance flown per step, metres."""
+        self.max_steps = max(1, round(scn.timing.episode_limit_s * scn.timing.control_hz))
+        """Time limit, steps."""
+        w = scn.world
+        self.span_m = np.array([w.north_m[1] - w.north_m[0], w.east_m[1] - w.east_m[0]])
+        """(2,) north and east extents of the world, metres."""
+        cell = self.frame.cell_m
+        if params.clearance_cap_m > cell + 1e-9:
+            raise ValueError(f"clearance_cap_m ({params.clearance_cap_m}) must be at most a map cell ({cell} m)")
+        if params.safe_dist_obstacle_m > 0.5 * cell:
+            raise ValueError(f"safe_dist_obstacle_m must be at most half a map cell ({0.5 * cell} m)")
+        half_grid_m = (params.obs_grid_size // 2) * params.obs_cell_m
+        self.reach_cells = math.ceil(params.obs_range_m / cell)
+        self.pad = math.ceil(half_grid_m / cell) + self.reach_cells + 2
+        self.occ_pad = np.pad(self.occupied, self.pad, constant_values=True)
+        self._table = _distance_table(self.occ_pad.tobytes(), self.occ_pad.shape, self.reach_cells)
+        # geodesic distance fields (cells), one per UAV, padded by one inf cell for the 3x3 lookups
+        fields = []
+        for g in self.goals_m:
+            gc = self.frame.cell_of(g)
+            f = _geodesic(self.occupied.tobytes(), self.occupied.shape, (int(gc[0]), int(gc[1])))
+            # metres from a cell centre to the goal: path to the goal cell's centre, then on to the goal
+            off = float(np.hypot(*(self.frame.center_m(gc) - g)))
+            fields.append(np.pad(f * cell + off, 1, constant_values=np.inf))
+        self._geo = np.stack(fields)  # (N, H + 2, W + 2)
+        self._ref: dict[int, tuple[F64, float]] = {}
+
+    # coordinates -------------------------------------------------------------------------------
+
+    def _grid_coords(self, pos_m: F64) -> tuple[F64, F64]:
+        """(...,2) metres -> (row, col) float coordinates in padded cells."""
+        f = self.frame
+        rows = (f.north_max_m - pos_m[..., 0]) / f.cell_m + self.pad
+        cols = (pos_m[..., 1] - f.east_min_m) / f.cell_m + self.pad
+        return rows, cols
+
+    def clearance_m(self, pos_m: F64) -> F64:
+        """(..., 2) -> (...) exact distance to the nearest obstacle cell or world edge, capped at one cell, metres."""
+        rows, cols = self._grid_coords(pos_m)
+        hp, wp = self.occ_pad.shape
+        r0 = np.clip(np.floor(rows).astype(np.int64), 1, hp - 2)
+        c0 = np.clip(np.floor(cols).astype(np.int64), 1, wp - 2)
+        best = np.ones(rows.shape)
+        for dr in (-1, 0, 1):
+            r = r0 + dr
+            dy = np.maximum(np.abs(rows - (r + 0.5)) - 0.5, 0.0)
+            for dc in (-1, 0, 1):
+                c = c0 + dc
+                dx = np.maximum(np.abs(cols - (c + 0.5)) - 0.5, 0.0)
+                d = np.sqrt(dx * dx + dy * dy)
+                best = np.where(self.occ_pad[r, c], np.minimum(best, d), best)
+        return np.asarray(np.minimum(best, 1.0) * self.frame.cell_m)
+
+    def static_distance_m(self, pos_m: F64) -> F64:
+        """(..., 2) -> (...) distance to the nearest obstacle cell or world edge from the table, metres.
+
+        Accurate to 1/8 of a cell times sqrt(2)/2; valid up to ``reach_cells`` cells (larger values clipped).
+        """
+        rows, cols = self._grid_coords(pos_m)
+        s = _TABLE_PER_CELL
+        h, w = self._table.shape
+        u = np.clip(np.floor(rows * s).astype(np.int64), 0, h - 1)
+        v = np.clip(np.floor(cols * s).astype(np.int64), 0, w - 1)
+        return np.asarray(self._table[u, v].astype(np.float64) * self.frame.cell_m)
+
+    def occupied_at(self, pos_m: F64) -> NDArray[np.bool_]:
+        """(..., 2) -> (...) True where the point lies in an obstacle cell or outside the world."""
+        rows, cols = self._grid_coords(pos_m)
+        hp, wp = self.occ_pad.shape
+        r = np.clip(np.floor(rows).astype(np.int64), 0, hp - 1)
+        c = np.clip(np.floor(cols).astype(np.int64), 0, wp - 1)
+        return np.asarray(self.occ_pad[r, c])
+
+    def potential_m(self, pos_m: F64) -> F64:
+        """(B, N, 2) -> (B, N) distance to each UAV's goal, metres: shortest grid path or straight line.
+
+        Geodesic: min over the free cells c around the position of field[c] + |pos - centre(c)|,
+        a continuous interpolation of the grid's Dijkstra field (inf when no free cell is near).
+        """
+        if not self.params.progress_geodesic:
+            d = pos_m - self.goals_m[None]
+            return np.asarray(np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2))
+        f = self.frame
+        rows = (f.north_max_m - pos_m[..., 0]) / f.cell_m
+        cols = (pos_m[..., 1] - f.east_min_m) / f.cell_m
+        h, w = self.occupied.shape
+        r0 = np.clip(np.floor(rows).astype(np.int64), -1, h)
+        c0 = np.clip(np.floor(cols).astype(np.int64), -1, w)
+        agent = np.arange(pos_m.shape[-2])[None, :]
+        best = np.full(rows.shape, np.inf)
+        for dr in (-1, 0, 1):
+            r = np.clip(r0 + dr, -1, h)
+            for dc in (-1, 0, 1):
+                c = np.clip(c0 + dc, -1, w)
+                g = self._geo[agent, r + 1, c + 1]
+                cn = f.north_max_m - (r + 0.5) * f.cell_m
+                ce = f.east_min_m + (c + 0.5) * f.cell_m
+                d = np.sqrt((pos_m[..., 0] - cn) ** 2 + (pos_m[..., 1] - ce) ** 2)
+                best = np.minimum(best, g + d)
+        return best
+
+    def reference_path(self, i: int) -> tuple[F64, float]:
+        """UAV i's A* reference from its scenario start to its goal: (K, 2) [north, east] metres and length, m."""
+        if i not in self._ref:
+            self._ref[i] = reference_path(self.occupied, self.frame, self.starts_m[i], self.goals_m[i])
+        pts, length = self._ref[i]
+        return pts.copy(), length
+
+
+# --- the vectorised engine -------------------------------------------------------------------
+
+
+def _wrap(angle_rad: F64) -> F64:
+    """Angles to [-pi, pi)."""
+    return np.asarray((angle_rad + math.pi) % (2.0 * math.pi) - math.pi)
+
+
+class _Engine:
+    """B copies x N UAVs as arrays; no Python loop over agents (resets loop over copies only)."""
+
+    def __init__(self, m: P2DMap, num_envs: int) -> None:
+        p = m.params
+        self.map = m
+        self.p = p
+        b, n = num_envs, m.n_agents
+        self.B, self.N = b, n
+        g = p.obs_grid_size
+        half = g // 2
+        rr, cc = np.meshgrid(np.arange(g), np.arange(g), indexing="ij")
+        # local grid cell centres relative to the UAV, [north, east] metres, row 0 northern-most
+        self.offsets_m = np.stack([(half - rr) * p.obs_cell_m, (cc - half) * p.obs_cell_m], axis=-1).reshape(-1, 2)
+        self.offset_bearing = np.arctan2(self.offsets_m[:, 1], self.offsets_m[:, 0])
+        self.offset_is_centre = np.all(self.offsets_m == 0.0, axis=1)
+        self.obs_dim = g * g + 4
+        self.pair_reach_m = p.obs_range_m + half * p.obs_cell_m * math.sqrt(2.0) + 1e-9
+        self.max_turn_rad = math.radians(p.max_turn_deg)
+        self.not_self = ~np.eye(n, dtype=bool)
+        self.pos = np.zeros((b, n, 2))
+        self.heading = np.zeros((b, n))
+        self.active = np.zeros((b, n), dtype=bool)
+        self.steps = np.zeros(b, dtype=np.int64)
+        self.phi = np.zeros((b, n))
+        self.clear = np.zeros((b, n))
+        self.obs = np.zeros((b, n, self.obs_dim), dtype=np.float32)
+        self.ep_return = np.zeros((b, n))
+        self.ep_len = np.zeros((b, n), dtype=np.int64)
+        self.outcome = np.zeros((b, n), dtype=np.int8)
+        self.rngs = [np.random.default_rng([m.scenario.seed, i]) for i in range(b)]
+
+    def seed(self, seed: int) -> None:
+        """Copy b draws from default_rng([seed, b])."""
+        self.rngs = [np.random.default_rng([int(seed), i]) for i in range(self.B)]
+
+    # observation -------------------------------------------------------------------------------
+
+    def _uav_nearest_m(self, pos: F64, others: NDArray[np.bool_]) -> F64:
+        """(B, N) distance from each UAV to the nearest other UAV in ``others`` (B, N) (inf if none)."""
+        if self.N == 1:
+            return np.full(pos.shape[:2], np.inf)
+        rel = pos[:, :, None, :] - pos[:, None, :, :]
+        d = np.sqrt(rel[..., 0] ** 2 + rel[..., 1] ** 2)
+        valid = others[:, None, :] & self.not_self[None]
+        return np.asarray(np.where(valid, d, np.inf).min(axis=2))
+
+    def observe(self, idx: NDArray[np.int64] | slice = slice(None)) -> NDArray[np.float32]:
+        """Observations (b, N, obs_dim) of copies idx from the current state."""
+        p, m = self.p, self.map
+        pos = self.pos[idx]
+        heading = self.heading[idx]
+        active = self.active[idx]
+        off = self.offsets_m
+        centres = pos[:, :, None, :] + off[None, None]  # (b, N, G*G, 2)
+        dist = m.static_distance_m(centres)  # (b, N, G*G)
+        if self.N > 1:
+            rel = pos[:, :, None, :] - pos[:, None, :, :]  # (b, i, j, 2): p_i - p_j
+            gap = np.sqrt(rel[..., 0] ** 2 + rel[..., 1] ** 2)
+            # only UAVs j that can come within obs_range of one of i's cell centres change the clipped
+            # value; others would read >= 1 anyway. j must still fly and not be i itself.
+            valid = active[:, None, :] & self.not_self[None] & (gap < self.pair_reach_m)
+            bb, ii, jj = np.nonzero(valid)  # C order: sorted by (b, i)
+            if len(bb):
+                rp = rel[bb, ii, jj]  # (P, 2)
+                dn = rp[:, 0, None] + off[:, 0]  # (P, G*G): cell centre of i minus p_j
+                de = rp[:, 1, None] + off[:, 1]
+                d = np.sqrt(dn * dn + de * de)
+                key = bb * self.N + ii
+                first = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+                rows = dist.reshape(-1, off.shape[0])
+                k = key[first]
+                rows[k] = np.minimum(rows[k], np.minimum.reduceat(d, first, axis=0))
+        grid = np.clip(dist / p.obs_range_m, 0.0, 1.0)
+        if p.fov_deg < 360.0:
+            rel_bearing = _wrap(self.offset_bearing[None, None] - heading[..., None])
+            seen = (np.abs(rel_bearing) <= math.radians(0.5 * p.fov_deg)) | self.offset_is_centre
+            grid = np.where(seen, grid, 1.0)
+        target = np.clip((m.goals_m[None] - pos) / m.span_m, -1.0, 1.0)
+        vel = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+        return np.concatenate([grid, target, vel], axis=-1).astype(np.float32)
+
+    # reset and step ----------------------------------------------------------------------------
+
+    def reset_copies(self, idx: NDArray[np.int64]) -> None:
+        """Start a new episode in copies idx (start jitter drawn from each copy's generator)."""
+        if len(idx) == 0:
+            return
+        m, p = self.map, self.p
+        n = self.N
+        for b in idx:
+            u = self.rngs[b].random((n, 3))
+            r = p.start_jitter_m * np.sqrt(u[:, 0])
+            a = 2.0 * math.pi * u[:, 1]
+            self.pos[b] = m.starts_m + np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)
+            self.heading[b] = _wrap(m.headings_rad + math.radians(p.heading_jitter_deg) * (2.0 * u[:, 2] - 1.0))
+        self.active[idx] = True
+        self.steps[idx] = 0
+        self.ep_return[idx] = 0.0
+        self.ep_len[idx] = 0
+        self.outcome[idx] = FLYING
+        pos = self.pos[idx]
+        self.phi[idx] = m.potential_m(pos)
+        self.clear[idx] = self._clearance_norm(pos, self.active[idx])
+        self.obs[idx] = self.observe(idx)
+
+    def _clearance_norm(self, pos: F64, others: NDArray[np.bool_]) -> F64:
+        d = np.minimum(self.map.clearance_m(pos), self._uav_nearest_m(pos, others))
+        return np.asarray(np.minimum(d, self.p.clearance_cap_m) / self.p.clearance_cap_m)
+
+    def step(self, a: F64) -> tuple[F64, NDArray[np.bool_], NDArray[np.bool_], NDArray[np.bool_]]:
+        """Advance every copy by one step with heading-change actions a (B, N) in [-1, 1].
+
+        Returns rewards (B, N), terminated (B, N), truncated (B, N) (True on the step the UAV's
+        episode ends) and acted (B, N) (the UAVs that were flying at the start of the step).
+        """
+        p, m = self.p, self.map
+        acted = self.active.copy()
+        a = np.where(acted, np.clip(np.nan_to_num(a), -1.0, 1.0), 0.0)
+        heading = np.where(acted, _wrap(self.heading + a * self.max_turn_rad), self.heading)
+        vel = m.speed_m * np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+        vel = np.where(acted[..., None], vel, 0.0)
+        old = self.pos
+        new = old + vel
+        # crashes: obstacles at mid-step and step end; UAV pairs at their closest approach in the step
+        clear_end = m.clearance_m(new)
+        clear_min = np.minimum(clear_end, m.clearance_m(old + 0.5 * vel))
+        crash = acted & (clear_min < p.safe_dist_obstacle_m)
+        if self.N > 1:
+            dp = old[:, :, None, :] - old[:, None, :, :]
+            dv = vel[:, :, None, :] - vel[:, None, :, :]
+            vv = dv[..., 0] ** 2 + dv[..., 1] ** 2
+            pv = dp[..., 0] * dv[..., 0] + dp[..., 1] * dv[..., 1]
+            t = np.clip(np.where(vv > 0.0, -pv / np.where(vv > 0.0, vv, 1.0), 0.0), 0.0, 1.0)
+            cn = dp[..., 0] + t * dv[..., 0]
+            ce = dp[..., 1] + t * dv[..., 1]
+            close = np.sqrt(cn * cn + ce * ce) < p.safe_dist_uav_m
+            pair = acted[:, :, None] & acted[:, None, :] & self.not_self[None]
+            crash |= (close & pair).any(axis=2)
+        # goal: the step's segment passes within the goal radius
+        seg_n, seg_e = vel[..., 0], vel[..., 1]
+        gn = m.goals_m[None, :, 0] - old[..., 0]
+        ge = m.goals_m[None, :, 1] - old[..., 1]
+        ss = seg_n * seg_n + seg_e * seg_e
+        ts = np.clip(np.where(ss > 0.0, (gn * seg_n + ge * seg_e) / np.where(ss > 0.0, ss, 1.0), 0.0), 0.0, 1.0)
+        dn, de = gn - ts * seg_n, ge - ts * seg_e
+        reached = acted & ~crash & (np.sqrt(dn * dn + de * de) <= m.goal_radius_m[None])
+        self.steps += acted.any(axis=1)
+        truncated = acted & ~crash & ~reached & (self.steps[:, None] >= m.max_steps)
+        # shaping: potential differences
+        phi_new = m.potential_m(new)
+        ok = np.isfinite(phi_new) & np.isfinite(self.phi)
+        progress = np.where(ok, self.phi - np.where(ok, phi_new, 0.0), 0.0)
+        d_near = np.minimum(clear_end, self._uav_nearest_m(new, acted))
+        clear_new = np.minimum(d_near, p.clearance_cap_m) / p.clearance_cap_m
+        reward = (
+            p.reward_step
+            + p.reward_progress_per_m * progress
+            + p.reward_clearance * (clear_new - self.clear)
+            - p.reward_turn * a * a
+            + p.reward_target * reached
+            + p.reward_collision * crash
+        )
+        reward = np.where(acted, reward, 0.0)
+        terminated = crash | reached
+        # state update (agents that had ended stay frozen)
+        self.pos = np.where(acted[..., None], new, old)
+        self.heading = heading
+        self.phi = np.where(acted, phi_new, self.phi)
+        self.clear = np.where(acted, clear_new, self.clear)
+        self.active = acted & ~terminated & ~truncated
+        self.ep_return += reward
+        self.ep_len += acted
+        self.outcome = np.where(reached, DONE, np.where(crash, CRASHED, np.where(truncated, TIMEOUT, self.outcome)))
+        self.outcome = self.outcome.astype(np.int8)
+        self.obs = np.where(acted[..., None], self.observe(), self.obs)
+        return reward, terminated, truncated, acted
+
+    # rays for the recorded trajectories --------------------------------------------------------
+
+    def rays_m(self, b: int) -> F64:
+        """(N, R) ray distances of copy b: obstacle cells, the world's edge and other flying UAVs
+        (discs of radius safe_dist_uav_m / 2), sampled every 0.05 m up to ray_range_m."""
+        p = self.p
+        pos, heading, active = self.pos[b], self.heading[b], self.active[b]
+        half = math.radians(0.5 * p.ray_fov_deg)
+        ang = heading[:, None] + (np.linspace(-half, half, p.ray_count) if p.ray_count > 1 else np.zeros(1))
+        s = np.arange(1, int(math.ceil(p.ray_range_m / 0.05)) + 1) * 0.05
+        s = np.minimum(s, p.ray_range_m)
+        pts = pos[:, None, None, :] + s[None, None, :, None] * np.stack([np.cos(ang), np.sin(ang)], -1)[:, :, None]
+        hit = self.map.occupied_at(pts)  # (N, R, S)
+        if self.N > 1:
+            d = pts[:, None] - pos[None, :, None, None, :]  # (i, j, R, S, 2)
+            near = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2) < 0.5 * p.safe_dist_uav_m
+            valid = active[None, :] & self.not_self
+            hit |= (near & valid[:, :, None, None]).any(axis=1)
+        first = np.where(hit.any(axis=-1), s[np.argmax(hit, axis=-1)], p.ray_range_m)
+        return np.asarray(first)
+
+
+def _spaces(engine: _Engine, discrete: bool, n_choices: int) -> tuple[gymnasium.spaces.Box, gymnasium.spaces.Space]:
+    g2 = engine.p.obs_grid_size**2
+    low = np.concatenate([np.zeros(g2), -np.ones(4)]).astype(np.float32)
+    obs_space = gymnasium.spaces.Box(low=low, high=np.ones(engine.obs_dim, dtype=np.float32), dtype=np.float32)
+    act_space: gymnasium.spaces.Space = (
+        gymnasium.spaces.Discrete(n_choices)
+        if discrete
+        else gymnasium.spaces.Box(low=-1.0, high=1.0, shape=(1,), dtype=np.float32)
+    )
+    return obs_space, act_space
+
+
+def _spec(engine: _Engine, discrete: bool, n_choices: int) -> SpaceSpec:
+    g = engine.p.obs_grid_size
+    names = tuple(f"grid_r{r}_c{c}" for r in range(g) for c in range(g))
+    names += ("target_north", "target_east", "vel_north", "vel_east")
+    return SpaceSpec(
+        env="p2d",
+        obs_dim=engine.obs_dim,
+        act_dim=1,
+        discrete=discrete,
+        n_choices=n_choices if discrete else 0,
+        obs_names=names,
+        act_names=("heading_change",),
+    )
+
+
+def _check_choices(discrete: bool, n_choices: int) -> None:
+    if discrete and n_choices < 2:
+        raise ValueError(f"n_choices must be at least 2, got {n_choices}")
+
+
+def discrete_to_turn(choice: NDArray[Any], n_choices: int) -> F64:
+    """Discrete choice indices -> heading-change actions in [-1, 1] (k -> -1 + 2k / (n - 1))."""
+    k = np.clip(np.asarray(choice, dtype=np.int64), 0, n_choices - 1)
+    return np.asarray(-1.0 + 2.0 * k / (n_choices - 1))
+
+
+# --- PettingZoo ParallelEnv ------------------------------------------------------------------
+
+
+class P2DParallelEnv(ParallelEnv):  # type: ignore[misc]
+    """The P2D swarm as a PettingZoo ParallelEnv (agents ``uav_0`` .. ``uav_{N-1}``); see the module docstring.
+
+    scenario: a 2D scenario (path or :class:`Scenario`; default: paper map 1 with 6 UAVs).
+    count: fly only the scenario's first ``count`` UAVs. discrete / n_choices: discrete heading
+    choices instead of the continuous action. params: a :class:`P2DParams` or preset path; any other
+    keyword overrides a P2DParams field. max_steps: override the scenario's time limit, steps.
+    record: also record ray distances for :meth:`trajectories` (positions are always recorded).
+    """
+
+    metadata: dict[str, Any] = {"name": "p2d_v0", "render_modes": []}
+
+    def __init__(
+        self,
+        scenario: Scenario | str | Path | None = None,
+        *,
+        count: int | None = None,
+        discrete: bool = False,
+        n_choices: int = 5,
+        params: P2DParams | str | Path | None = None,
+        max_steps: int | None = None,
+        record: bool = True,
+        render_mode: str | None = None,
+        **overrides: Any,
+    ) -> None:
+        _check_choices(discrete, n_choices)
+        if render_mode is not None:
+            raise ValueError(f"P2DParallelEnv has no render modes, got {render_mode!r}")
+        self.render_mode = None
+        self.map = P2DMap(_resolve_scenario(scenario), _resolve_params(params, overrides), count)
+        if max_steps is not None:
+            self.map.max_steps = int(max_steps)
+        self.params = self.map.params
+        self._engine = _Engine(self.map, 1)
+        self.discrete = discrete
+        self.n_choices = n_choices
+        self.possible_agents: list[str] = [f"uav_{i}" for i in range(self.map.n_agents)]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        obs_space, act_space = _spaces(self._engine, discrete, n_choices)
+        self._obs_spaces = dict.fromkeys(self.possible_agents, obs_space)
+        self._act_spaces = dict.fromkeys(self.possible_agents, act_space)
+        self.observation_spaces = self._obs_spaces
+        self.action_spaces = self._act_spaces
+        self.spec: SpaceSpec = _spec(self._engine, discrete, n_choices)
+        """What a policy needs to know: observation layout and action kind."""
+        self.record = record
+        self._hist_pos: list[F64] = []
+        self._hist_rays: list[F64] = []
+        self._end_step = np.zeros(self.map.n_agents, dtype=np.int64)
+
+    def observation_space(self, agent: str) -> gymnasium.spaces.Space:
+        return self._obs_spaces[agent]
+
+    def action_space(self, agent: str) -> gymnasium.spaces.Space:
+        return self._act_spaces[agent]
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, NDArray[np.float32]], dict[str, dict[str, Any]]]:
+        """Start an episode; seed reseeds the start jitter (default stream: the scenario's seed)."""
+        if seed is not None:
+            self._engine.seed(seed)
+        self._engine.reset_copies(np.array([0]))
+        self.agents = list(self.possible_agents)
+        self._hist_pos = [self._engine.pos[0].copy()]
+        self._hist_rays = [self._engine.rays_m(0)] if self.record else []
+        self._end_step[:] = -1
+        obs = self._engine.obs[0]
+        return {a: obs[i].copy() for i, a in enumerate(self.agents)}, {a: {"outcome": "running"} for a in self.agents}
+
+    def step(
+        self, actions: dict[str, Any]
+    ) -> tuple[
+        dict[str, NDArray[np.float32]],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, Any]],
+    ]:
+        """Step the live UAVs; a live UAV missing from actions flies straight on."""
+        n = self.map.n_agents
+        turn = np.zeros((1, n))
+        for agent, act in actions.items():
+            i = self._index[agent]
+            if self.discrete:
+                turn[0, i] = discrete_to_turn(np.asarray(act).reshape(()), self.n_choices)
+            else:
+                turn[0, i] = float(np.asarray(act, dtype=np.float64).reshape(-1)[0])
+        live = list(self.agents)
+        reward64, term, trunc, _ = self._engine.step(turn)
+        reward = reward64.astype(np.float32)  # as P2DBatched returns them
+        e = self._engine
+        self._hist_pos.append(e.pos[0].copy())
+        if self.record:
+            self._hist_rays.append(e.rays_m(0))
+        ended = (term[0] | trunc[0]) & (self._end_step < 0)
+        self._end_step[ended] = len(self._hist_pos) - 1
+        obs = {a: e.obs[0, self._index[a]].copy() for a in live}
+        rew = {a: float(reward[0, self._index[a]]) for a in live}
+        terminated = {a: bool(term[0, self._index[a]]) for a in live}
+        truncated = {a: bool(trunc[0, self._index[a]]) for a in live}
+        infos = {a: {"outcome": OUTCOME_NAMES[int(e.outcome[0, self._index[a]])]} for a in live}
+        self.agents = [a for a in live if e.active[0, self._index[a]]]
+        return obs, rew, terminated, truncated, infos
+
+    def close(self) -> None:
+        pass
+
+    # for the metrics and plots -----------------------------------------------------------------
+
+    def reference_path(self, i: int) -> tuple[F64, float]:
+        """UAV i's A* reference: (K, 2) [north, east] metres from its start to its goal, and its length, m."""
+        return self.map.reference_path(i)
+
+    @property
+    def positions_m(self) -> F64:
+        """(N, 2) current positions, metres."""
+        return np.asarray(self._engine.pos[0].copy())
+
+    @property
+    def headings_rad(self) -> F64:
+        """(N,) current headings, radians clockwise from north."""
+        return np.asarray(self._engine.heading[0].copy())
+
+    def trajectories(self) -> list[Trajectory]:
+        """The current (or last) episode as one :class:`Trajectory` per UAV, samples at each step.
+
+        A UAV's samples run from the start to the step its episode ended (all steps so far while it
+        flies). segment is all zeros (P2D has no intermediate checkpoints); ray_dist_m holds the
+        recorded rays when ``record`` is on; reference_length_m is the A* reference length.
+        """
+        pos = np.stack(self._hist_pos)  # (T, N, 2)
+        rays = np.stack(self._hist_rays) if self.record and self._hist_rays else None
+        out = []
+        for i in range(self.map.n_agents):
+            end = int(self._end_step[i]) if self._end_step[i] >= 0 else len(pos) - 1
+            t = np.arange(end + 1, dtype=np.float64) * self.map.dt_s
+            outcome = OUTCOME_NAMES[int(self._engine.outcome[0, i])]
+            out.append(
+                Trajectory(
+                    time_s=t,
+                    pos_m=pos[: end + 1, i].copy(),
+                    goal_m=self.map.goals_m[i].copy(),
+                    segment=np.zeros(end + 1, dtype=np.int64),
+                    outcome=outcome,
+                    ray_dist_m=None if rays is None else rays[: end + 1, i].copy(),
+                    reached_time_s=(float(t[-1]),) if outcome == "done" else (),
+                    collisions=int(outcome == "crashed"),
+                    reference_length_m=self.map.reference_path(i)[1],
+                )
+            )
+        return out
+
+
+def rollout(
+    env: P2DParallelEnv,
+    policy: Callable[[dict[str, NDArray[np.float32]]], dict[str, Any]],
+    seed: int | None = None,
+) -> tuple[list[Trajectory], dict[str, float]]:
+    """Fly one episode with ``policy(obs dict) -> action dict``; returns the trajectories and each UAV's return."""
+    obs, _ = env.reset(seed=seed)
+    returns = dict.fromkeys(env.possible_agents, 0.0)
+    while env.agents:
+        obs, rew, _, _, _ = env.step(policy(obs))
+        for a, r in rew.items():
+            returns[a] += r
+    return env.trajectories(), returns
+
+
+# --- batched arrays --------------------------------------------------------------------------
+
+
+class P2DBatched:
+    """B copies of the P2D swarm stepped together with arrays (the training fast path).
+
+    See :mod:`flightsim.envs.api` for the shapes and the auto-reset semantics. Copy b draws its start
+    jitter from ``default_rng([seed, b])``, so copy 0 replays a :class:`P2DParallelEnv` reset with
+    the same seed. terminated / truncated are True on the step an agent's episode ends; ``active``
+    marks the agents that acted in the step. ``info`` holds ``reset`` (B,) copies that ended and
+    restarted in this step, and for those copies ``final_obs`` (B, N, obs_dim), ``episode_return``
+    (B, N), ``episode_length`` (B, N) steps and ``outcome`` (B, N) codes (1 done, 2 crashed,
+    3 timeout; :data:`OUTCOME_NAMES`); rows of copies that did not reset are undefined.
+    Same options as :class:`P2DParallelEnv` (but no recording).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario | str | Path | None = None,
+        num_envs: int = 1,
+        *,
+        count: int | None = None,
+        discrete: bool = False,
+        n_choices: int = 5,
+        params: P2DParams | str | Path | None = None,
+        max_steps: int | None = None,
+        **overrides: Any,
+    ) -> None:
+        _check_choices(discrete, n_choices)
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be at least 1, got {num_envs}")
+        self.map = P2DMap(_resolve_scenario(scenario), _resolve_params(params, overrides), count)
+        if max_steps is not None:
+            self.map.max_steps = int(max_steps)
+        self._engine = _Engine(self.map, num_envs)
+        self.num_envs = num_envs
+        self.num_agents = self.map.n_agents
+        self.discrete = discrete
+        self.n_choices = n_choices
+        self.spec = _spec(self._engine, discrete, n_choices)
+        self.observation_space, self.action_space = _spaces(self._engine, discrete, n_choices)
+
+    def reset(self, seed: int | None = None) -> NDArray[np.float32]:
+        """Reset every copy; returns obs (B, N, obs_dim)."""
+        if seed is not None:
+            self._engine.seed(seed)
+        self._engine.reset_copies(np.arange(self.num_envs))
+        return self._engine.obs.copy()
+
+    def step(self, actions: NDArray[Any]) -> BatchStep:
+        """Step with actions (B, N, 1) / (B, N) floats in [-1, 1], or (B, N) int choices when discrete."""
+        a = np.asarray(actions)
+        b, n = self.num_envs, self.num_agents
+        if self.discrete:
+            turn = discrete_to_turn(a.reshape(b, n), self.n_choices)
+        else:
+            turn = a.astype(np.float64).reshape(b, n)
+        e = self._engine
+        reward, term, trunc, acted = e.step(turn)
+        done = ~e.active.any(axis=1)
+        info: dict[str, Any] = {"reset": done}
+        if done.any():
+            idx = np.flatnonzero(done)
+            info["final_obs"] = e.obs.copy()
+            info["episode_return"] = e.ep_return.astype(np.float32)
+            info["episode_length"] = e.ep_len.copy()
+            info["outcome"] = e.outcome.copy()
+            e.reset_copies(idx)
+        return BatchStep(
+            obs=e.obs.copy(),
+            rewards=reward.astype(np.float32),
+            terminated=term,
+            truncated=trunc,
+            active=acted,
+            info=info,
+        )
+
+    def reference_path(self, i: int) -> tuple[F64, float]:
+        """UAV i's A* reference path ((K, 2) metres) and its length, metres."""
+        return self.map.reference_path(i)
+
+    def close(self) -> None:
+        pass
+
+
+__all__ = [
+    "CRASHED",
+    "DONE",
+    "FLYING",
+    "OUTCOME_NAMES",
+    "PRESET_PATH",
+    "TIMEOUT",
+    "P2DBatched",
+    "P2DMap",
+    "P2DParallelEnv",
+    "P2DParams",
+    "default_params",
+    "discrete_to_turn",
+    "rollout",
+]

@@ -1,0 +1,447 @@
+"""P2D environment: observation and reward on hand-built maps, the PettingZoo / Gymnasium APIs,
+seeding, batched-vs-parallel equivalence, trajectories for the metrics, and reward sanity."""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import inspect
+import math
+import warnings
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from pettingzoo.test import parallel_api_test
+
+from flightsim.envs import make, make_batched
+from flightsim.envs import p2d as p2d_mod
+from flightsim.envs.p2d import (
+    CRASHED,
+    DONE,
+    TIMEOUT,
+    P2DBatched,
+    P2DParallelEnv,
+    P2DParams,
+    default_params,
+    discrete_to_turn,
+    rollout,
+)
+from flightsim.envs.single_agent import SingleAgentEnv
+from flightsim.scenario import Scenario, parse_scenario
+from ground_station.metrics import run_metrics
+
+ROOT = Path(__file__).resolve().parents[1]
+MAP = ROOT / "scenarios" / "p2d"
+QUIET: dict[str, Any] = {"start_jitter_m": 0.0, "heading_jitter_deg": 0.0}
+ONLY_TERMINAL: dict[str, Any] = {**QUIET, "reward_progress_per_m": 0.0, "reward_clearance": 0.0, "reward_turn": 0.0}
+
+
+def tiny(rows: list[str], starts: list[tuple[float, float, float]], goals: list[tuple[float, float]]) -> Scenario:
+    """A hand-built map: cells of 1 m, north 0..len(rows), 0.5 m per step, one step per second."""
+    return parse_scenario(
+        {
+            "name": "tiny",
+            "origin": {"lat_deg": 0.0, "lon_deg": 0.0},
+            "world": {
+                "dimension": 2,
+                "north_m": [0.0, float(len(rows))],
+                "east_m": [0.0, float(len(rows[0]))],
+                "grid": {"cell_m": 1.0, "rows": rows},
+            },
+            "fleet": {
+                "count": len(starts),
+                "airspeed_m_s": 0.5,
+                "min_separation_m": 1.0,
+                "starts": [{"pos_ned_m": [n, e], "heading_deg": h} for n, e, h in starts],
+            },
+            "course": {"goals": [{"pos_ned_m": [n, e], "radius_m": 1.0} for n, e in goals]},
+            "timing": {"physics_hz": 10.0, "control_hz": 1.0, "episode_limit_s": 100.0},
+        }
+    )
+
+
+OPEN9 = ["." * 9] * 9
+
+
+def act(env: P2DParallelEnv, turn: float = 0.0) -> dict[str, np.ndarray]:
+    return {a: np.array([turn], dtype=np.float32) for a in env.agents}
+
+
+# --- parameters ------------------------------------------------------------------------------
+
+
+def test_preset_loads_and_every_field_is_documented() -> None:
+    p = default_params()
+    assert p.max_turn_deg > 0 and p.reward_collision < 0 < p.reward_target and p.reward_step < 0
+    # every field has an attribute docstring (a string right after it in the class body)
+    tree = ast.parse(inspect.getsource(P2DParams))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    documented = {
+        stmt.target.id
+        for stmt, nxt in zip(body[:-1], body[1:], strict=True)
+        if isinstance(stmt, ast.AnnAssign)
+        and isinstance(stmt.target, ast.Name)
+        and isinstance(nxt, ast.Expr)
+        and isinstance(nxt.value, ast.Constant)
+    }
+    assert documented == {f.name for f in dataclasses.fields(P2DParams)}
+
+
+def test_params_reject_unknown_missing_and_mistyped() -> None:
+    d = dataclasses.asdict(default_params())
+    with pytest.raises(ValueError, match="unknown"):
+        P2DParams.from_mapping({**d, "max_trun_deg": 3.0})
+    with pytest.raises(ValueError, match="missing"):
+        P2DParams.from_mapping({k: v for k, v in d.items() if k != "reward_step"})
+    with pytest.raises(ValueError, match="obs_grid_size"):
+        P2DParams.from_mapping({**d, "obs_grid_size": 2.5})
+    with pytest.raises(ValueError, match="odd"):
+        default_params().replace(obs_grid_size=4)
+    with pytest.raises(ValueError, match="no_such_option"):
+        make("p2d", scenario=tiny(OPEN9, [(4.5, 4.5, 0.0)], [(8.5, 8.5)]), no_such_option=1)
+
+
+# --- observation -----------------------------------------------------------------------------
+
+
+def test_observation_on_a_hand_built_map() -> None:
+    rows = list(OPEN9)
+    rows[2] = "......#.."  # one obstacle cell: north 6..7, east 6..7
+    scn = tiny(rows, [(4.5, 4.5, 0.0), (4.5, 2.5, 90.0)], [(8.5, 8.5), (0.5, 8.5)])
+    env = P2DParallelEnv(scn, **QUIET)
+    obs, _ = env.reset(seed=0)
+    g = env.params.obs_grid_size
+    rng_m = env.params.obs_range_m
+    assert env.spec.obs_dim == g * g + 4 == obs["uav_0"].shape[0] and len(env.spec.obs_names) == env.spec.obs_dim
+    o = obs["uav_0"]
+    grid = o[: g * g].reshape(g, g)
+    c = g // 2
+    # the UAV's own cell: 2 m to UAV 1, sqrt(1.5^2 + 1.5^2) = 2.12 m to the obstacle cell's corner
+    assert grid[c, c] == pytest.approx(2.0 / rng_m, abs=1e-6)
+    assert grid[c, c - 2] == 0.0  # that cell's centre is UAV 1's position
+    assert grid[c - 2, c + 2] == 0.0  # centre (6.5, 6.5) lies in the obstacle cell
+    # (5.5, 5.5): 0.5 m from the obstacle's corner in both axes -> 0.707 m (the table is good to 0.09 m)
+    assert grid[c - 1, c + 1] * rng_m == pytest.approx(math.hypot(0.5, 0.5), abs=0.09)
+    # (4.5, 7.5): the obstacle is 1.5 m north of it (north edge 6, east 7 -> dy 1.5, dx 0); world edge 1.5 m east
+    assert grid[c, c + 3] * rng_m == pytest.approx(1.5, abs=0.09)
+    # (4.5, 8.5): 0.5 m from the world's eastern edge, which counts as an obstacle
+    assert grid[c, c + 4] * rng_m == pytest.approx(0.5, abs=0.09)
+    assert o[g * g : g * g + 2] == pytest.approx([4.0 / 9.0, 4.0 / 9.0])  # goal - position over the extents
+    assert o[g * g + 2 :] == pytest.approx([1.0, 0.0])  # heading north
+    # UAV 1 sees UAV 0 2 m east of it; its velocity points east
+    o1 = obs["uav_1"]
+    assert o1[: g * g].reshape(g, g)[c, c + 2] == 0.0
+    assert o1[g * g + 2 :] == pytest.approx([0.0, 1.0], abs=1e-7)
+    assert env.observation_space("uav_0").contains(o) and env.observation_space("uav_1").contains(o1)
+
+
+def test_field_of_view_masks_cells_behind() -> None:
+    scn = tiny(OPEN9, [(4.5, 4.5, 0.0)], [(8.5, 8.5)])
+    full, _ = P2DParallelEnv(scn, **QUIET).reset(seed=0)
+    env = P2DParallelEnv(scn, fov_deg=180.0, **QUIET)
+    obs, _ = env.reset(seed=0)
+    g = env.params.obs_grid_size
+    grid = obs["uav_0"][: g * g].reshape(g, g)
+    seen = full["uav_0"][: g * g].reshape(g, g)
+    assert (seen[-1] < 1.0).all()  # the southern row (north 0.5 m) is near the world's edge...
+    assert (grid[g // 2 + 1 :] == 1.0).all()  # ...but lies behind a UAV heading north
+    assert np.array_equal(grid[: g // 2], seen[: g // 2])  # the northern half is in view
+
+
+# --- reward components -----------------------------------------------------------------------
+
+
+def test_reward_step_and_progress_in_the_open() -> None:
+    scn = tiny(OPEN9, [(1.5, 4.5, 0.0)], [(7.5, 4.5)])
+    env = P2DParallelEnv(scn, reward_progress_per_m=0.1, progress_geodesic=False, **QUIET)
+    env.reset(seed=0)
+    p = env.params
+    _, rew, term, trunc, _ = env.step(act(env, 0.0))
+    # 0.5 m closer along a straight line; clearance stays capped (> 1 m); no turn
+    assert rew["uav_0"] == pytest.approx(p.reward_step + 0.1 * 0.5)
+    assert not term["uav_0"] and not trunc["uav_0"]
+    _, rew, _, _, _ = env.step(act(env, 1.0))  # a full turn costs reward_turn, and the UAV is no closer
+    heading = math.radians(p.max_turn_deg)
+    closer = 5.5 - math.hypot(5.5 - 0.5 * math.cos(heading), 0.5 * math.sin(heading))
+    assert rew["uav_0"] == pytest.approx(p.reward_step - p.reward_turn + 0.1 * closer)
+
+
+def test_reward_geodesic_progress_matches_the_reference_path() -> None:
+    # a wall across the middle: the straight line does not count, the way around does
+    rows = [".........", ".........", ".........", ".........", "#######..", ".........", "........."]
+    scn = tiny(rows, [(1.5, 1.5, 0.0)], [(5.5, 1.5)])
+    env = P2DParallelEnv(scn, **QUIET)
+    env.reset(seed=0)
+    phi0 = float(env.map.potential_m(env.positions_m[None])[0, 0])
+    assert phi0 == pytest.approx(env.reference_path(0)[1], abs=0.2)
+    assert phi0 > 6.0  # around the wall's gap in the east, not the 4 m straight through
+
+
+def test_reward_clearance_potential() -> None:
+    rows = list(OPEN9)
+    rows[4] = "......#.."  # north 4..5, east 6..7
+    scn = tiny(rows, [(4.5, 4.5, 90.0)], [(0.5, 0.5)])
+    env = P2DParallelEnv(scn, **{**ONLY_TERMINAL, "reward_clearance": 1.0})
+    env.reset(seed=0)
+    _, rew, _, _, _ = env.step(act(env))  # east 4.5 -> 5.0: clearance 1.5 -> 1.0, both capped at 1
+    assert rew["uav_0"] == pytest.approx(env.params.reward_step)
+    _, rew, _, _, _ = env.step(act(env))  # 5.0 -> 5.5: clearance 0.5, normalised 0.5
+    assert rew["uav_0"] == pytest.approx(env.params.reward_step - 0.5)
+
+
+def test_reward_reach_target() -> None:
+    scn = tiny(OPEN9, [(4.5, 2.5, 90.0)], [(4.5, 4.2)])
+    env = P2DParallelEnv(scn, **ONLY_TERMINAL)
+    env.reset(seed=0)
+    p = env.params
+    _, rew, term, _, info = env.step(act(env))  # 1.2 m left > radius 1
+    assert rew["uav_0"] == pytest.approx(p.reward_step) and not term["uav_0"]
+    _, rew, term, trunc, info = env.step(act(env))  # 0.7 m left
+    assert rew["uav_0"] == pytest.approx(p.reward_step + p.reward_target)
+    assert term["uav_0"] and not trunc["uav_0"] and info["uav_0"]["outcome"] == "done"
+    assert env.agents == []
+    assert env.trajectories()[0].outcome == "done"
+
+
+def test_reward_collision_with_an_obstacle() -> None:
+    rows = list(OPEN9)
+    rows[4] = ".....#..."  # north 4..5, east 5..6
+    scn = tiny(rows, [(4.5, 4.5, 90.0)], [(0.5, 8.5)])
+    env = P2DParallelEnv(scn, **ONLY_TERMINAL)
+    env.reset(seed=0)
+    _, rew, term, _, info = env.step(act(env))  # ends on the obstacle's face
+    assert rew["uav_0"] == pytest.approx(env.params.reward_step + env.params.reward_collision)
+    assert term["uav_0"] and info["uav_0"]["outcome"] == "crashed" and env.agents == []
+
+
+def test_collision_with_the_world_edge_and_between_uavs() -> None:
+    env = P2DParallelEnv(tiny(OPEN9, [(8.6, 4.5, 0.0)], [(0.5, 0.5)]), **ONLY_TERMINAL)
+    env.reset(seed=0)
+    _, _, term, _, info = env.step(act(env))
+    assert term["uav_0"] and info["uav_0"]["outcome"] == "crashed"
+    # head-on, 4.2 m apart, closing 1 m per step: the safe distance (1 m) is broken in step 4
+    scn = tiny(OPEN9, [(4.5, 2.4, 90.0), (4.5, 6.6, -90.0)], [(0.5, 8.5), (0.5, 0.5)])
+    env = P2DParallelEnv(scn, **ONLY_TERMINAL)
+    env.reset(seed=0)
+    for k in range(1, 5):
+        _, rew, term, _, info = env.step(act(env))
+        assert term["uav_0"] == term["uav_1"] == (k == 4)
+    assert rew["uav_0"] == rew["uav_1"] == pytest.approx(env.params.reward_step + env.params.reward_collision)
+    assert info["uav_1"]["outcome"] == "crashed"
+
+
+def test_time_limit_truncates() -> None:
+    env = P2DParallelEnv(tiny(OPEN9, [(4.5, 4.5, 0.0)], [(0.5, 0.5)]), max_steps=5, **QUIET)
+    env.reset(seed=0)
+    for k in range(5):
+        assert env.agents == ["uav_0"], f"ended early, at step {k}"
+        _, _, term, trunc, info = env.step(act(env, 1.0))  # circles in place
+    assert trunc["uav_0"] and not term["uav_0"] and info["uav_0"]["outcome"] == "timeout"
+    assert env.agents == []
+
+
+# --- APIs ------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("discrete", [False, True])
+def test_parallel_api(discrete: bool) -> None:
+    env = make("p2d", scenario=MAP / "map02_n6.toml", discrete=discrete, n_choices=3)
+    assert isinstance(env, P2DParallelEnv)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the API test reports problems as warnings too
+        parallel_api_test(env, num_cycles=300)
+
+
+def test_discrete_choices() -> None:
+    assert discrete_to_turn(np.array([0, 1, 2]), 3).tolist() == [-1.0, 0.0, 1.0]
+    assert discrete_to_turn(np.array([0, 2, 4]), 5).tolist() == [-1.0, 0.0, 1.0]
+    env = P2DParallelEnv(tiny(OPEN9, [(4.5, 4.5, 0.0)], [(0.5, 0.5)]), discrete=True, n_choices=5, **QUIET)
+    env.reset(seed=0)
+    env.step({"uav_0": 4})
+    assert env.headings_rad[0] == pytest.approx(math.radians(env.params.max_turn_deg))
+    assert env.spec.discrete and env.spec.n_choices == 5 and env.action_space("uav_0") == gymnasium.spaces.Discrete(5)
+
+
+def run_parallel(env: P2DParallelEnv, seed: int, steps: int, actions: np.ndarray) -> list[tuple[Any, ...]]:
+    out: list[tuple[Any, ...]] = []
+    obs, _ = env.reset(seed=seed)
+    out.append(("reset", {a: o.tolist() for a, o in obs.items()}))
+    for t in range(steps):
+        if not env.agents:
+            obs, _ = env.reset()
+            out.append(("reset", {a: o.tolist() for a, o in obs.items()}))
+        acts = {a: actions[t, env.possible_agents.index(a)] for a in env.agents}
+        obs, rew, term, trunc, _ = env.step(acts)
+        out.append(({a: o.tolist() for a, o in obs.items()}, rew, term, trunc))
+    return out
+
+
+def test_seed_determinism() -> None:
+    env = P2DParallelEnv(MAP / "map01_n6.toml", max_steps=40)
+    actions = np.random.default_rng(1).uniform(-1, 1, (60, 6, 1)).astype(np.float32)
+    a = run_parallel(env, 7, 60, actions)
+    b = run_parallel(P2DParallelEnv(MAP / "map01_n6.toml", max_steps=40), 7, 60, actions)
+    assert a == b
+    c = run_parallel(env, 8, 60, actions)
+    assert c[0] != a[0]  # another seed, other start jitter
+
+
+def test_single_agent_wrapper_passes_check_env() -> None:
+    env = SingleAgentEnv(make("p2d", scenario=MAP / "map02_n6.toml", count=1))
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*render modes.*")
+        check_env(env, skip_render_check=True)
+    with pytest.raises(ValueError, match="others_policy"):
+        SingleAgentEnv(make("p2d", scenario=MAP / "map02_n6.toml"))
+    fixed = SingleAgentEnv(
+        make("p2d", scenario=MAP / "map02_n6.toml"), others_policy=lambda agent, obs: np.zeros(1, np.float32)
+    )
+    check_env(fixed, skip_render_check=True)
+
+
+def test_batched_shapes_and_auto_reset() -> None:
+    be = make_batched("p2d", scenario=MAP / "map01_n6.toml", num_envs=3, max_steps=20)
+    assert isinstance(be, P2DBatched) and be.num_envs == 3 and be.num_agents == 6
+    obs = be.reset(seed=0)
+    assert obs.shape == (3, 6, be.spec.obs_dim) and obs.dtype == np.float32
+    rng = np.random.default_rng(0)
+    saw_reset = False
+    prev = obs
+    for _ in range(45):
+        st = be.step(rng.uniform(-1, 1, (3, 6, 1)).astype(np.float32))
+        assert st.rewards.shape == st.terminated.shape == st.truncated.shape == st.active.shape == (3, 6)
+        assert st.rewards.dtype == np.float32 and st.active.dtype == np.bool_
+        assert (st.rewards[~st.active] == 0.0).all()
+        reset = st.info["reset"]
+        # agents that had ended keep their observations (copies that restarted aside)
+        keep = ~st.active & ~reset[:, None]
+        assert np.array_equal(st.obs[keep], prev[keep])
+        if reset.any():
+            saw_reset = True
+            b = int(np.flatnonzero(reset)[0])
+            assert set(st.info["outcome"][b].tolist()) <= {DONE, CRASHED, TIMEOUT}
+            assert (st.info["episode_length"][b] <= 20).all()
+        prev = st.obs
+    assert saw_reset
+    d = make_batched("p2d", scenario=MAP / "map01_n6.toml", num_envs=2, discrete=True, n_choices=3)
+    d.reset(seed=0)
+    assert d.step(np.ones((2, 6), dtype=np.int64)).obs.shape == (2, 6, d.spec.obs_dim)
+
+
+def test_batched_equals_parallel() -> None:
+    steps = 70
+    actions = np.random.default_rng(4).uniform(-1, 1, (steps, 6, 1)).astype(np.float32)
+    env = P2DParallelEnv(MAP / "map03_n6.toml", max_steps=30)
+    ref = run_parallel(env, 11, steps, actions)
+    be = P2DBatched(MAP / "map03_n6.toml", num_envs=3, max_steps=30)
+    obs = be.reset(seed=11)
+    got: list[tuple[Any, ...]] = [("reset", {a: obs[0, i].tolist() for i, a in enumerate(env.possible_agents)})]
+    live = set(env.possible_agents)
+    others = [obs[1:].copy()]
+    for t in range(steps):
+        batch_actions = np.repeat(actions[t][None], 3, axis=0)
+        st = be.step(batch_actions)
+        names = [a for a in env.possible_agents if a in live]
+        final = st.info["final_obs"][0] if st.info["reset"][0] else st.obs[0]
+        o = {a: final[env.possible_agents.index(a)].tolist() for a in names}
+        r = {a: float(st.rewards[0, env.possible_agents.index(a)]) for a in names}
+        te = {a: bool(st.terminated[0, env.possible_agents.index(a)]) for a in names}
+        tr = {a: bool(st.truncated[0, env.possible_agents.index(a)]) for a in names}
+        got.append((o, r, te, tr))
+        live -= {a for a in names if te[a] or tr[a]}
+        if st.info["reset"][0]:
+            got.append(("reset", {a: st.obs[0, i].tolist() for i, a in enumerate(env.possible_agents)}))
+            live = set(env.possible_agents)
+        others.append(st.obs[1:].copy())
+    # the parallel run resets at its next step, the batched one at once: the same sequence of events
+    assert sum(x[0] == "reset" for x in got) >= 3
+    assert got[: len(ref)] == ref and len(got) - len(ref) in (0, 1)
+    assert not np.array_equal(others[0][0], others[0][1])  # each copy draws its own start jitter
+
+
+# --- trajectories, metrics and reward sanity -------------------------------------------------
+
+
+def greedy(env: P2DParallelEnv, horizon: int = 4) -> Any:
+    """A scripted pilot: try 9 turns held for 2 steps then straight, keep the one that gets nearest the
+    goal along the shortest path without coming within 0.45 m of an obstacle (ignores other UAVs)."""
+    m = env.map
+    cands = np.linspace(-1.0, 1.0, 9)
+
+    def policy(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        pos, hd = env.positions_m, env.headings_rad
+        out = {}
+        for a in obs:
+            i = env.possible_agents.index(a)
+            p = np.repeat(pos[i][None], len(cands), 0)
+            h = np.repeat(hd[i], len(cands))
+            worst = np.full(len(cands), np.inf)
+            for k in range(horizon):
+                h = h + (cands if k < 2 else 0.0) * math.radians(m.params.max_turn_deg)
+                p = p + m.speed_m * np.stack([np.cos(h), np.sin(h)], -1)
+                worst = np.minimum(worst, m.clearance_m(p))
+            full = np.repeat(pos[None], len(cands), 0)
+            full[:, i] = p
+            score = -m.potential_m(full)[:, i] - 5.0 * (worst < 0.45) - 0.1 * cands**2
+            out[a] = np.array([cands[int(np.argmax(score))]], dtype=np.float32)
+        return out
+
+    return policy
+
+
+def test_trajectories_feed_the_metrics() -> None:
+    env = P2DParallelEnv(MAP / "map02_n6.toml", count=1)
+    trajs, returns = rollout(env, greedy(env), seed=3)
+    tr = trajs[0]
+    assert tr.outcome == "done" and returns["uav_0"] > 10.0  # the scripted pilot arrives: target + progress
+    t = len(tr.time_s)
+    assert tr.pos_m.shape == (t, 2) and tr.segment.shape == (t,) and not tr.segment.any()
+    assert tr.ray_dist_m is not None and tr.ray_dist_m.shape == (t, env.params.ray_count)
+    assert (tr.ray_dist_m > 0).all() and (tr.ray_dist_m <= env.params.ray_range_m).all()
+    pts, length = env.reference_path(0)
+    assert pts.shape[1] == 2 and tr.reference_length_m == length
+    m = run_metrics(trajs)
+    u = m.uavs[0]
+    assert u.completion_time_s == pytest.approx(t - 1) and u.dtg_m <= 1.0 and u.ohp is not None
+    assert u.av_m_s == pytest.approx(0.5) and u.path_over_reference is not None and u.path_over_reference >= 0.9
+    assert m.completed == 1 and m.crashed == 0
+
+
+def test_reward_signs_make_sense() -> None:
+    """Arriving beats flying around, which beats crashing early (scripted, random and circling pilots)."""
+    env = P2DParallelEnv(MAP / "map01_n6.toml")
+    scripted = []
+    for i in range(3):
+        solo = P2DParallelEnv(MAP / "map01_n6.toml", count=i + 1)
+        solo_trajs, solo_returns = rollout(solo, _only(greedy(solo), f"uav_{i}"), seed=0)
+        assert solo_trajs[i].outcome == "done"
+        scripted.append(solo_returns[f"uav_{i}"])
+    rng = np.random.default_rng(0)
+    rand_trajs, rand = rollout(env, lambda obs: {a: rng.uniform(-1, 1, 1).astype(np.float32) for a in obs}, seed=0)
+    env_c = P2DParallelEnv(MAP / "map01_n6.toml", max_steps=300)
+    _, circle = rollout(env_c, lambda obs: {a: np.ones(1, np.float32) for a in obs}, seed=0)
+    assert min(scripted) > 10.0
+    assert np.mean(list(rand.values())) < -5.0 and sum(t.outcome == "crashed" for t in rand_trajs) >= 4
+    assert max(circle.values()) < 0.0 < min(scripted)
+
+
+def _only(policy: Any, agent: str) -> Any:
+    """Fly `agent` with policy and park the others' actions at straight (they are not in the test)."""
+
+    def f(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        acts = policy({agent: obs[agent]} if agent in obs else {})
+        return {a: acts.get(a, np.zeros(1, np.float32)) for a in obs}
+
+    return f
+
+
+def test_default_scenario_is_map01_n6() -> None:
+    env = P2DParallelEnv()
+    ship = P2DParallelEnv(MAP / "map01_n6.toml")
+    assert np.array_equal(env.map.occupied, ship.map.occupied)
+    assert np.array_equal(env.map.starts_m, ship.map.starts_m)
+    assert p2d_mod.PRESET_PATH.exists()
