@@ -285,3 +285,17 @@ def test_ended_agents_stay_frozen_inactive_and_unrewarded() -> None:
     obs, r, te, tr, active = core.step(np.ones((2, 2)))
     assert not active[0] and active[1] and r[0] == 0.0 and not te[0] and not tr[0]
     np.testing.assert_array_equal(obs[0], frozen)
+
+
+def test_single_agent_wrapper_passes_check_env_on_course3d() -> None:
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+
+    from flightsim.envs import make
+    from flightsim.envs.single_agent import SingleAgentEnv
+
+    env = SingleAgentEnv(make("course3d", scenario="scenarios/course3d.toml", count=1, episode_limit_s=5.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        check_env(env, skip_render_check=True)
