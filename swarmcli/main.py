@@ -17,6 +17,7 @@ from swarmcli.errors import RunFailed, UserError
 SUBCOMMANDS: dict[str, str] = {
     "scenario": "swarmcli.scenario_cmd",
     "simulate": "swarmcli.simulate_cmd",
+    "sitl": "swarmcli.sitl_cmd",
 }
 
 

@@ -1,0 +1,99 @@
+"""L1 lateral guidance (Park, Deyst & How 2004, as PX4's ECL L1 controller) for lines and loiter circles.
+
+Both paths work the same way: find the L1 point, the point on the path at distance L1 from the
+aircraft ahead along the path (or the closest path point when the aircraft is farther than L1
+from it), take eta, the angle between the ground velocity and the line of sight to it, and
+command the lateral acceleration a = K V^2 / L1 sin(eta), K = 4 damping^2,
+L1 = damping * period * V / pi. The roll setpoint is atan(a / g). Horizontal NE positions in m.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+G_M_S2 = 9.80665
+
+
+@dataclass
+class L1Gains:
+    """Settings of :class:`L1Guidance`."""
+
+    period_s: float = 15.0
+    """L1 period (FW_L1_PERIOD), s."""
+    damping: float = 0.75
+    """L1 damping ratio (FW_L1_DAMPING)."""
+
+
+class L1Guidance:
+    """Lateral acceleration / roll setpoints to follow a line segment or a loiter circle."""
+
+    def __init__(self, gains: L1Gains | None = None) -> None:
+        self.gains = gains if gains is not None else L1Gains()
+        self.crosstrack_m = 0.0
+        """Signed distance from the path last computed (right of the path positive), m."""
+
+    def l1_distance_m(self, ground_speed_m_s: float) -> float:
+        g = self.gains
+        return max(g.damping * g.period_s * max(ground_speed_m_s, 5.0) / math.pi, 20.0)
+
+    def _accel(self, pos_ne: FloatArray, vel_ne: FloatArray, target_ne: FloatArray, l1_m: float) -> float:
+        v = float(np.hypot(*vel_ne))
+        if v < 1.0:
+            return 0.0
+        los = target_ne - pos_ne
+        eta = math.atan2(vel_ne[0] * los[1] - vel_ne[1] * los[0], float(vel_ne @ los))
+        eta = max(-math.pi / 2, min(math.pi / 2, eta))
+        k = 4.0 * self.gains.damping**2
+        return k * v * v / l1_m * math.sin(eta)
+
+    def line(self, pos_ne_m: FloatArray, vel_ne_m_s: FloatArray, a_ne_m: FloatArray, b_ne_m: FloatArray) -> float:
+        """Lateral acceleration (m/s^2, right positive) to fly the line from a to b towards b."""
+        ab = b_ne_m - a_ne_m
+        n = float(np.hypot(*ab))
+        l1 = self.l1_distance_m(float(np.hypot(*vel_ne_m_s)))
+        if n < 1e-3:
+            return self._accel(pos_ne_m, vel_ne_m_s, b_ne_m, l1)
+        u = ab / n
+        rel = pos_ne_m - a_ne_m
+        along = float(rel @ u)
+        cross = float(u[0] * rel[1] - u[1] * rel[0])
+        self.crosstrack_m = cross
+        # beyond L1 from the line: aim at its closest point; else at the line point L1 away, ahead
+        ahead = 0.0 if abs(cross) >= l1 else math.sqrt(l1 * l1 - cross * cross)
+        target = a_ne_m + u * (along + ahead)
+        return self._accel(pos_ne_m, vel_ne_m_s, target, l1)
+
+    def loiter(
+        self, pos_ne_m: FloatArray, vel_ne_m_s: FloatArray, center_ne_m: FloatArray, radius_m: float, clockwise: bool
+    ) -> float:
+        """Lateral acceleration (m/s^2) to fly a circle of ``radius_m`` about ``center_ne_m``."""
+        rel = pos_ne_m - center_ne_m
+        d = float(np.hypot(*rel))
+        v = float(np.hypot(*vel_ne_m_s))
+        l1 = self.l1_distance_m(v)
+        sgn = 1.0 if clockwise else -1.0
+        self.crosstrack_m = d - radius_m
+        bearing = math.atan2(rel[1], rel[0])
+        if abs(d - radius_m) >= l1 or d < 1e-3:
+            # far from the circle: head for the tangent-ish point: closest circle point, advanced
+            ang = bearing + sgn * 0.5 * min(1.0, l1 / max(radius_m, 1.0))
+        else:
+            # the L1 point: on the circle at distance l1 from the aircraft, ahead in the loiter direction
+            cos_a = (d * d + radius_m * radius_m - l1 * l1) / (2 * d * radius_m)
+            if cos_a < -1.0:
+                cos_a = -1.0
+            ang = bearing + sgn * math.acos(min(1.0, cos_a))
+        target = center_ne_m + radius_m * np.array([math.cos(ang), math.sin(ang)])
+        # on the circle the L1 chord alone gives a = 2 damping^2 V^2 / R, about the circle's V^2 / R
+        return self._accel(pos_ne_m, vel_ne_m_s, target, l1)
+
+    @staticmethod
+    def roll_for_accel(accel_m_s2: float, roll_limit_rad: float) -> float:
+        """Coordinated-turn roll setpoint, rad, for a lateral acceleration (right positive)."""
+        r = math.atan(accel_m_s2 / G_M_S2)
+        return max(-roll_limit_rad, min(roll_limit_rad, r))

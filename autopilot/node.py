@@ -1,0 +1,209 @@
+"""The MAVLink side of one vehicle: its two links (API and GCS) and the microservice dispatch.
+
+A :class:`VehicleNode` owns a :class:`~autopilot.vehicle.Vehicle` and two
+:class:`~autopilot.transport.MavEndpoint` (PX4 SITL layout: API link local 14580+i -> 14540+i, GCS
+link local 18570+i -> 14550). Received messages go to the command, mission and parameter
+microservices and to the offboard / manual / time-sync handlers; each link has its own telemetry
+schedule. Messages addressed to another system are ignored; anything that fails to decode or to
+apply is logged and dropped, never raised into the simulation loop.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.commands import Command, CommandHandler
+from autopilot.mission import MissionProtocol
+from autopilot.modes import mode_from_custom_mode
+from autopilot.params import ParamProtocol
+from autopilot.telemetry import BUILDERS, Streams
+from autopilot.transport import MavEndpoint, UdpLink
+from autopilot.vehicle import Vehicle
+
+log = logging.getLogger(__name__)
+M = mavlink
+
+API_LOCAL_BASE = 14580
+API_REMOTE_BASE = 14540
+GCS_LOCAL_BASE = 18570
+GCS_REMOTE_PORT = 14550
+
+
+@dataclass(frozen=True)
+class Ports:
+    """UDP ports of one vehicle (all on ``host``)."""
+
+    host: str
+    api_local: int
+    api_remote: int
+    gcs_local: int
+    gcs_remote: int
+
+    @classmethod
+    def px4(cls, index: int, offset: int = 0, host: str = "127.0.0.1") -> Ports:
+        """PX4 SITL's layout for vehicle ``index`` (0-based), every port shifted by ``offset``."""
+        return cls(
+            host,
+            API_LOCAL_BASE + index + offset,
+            API_REMOTE_BASE + index + offset,
+            GCS_LOCAL_BASE + index + offset,
+            GCS_REMOTE_PORT + offset,
+        )
+
+
+class VehicleNode:
+    """One vehicle's MAVLink presence; call :meth:`poll` for input and :meth:`publish` after each step."""
+
+    def __init__(self, vehicle: Vehicle, ports: Ports, remote_host: str | None = None) -> None:
+        self.v = vehicle
+        self.ports = ports
+        rhost = remote_host or ports.host
+        sysid = vehicle.sysid
+        self.api = MavEndpoint(
+            UdpLink((ports.host, ports.api_local), (rhost, ports.api_remote), f"uav{sysid} api"), sysid
+        )
+        self.gcs = MavEndpoint(
+            UdpLink((ports.host, ports.gcs_local), (rhost, ports.gcs_remote), f"uav{sysid} gcs"), sysid
+        )
+        self.endpoints = [self.api, self.gcs]
+        self.streams = {id(self.api): Streams(), id(self.gcs): Streams()}
+        self.commands = CommandHandler(vehicle)
+        self.params = ParamProtocol(vehicle.params, self._notify)
+        self.mission = MissionProtocol(
+            lambda: vehicle.mission, vehicle.set_mission, vehicle.set_mission_current, self._notify
+        )
+        self._last_mission_current = -1
+
+    def close(self) -> None:
+        for ep in self.endpoints:
+            ep.link.close()
+
+    def fileno_list(self) -> list[int]:
+        return [ep.link.fileno() for ep in self.endpoints]
+
+    def _notify(self, text: str, severity: int) -> None:
+        self.v.say(text, severity)
+
+    # --- input --------------------------------------------------------------------------------
+
+    def poll(self) -> int:
+        """Read and handle every waiting message on both links; returns how many were handled."""
+        n = 0
+        for ep in self.endpoints:
+            for msg in ep.receive():
+                n += 1
+                try:
+                    self._handle(ep, msg)
+                except Exception:  # noqa: BLE001 - one bad message must not stop the vehicle
+                    log.exception("vehicle %d: error handling %s", self.v.sysid, msg.get_type())
+        self.mission.tick()
+        return n
+
+    def _for_us(self, msg: Any) -> bool:
+        target = getattr(msg, "target_system", 0)
+        return target in (0, self.v.sysid)
+
+    def _handle(self, ep: MavEndpoint, msg: Any) -> None:
+        t = msg.get_type()
+        v = self.v
+
+        def send(m: Any) -> None:
+            ep.send(m)
+
+        if t == "HEARTBEAT":
+            if ep is self.gcs and msg.type == M.MAV_TYPE_GCS:
+                v.gcs_heartbeat_s = v.time_s
+            return
+        if not self._for_us(msg):
+            return
+        if t in ("COMMAND_LONG", "COMMAND_INT"):
+            tc = getattr(msg, "target_component", 0)
+            if tc not in (0, 1):
+                return
+            cmd = Command.from_msg(msg)
+            result = self.commands.handle(cmd, self.streams[id(ep)], send)
+            if result != M.MAV_RESULT_ACCEPTED:
+                log.info("vehicle %d: command %d -> result %d", v.sysid, cmd.command, result)
+            ep.send(M.MAVLink_command_ack_message(cmd.command, result, 0, 0, cmd.source[0], cmd.source[1]))
+            return
+        if self.params.handle(msg, send) or self.mission.handle(msg, send):
+            return
+        if t == "SET_MODE":
+            mode = mode_from_custom_mode(int(msg.custom_mode))
+            if mode is None:
+                log.warning("vehicle %d: SET_MODE custom_mode %#x not supported", v.sysid, msg.custom_mode)
+                v.say("Mode not supported", M.MAV_SEVERITY_WARNING)
+            else:
+                v.set_mode(mode)
+            return
+        if t == "SET_ATTITUDE_TARGET":
+            self._attitude_target(msg)
+            return
+        if t == "MANUAL_CONTROL":
+
+            def norm(x: int) -> float:
+                return max(-1.0, min(1.0, x / 1000.0)) if -1000 <= x <= 1000 else 0.0
+
+            thr = max(0.0, min(1.0, msg.z / 1000.0)) if 0 <= msg.z <= 1000 else 0.5
+            v.manual = (norm(msg.x), norm(msg.y), norm(msg.r), thr)
+            return
+        if t == "TIMESYNC":
+            if msg.tc1 == 0:
+                ep.send(M.MAVLink_timesync_message(int(v.time_s * 1e9), msg.ts1))
+            return
+        if t == "PING":
+            if msg.target_system == 0:
+                ep.send(M.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
+            return
+        log.debug("vehicle %d: ignoring %s", v.sysid, t)
+
+    def _attitude_target(self, msg: Any) -> None:
+        mask = int(msg.type_mask)
+        q = np.array([float(x) for x in msg.q])
+        quat = None
+        if not mask & M.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
+            n = float(np.linalg.norm(q))
+            if not (math.isfinite(n) and 0.5 < n < 1.5):
+                log.warning("vehicle %d: SET_ATTITUDE_TARGET with a bad quaternion %s ignored", self.v.sysid, q)
+                return
+            quat = q / n
+        rates = np.array([msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate], dtype=float)
+        rates_mask = (
+            M.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+            | M.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+            | M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+        )
+        body = None if (mask & rates_mask) == rates_mask or not np.all(np.isfinite(rates)) else rates
+        thrust = None
+        if not mask & M.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE and math.isfinite(msg.thrust):
+            thrust = float(msg.thrust)
+        self.v.set_attitude_target(quat, body, thrust, self.v.time_s)
+
+    # --- output -------------------------------------------------------------------------------
+
+    def publish(self, time_s: float) -> None:
+        """Send what is due at time_s on both links, then queued STATUSTEXTs and mission events."""
+        v = self.v
+        ev = v.events
+        for ep in self.endpoints:
+            for mid in self.streams[id(ep)].due(time_s):
+                out = BUILDERS[mid](v)
+                if out is None:
+                    continue
+                for m in out if isinstance(out, list) else [out]:
+                    ep.send(m)
+            for sev, text in ev.texts:
+                ep.send(M.MAVLink_statustext_message(sev, text.encode("ascii", errors="replace")[:50], 0, 0))
+            for seq in ev.reached:
+                ep.send(M.MAVLink_mission_item_reached_message(seq))
+            if ev.mission_current_changed:
+                ep.send(BUILDERS[M.MAVLINK_MSG_ID_MISSION_CURRENT](v))
+        ev.texts.clear()
+        ev.reached.clear()
+        ev.mission_current_changed = False

@@ -1,0 +1,355 @@
+"""The SITL server: N JSBSim UAVs of a scenario in one process, each a MAVLink 2 vehicle on UDP.
+
+One thread runs everything: a :class:`~flightsim.swarm.Swarm` stepped at the controller rate
+(``control_hz``, 40 Hz by default; the physics runs at the scenario's physics_hz in between), one
+:class:`~autopilot.vehicle.Vehicle` (flight controller) and one
+:class:`~autopilot.node.VehicleNode` (MAVLink links) per UAV. Between steps the loop waits in
+``select`` on every socket, so commands are answered as they arrive.
+
+Time: in real-time mode step k starts at wall time t0 + k dt / speedup (absolute deadlines: no
+drift; a loop that falls more than 0.5 s behind re-bases instead of bursting). In lockstep mode the
+sim advances only as far as every attached lockstep client allows (protocol below); with no client
+attached it runs as fast as it can.
+
+Lockstep protocol (UDP, ASCII datagrams, on ``lockstep_port``, default 4560 + port offset):
+
+* ``ATTACH`` -> ``ATTACHED <step> <time_s> <control_hz>``: the client's grant starts at the current step;
+* ``STEP <n>`` adds n control steps to the client's grant; when the sim reaches the grant it sends
+  ``DONE <step> <time_s>``. The sim never runs past the smallest grant of the attached clients;
+* ``DETACH`` -> ``DETACHED``. A client silent for ``LOCKSTEP_TIMEOUT_S`` of wall time is detached.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import select
+import socket
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from autopilot.node import Ports, VehicleNode
+from autopilot.telemetry import RayFrame, ray_quaternions
+from autopilot.vehicle import SensorSample, TruthSample, Vehicle
+from flightsim.aircraft import Aircraft
+from flightsim.scenario import Scenario, start_poses, to3
+from flightsim.sensors import SwarmSensors
+from flightsim.swarm import Swarm, SwarmStep
+
+log = logging.getLogger(__name__)
+
+PAD_HEIGHT_M = 0.5
+"""A parked airframe sits this far above the ground (on its launcher; JSBSim needs it above ground)."""
+LOCKSTEP_BASE_PORT = 4560
+LOCKSTEP_TIMEOUT_S = 30.0
+MAX_LAG_S = 0.5
+
+
+@dataclass
+class SitlConfig:
+    """How to run the SITL."""
+
+    count: int | None = None
+    """Fly the first `count` UAVs of the fleet (default: all)."""
+    speedup: float = 1.0
+    """Real-time factor to pace at (ignored with lockstep)."""
+    lockstep: bool = False
+    """Wait for attached lockstep clients instead of pacing to the wall clock."""
+    port_offset: int = 0
+    """Added to every UDP port (tests run several SITLs side by side)."""
+    host: str = "127.0.0.1"
+    """Address every socket binds to, and the default remote."""
+    remote_host: str | None = None
+    """Where the API and GCS links send (default: host)."""
+    control_hz: float = 40.0
+    """Flight-controller rate, Hz (must divide the scenario's physics_hz)."""
+    seed: int | None = None
+    """Overrides the scenario seed."""
+    lockstep_port: int | None = None
+    """Lockstep UDP port (default LOCKSTEP_BASE_PORT + port_offset)."""
+
+
+@dataclass
+class LoopStats:
+    """Timing of the simulation loop (wall-clock seconds)."""
+
+    steps: int = 0
+    start_lateness_s: list[float] = field(default_factory=list)
+    """Per step in real-time mode: actual start - scheduled start (the pacing jitter)."""
+    step_compute_s: list[float] = field(default_factory=list)
+    """Per step: time spent computing the step (physics, control, telemetry)."""
+    rebases: int = 0
+    """How often the real-time loop fell more than MAX_LAG_S behind and re-based."""
+
+
+@dataclass
+class _LockstepClient:
+    addr: tuple[str, int]
+    grant: int
+    last_heard_s: float
+    done_sent: int = -1
+
+
+class Sitl:
+    """N vehicles of a scenario; see the module docstring."""
+
+    def __init__(self, scenario: Scenario, config: SitlConfig | None = None) -> None:
+        self.config = cfg = config if config is not None else SitlConfig()
+        substeps = scenario.timing.physics_hz / cfg.control_hz
+        if abs(substeps - round(substeps)) > 1e-9 or substeps < 1:
+            raise ValueError(f"control_hz {cfg.control_hz:g} must divide physics_hz {scenario.timing.physics_hz:g}")
+        scn = scenario.model_copy(update={"timing": scenario.timing.model_copy(update={"control_hz": cfg.control_hz})})
+        self.scenario = scn
+        self.swarm = Swarm(scn, count=cfg.count, seed=cfg.seed)
+        self.count = self.swarm.count
+        self.dt_s = 1.0 / cfg.control_hz
+        ground = scn.ground.alt_m if scn.ground.enabled else 0.0
+        self.ground_alt_m = ground
+        self._ray_quats = ray_quaternions(self.swarm.rays.layout.dirs_body)
+        self.vehicles: list[Vehicle] = []
+        self.nodes: list[VehicleNode] = []
+        poses = start_poses(scn)[: self.count]
+        try:
+            for i, pose in enumerate(poses):
+                p = to3(pose.pos_ned_m)
+                pad = np.array([p[0], p[1], -(ground + PAD_HEIGHT_M)])
+                heading = math.radians(pose.heading_deg)
+                self._park(i, pad, heading)
+                v = Vehicle(i, self.swarm.origin, pad, heading, ground)
+                self.vehicles.append(v)
+                self.nodes.append(VehicleNode(v, Ports.px4(i, cfg.port_offset, cfg.host), cfg.remote_host))
+            self._refresh_poses()
+            # fresh sensors: the swarm's first samples saw the airframes at their (airborne) start poses
+            self.swarm.sensors = SwarmSensors(scn.sensors, self.count, self.swarm.seed)
+            self.last: SwarmStep = self.swarm._finish_step([], [])
+            self.lock_sock: socket.socket | None = None
+            if cfg.lockstep:
+                port = cfg.lockstep_port if cfg.lockstep_port is not None else LOCKSTEP_BASE_PORT + cfg.port_offset
+                self.lock_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                self.lock_sock.bind((cfg.host, port))
+                self.lock_sock.setblocking(False)
+        except BaseException:
+            self.close()
+            raise
+        self.lock_clients: dict[tuple[str, int], _LockstepClient] = {}
+        self.stats = LoopStats()
+        self._fds = [fd for n in self.nodes for fd in n.fileno_list()]
+        if self.lock_sock is not None:
+            self._fds.append(self.lock_sock.fileno())
+        self._running = False
+
+    # --- airframes ----------------------------------------------------------------------------
+
+    def _refresh_poses(self) -> None:
+        read = getattr(self.swarm, "_read_poses", None)
+        if callable(read):
+            read()
+
+    def _park(self, i: int, pos_ned_m: np.ndarray, heading_rad: float) -> None:
+        """Put UAV i's airframe at rest at pos_ned_m: a fresh airframe that is not stepped (alive False)."""
+        sw = self.swarm
+        sw.aircraft[i] = Aircraft(
+            name=f"uav{i}", origin=sw.origin, pos_ned_m=pos_ned_m, heading_rad=heading_rad, airspeed_m_s=1.0,
+            physics_hz=sw.physics_hz, model=self.scenario.fleet.aircraft,
+        )  # fmt: skip
+        sw.alive[i] = False
+
+    def _launch(self, i: int, pos_ned_m: np.ndarray, heading_rad: float, airspeed_m_s: float) -> None:
+        sw = self.swarm
+        ac = Aircraft(
+            name=f"uav{i}", origin=sw.origin, pos_ned_m=pos_ned_m, heading_rad=heading_rad,
+            airspeed_m_s=airspeed_m_s, physics_hz=sw.physics_hz, model=self.scenario.fleet.aircraft,
+        )  # fmt: skip
+        w = self.scenario.wind
+        ac.set_wind(
+            w.mean_ned_m_s, turbulence_severity=w.turbulence_severity,
+            turbulence_wind_20ft_m_s=w.turbulence_wind_20ft_m_s, seed=sw.seed * 1000 + i + 7919 * sw.steps,
+        )  # fmt: skip
+        sw.aircraft[i] = ac
+        sw.alive[i] = True
+        self._refresh_poses()
+
+    # --- one control step ---------------------------------------------------------------------
+
+    def step(self) -> None:
+        """Run the controllers on the last readings, advance the swarm one control period, publish."""
+        last = self.last
+        r = last.readings
+        tr = last.truth
+        gps = r.gps
+        controls = np.zeros((self.count, 4))
+        for i, v in enumerate(self.vehicles):
+            s = SensorSample(
+                time_s=r.time_s, gyro_rad_s=r.gyro_rad_s[i], accel_m_s2=r.accel_m_s2[i],
+                baro_alt_m=float(r.baro_alt_m[i]), airspeed_m_s=float(r.airspeed_m_s[i]),
+            )  # fmt: skip
+            if r.gps_new and gps is not None:
+                s.gps_pos_ned_m, s.gps_vel_ned_m_s, s.gps_time_s = gps.pos_ned_m[i], gps.vel_ned_m_s[i], gps.time_s
+            t = TruthSample(
+                tr.pos_ned_m[i],
+                tr.vel_ned_m_s[i],
+                tuple(float(x) for x in tr.euler_rad[i]),  # type: ignore[arg-type]
+                tr.body_rates_rad_s[i],
+                float(tr.airspeed_m_s[i]),
+                tr.specific_force_body_m_s2[i],
+            )
+            controls[i] = v.update(s, t, self.dt_s)
+            v.rays = RayFrame(last.rays.distance_m[i], self._ray_quats, self.swarm.rays.layout.range_m)
+            if v.launch_request is not None:
+                req = v.launch_request
+                v.launch_request = None
+                self._launch(i, req.pos_ned_m, req.heading_rad, req.airspeed_m_s)
+                v.on_launched(req.pos_ned_m, req.heading_rad, req.airspeed_m_s)
+            if v.park_request:
+                v.park_request = False
+                pos = tr.pos_ned_m[i].copy()
+                pos[2] = -(self.ground_alt_m + PAD_HEIGHT_M)
+                self._park(i, pos, float(tr.euler_rad[i][2]))
+                self._refresh_poses()
+                v.on_parked()
+        self.last = self.swarm.step(controls)
+        for ev in self.last.events:
+            v = self.vehicles[ev.uav]
+            if ev.kind == "collision":
+                v.on_collision(ev.detail)
+            else:
+                v.on_out_of_bounds(ev.detail)
+        t_now = self.swarm.time_s
+        for n in self.nodes:
+            n.v.time_s = t_now
+            n.publish(t_now)
+        self.stats.steps += 1
+
+    # --- IO -----------------------------------------------------------------------------------
+
+    def poll_io(self, timeout_s: float) -> None:
+        """Wait up to timeout_s for input on any socket, then handle everything waiting."""
+        if timeout_s > 0:
+            try:
+                ready, _, _ = select.select(self._fds, [], [], timeout_s)
+            except InterruptedError:
+                ready = []
+            if not ready:
+                return
+        for n in self.nodes:
+            n.poll()
+        if self.lock_sock is not None:
+            self._poll_lockstep()
+
+    def _poll_lockstep(self) -> None:
+        assert self.lock_sock is not None
+        now = time.monotonic()
+        while True:
+            try:
+                data, addr = self.lock_sock.recvfrom(1024)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                continue
+            words = data.decode("ascii", errors="replace").split()
+            if not words:
+                continue
+            c = self.lock_clients.get(addr)
+            if words[0] == "ATTACH":
+                self.lock_clients[addr] = _LockstepClient(addr, self.stats.steps, now)
+                self._lock_send(addr, f"ATTACHED {self.stats.steps} {self.swarm.time_s:.6f} {self.config.control_hz:g}")
+            elif words[0] == "STEP" and c is not None:
+                try:
+                    n = int(words[1]) if len(words) > 1 else 1
+                except ValueError:
+                    n = 0
+                c.grant += max(0, n)
+                c.last_heard_s = now
+            elif words[0] == "DETACH" and c is not None:
+                del self.lock_clients[addr]
+                self._lock_send(addr, "DETACHED")
+            else:
+                log.warning("lockstep: bad datagram %r from %s", data[:40], addr)
+        for addr, c in list(self.lock_clients.items()):
+            if now - c.last_heard_s > LOCKSTEP_TIMEOUT_S and c.grant <= self.stats.steps:
+                log.warning("lockstep client %s silent for %.0f s: detached", addr, LOCKSTEP_TIMEOUT_S)
+                del self.lock_clients[addr]
+
+    def _lock_send(self, addr: tuple[str, int], text: str) -> None:
+        assert self.lock_sock is not None
+        with contextlib.suppress(OSError):
+            self.lock_sock.sendto(text.encode("ascii"), addr)
+
+    def _lockstep_allows(self) -> bool:
+        if not self.lock_clients:
+            return True
+        return self.stats.steps < min(c.grant for c in self.lock_clients.values())
+
+    def _lockstep_report(self) -> None:
+        for c in self.lock_clients.values():
+            if c.grant == self.stats.steps and c.done_sent != c.grant:
+                c.done_sent = c.grant
+                self._lock_send(c.addr, f"DONE {self.stats.steps} {self.swarm.time_s:.6f}")
+
+    # --- the loop -----------------------------------------------------------------------------
+
+    def run(self, duration_s: float | None = None, record_stats: bool = False) -> None:
+        """Run until :meth:`stop` (or KeyboardInterrupt), or for duration_s of simulation time."""
+        cfg = self.config
+        self._running = True
+        stop_at = None if duration_s is None else self.swarm.time_s + duration_s
+        period = self.dt_s / max(cfg.speedup, 1e-6)
+        t0 = time.perf_counter()
+        k0 = self.stats.steps
+        while self._running:
+            if stop_at is not None and self.swarm.time_s >= stop_at - 1e-9:
+                break
+            if cfg.lockstep:
+                self.poll_io(0.0)
+                while self._running and not self._lockstep_allows():
+                    self.poll_io(0.005)
+                start = time.perf_counter()
+            else:
+                deadline = t0 + (self.stats.steps - k0) * period
+                while True:
+                    now = time.perf_counter()
+                    if now >= deadline:
+                        break
+                    self.poll_io(deadline - now)
+                start = time.perf_counter()
+                late = start - deadline
+                if late > MAX_LAG_S:
+                    t0, k0 = start, self.stats.steps
+                    self.stats.rebases += 1
+                if record_stats:
+                    self.stats.start_lateness_s.append(late)
+                self.poll_io(0.0)
+            self.step()
+            if record_stats:
+                self.stats.step_compute_s.append(time.perf_counter() - start)
+            if cfg.lockstep:
+                self._lockstep_report()
+
+    def stop(self) -> None:
+        self._running = False
+
+    def close(self) -> None:
+        for n in getattr(self, "nodes", []):
+            n.close()
+        if getattr(self, "lock_sock", None) is not None:
+            self.lock_sock.close()  # type: ignore[union-attr]
+
+    def port_table(self) -> str:
+        """A readable table of vehicles and their ports."""
+        lines = [f"{'vehicle':>7}  {'sysid':>5}  {'API link (local -> remote)':<28}  GCS link (local -> remote)"]
+        for n in self.nodes:
+            p = n.ports
+            api = f"{p.host}:{p.api_local} -> {p.api_remote}"
+            gcs = f"{p.host}:{p.gcs_local} -> {p.gcs_remote}"
+            lines.append(f"{n.v.index:>7}  {n.v.sysid:>5}  {api:<28}  {gcs}")
+        return "\n".join(lines)
+
+
+def describe_mode(cfg: SitlConfig) -> str:
+    if cfg.lockstep:
+        port = cfg.lockstep_port if cfg.lockstep_port is not None else LOCKSTEP_BASE_PORT + cfg.port_offset
+        return f"lockstep (clients on udp {cfg.host}:{port})"
+    return "real time" if cfg.speedup == 1.0 else f"{cfg.speedup:g}x real time"

@@ -1,0 +1,60 @@
+"""Helpers for tests, examples and benchmarks: start a SITL subprocess, write an open scenario.
+
+Nothing here is used by the SITL itself.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def open_scenario(path: Path, source: Path | None = None) -> Path:
+    """Write a copy of ``source`` (default scenarios/course3d.toml) without its obstacles to ``path``."""
+    src = source if source is not None else ROOT / "scenarios" / "course3d.toml"
+    text = src.read_text()
+    cut = text.find("[[obstacles]]")
+    path.write_text(text if cut < 0 else text[:cut])
+    return path
+
+
+def start_sitl(scenario: Path, count: int, port_offset: int, *extra: str) -> subprocess.Popen[str]:
+    """``python -m swarmcli sitl`` as a subprocess; its output goes to a temporary file (a pipe that
+    nobody reads would fill up and block the simulation), returned by :func:`stop_sitl`."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    cmd = [sys.executable, "-m", "swarmcli", "sitl", str(scenario), "--count", str(count)]
+    cmd += ["--port-offset", str(port_offset), *extra]
+    log = tempfile.TemporaryFile(mode="w+")  # noqa: SIM115 - closed by stop_sitl
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
+    proc._sitl_log = log  # type: ignore[attr-defined]
+    return proc
+
+
+def stop_sitl(proc: subprocess.Popen[str], timeout_s: float = 10.0) -> str:
+    """Stop a SITL started by :func:`start_sitl` (SIGINT, then kill) and return its output."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    log = getattr(proc, "_sitl_log", None)
+    if log is None:
+        return ""
+    log.seek(0)
+    out = str(log.read())
+    log.close()
+    return out
+
+
+def wait_port_free(seconds: float = 0.0) -> None:
+    time.sleep(seconds)

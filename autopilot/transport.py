@@ -1,0 +1,128 @@
+"""UDP transport: one non-blocking socket per MAVLink link, and the MAVLink 2 codec over it.
+
+The transport knows nothing of vehicles. A :class:`UdpLink` is a socket bound to a local address
+that sends to a remote address; like PX4's UDP links it switches its remote to whoever last sent
+to it (so a client that connects from another port is answered there). :class:`MavEndpoint` puts
+pymavlink's codec (``mavlink.MAVLink(file)``, which needs only ``write()``) on a link and turns
+received datagrams into messages; frames that do not parse (bad CRC, truncated, unknown id) come
+back counted and logged, never raised.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+log = logging.getLogger(__name__)
+
+Address = tuple[str, int]
+_MAX_DATAGRAM = 65535
+
+
+class UdpLink:
+    """A bound, non-blocking UDP socket with a remote to send to (a file-like ``write``)."""
+
+    def __init__(self, local: Address, remote: Address, name: str = "") -> None:
+        self.name = name or f"udp {local[0]}:{local[1]}"
+        self.local = local
+        self.default_remote = remote
+        self.remote: Address = remote
+        """Where datagrams go: the configured remote until a peer has sent something."""
+        self.peer_seen = False
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.bind(local)
+        self.sock.setblocking(False)
+        self.tx_bytes = 0
+        self.tx_errors = 0
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def write(self, data: bytes) -> int:
+        """Send one datagram to the remote; a full buffer or no listener drops it (UDP semantics)."""
+        try:
+            n = self.sock.sendto(data, self.remote)
+        except OSError:
+            # ECONNREFUSED from an earlier datagram, ENOBUFS: UDP may drop; count and go on
+            self.tx_errors += 1
+            return 0
+        self.tx_bytes += n
+        return n
+
+    def receive(self) -> list[bytes]:
+        """Every datagram waiting now (never blocks)."""
+        out: list[bytes] = []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(_MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                # ICMP port unreachable reported on a later recv; nothing to read
+                continue
+            if addr != self.remote:
+                self.remote = (addr[0], int(addr[1]))
+            self.peer_seen = True
+            out.append(data)
+        return out
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+@dataclass
+class LinkStats:
+    """Receive counters of one endpoint."""
+
+    messages: int = 0
+    bad_frames: int = 0
+    last_warning_s: float = field(default=-1e9)
+
+
+class MavEndpoint:
+    """MAVLink 2 codec on a link, for one system/component id."""
+
+    def __init__(self, link: UdpLink, sysid: int, compid: int = 1) -> None:
+        self.link = link
+        self.mav = mavlink.MAVLink(link, srcSystem=sysid, srcComponent=compid)
+        self.mav.robust_parsing = True
+        self.stats = LinkStats()
+
+    def send(self, msg: Any) -> None:
+        self.mav.send(msg)
+
+    def receive(self) -> list[Any]:
+        """Decoded messages from every waiting datagram; bad frames are counted and logged (rate limited)."""
+        msgs: list[Any] = []
+        for data in self.link.receive():
+            try:
+                parsed = self.mav.parse_buffer(data) or []
+            except Exception as exc:  # noqa: BLE001 - a hostile frame must never stop the vehicle
+                parsed = [mavlink.MAVLink_bad_data(bytearray(data[:16]), f"parser error: {exc}")]
+            for m in parsed:
+                if m.get_type() == "BAD_DATA":
+                    self._bad(m)
+                else:
+                    self.stats.messages += 1
+                    msgs.append(m)
+        return msgs
+
+    def _bad(self, m: Any) -> None:
+        self.stats.bad_frames += 1
+        log.debug("%s: rejected frame: %s", self.link.name, getattr(m, "reason", "bad data"))
+        now = time.monotonic()
+        if now - self.stats.last_warning_s > 5.0:
+            self.stats.last_warning_s = now
+            log.warning(
+                "%s: rejected malformed frame (%s); %d so far",
+                self.link.name,
+                getattr(m, "reason", "bad data"),
+                self.stats.bad_frames,
+            )

@@ -1,0 +1,726 @@
+"""The flight controller of one simulated UAV: modes, estimator, guidance and control.
+
+Transport-free: :class:`Vehicle` takes sensor readings and commands (method calls) and returns
+normalised controls; the MAVLink side (autopilot.node) turns messages into those calls.
+
+Launch and landing: the sim has no runway and no landing gear. A disarmed vehicle sits *parked* on
+its pad (the ground point below its scenario start pose, heading as the pose). Takeoff is an air /
+hand launch: the sim re-creates the airframe ``SIM_LAUNCH_ALT`` above the pad at trim airspeed on
+the pad heading (it requests this through :attr:`Vehicle.launch_request`), and the vehicle climbs
+out to ``MIS_TAKEOFF_ALT`` then loiters. AUTO.LAND glides down along the current course and, at
+``FW_LND_FLALT`` above ground, the sim declares touchdown and parks the airframe where it is.
+
+Frames: positions NED metres from the scenario origin, altitudes metres above the origin unless
+named ``_amsl`` (heights above the ellipsoid, reported as AMSL: no geoid is modelled).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.controller import AttitudeController, AttitudeGains, Tecs, TecsGains, gains_from_params
+from autopilot.ekf import AttitudeFilter, EkfNoise, Estimate, NavEkf, quat_from_euler, quat_to_euler, quat_to_rot
+from autopilot.geo import LocalGeodetic
+from autopilot.guidance import L1Gains, L1Guidance
+from autopilot.mission import MissionItem
+from autopilot.modes import FlightMode
+from autopilot.params import ParamStore
+from autopilot.telemetry import RayFrame
+from flightsim.geodesy import GeodeticOrigin
+
+log = logging.getLogger(__name__)
+FloatArray = NDArray[np.float64]
+M = mavlink
+_DEG = math.pi / 180.0
+G_M_S2 = 9.80665
+ARM_FORCE_MAGIC = 21196.0
+EKF_RATE_DIVIDER = 2
+"""The navigation EKF runs at control_hz / EKF_RATE_DIVIDER."""
+
+
+@dataclass
+class SensorSample:
+    """One vehicle's sensor readings at one control step (from flightsim.sensors)."""
+
+    time_s: float
+    gyro_rad_s: FloatArray
+    """(3,) body rates with noise and bias, rad/s."""
+    accel_m_s2: FloatArray
+    """(3,) specific force, body axes, m/s^2."""
+    baro_alt_m: float
+    """Baro altitude above the origin (held between samples), m."""
+    airspeed_m_s: float
+    """Airspeed (held between samples), m/s."""
+    gps_pos_ned_m: FloatArray | None = None
+    """(3,) a GPS fix delivered in this step, NED m (None when none arrived)."""
+    gps_vel_ned_m_s: FloatArray | None = None
+    """(3,) its velocity, NED m/s."""
+    gps_time_s: float = 0.0
+    """When that fix was measured, s."""
+
+
+@dataclass
+class TruthSample:
+    """One vehicle's true state (for SIM_EST_TRUTH and the debug stream)."""
+
+    pos_ned_m: FloatArray
+    vel_ned_m_s: FloatArray
+    euler_rad: tuple[float, float, float]
+    rates_rad_s: FloatArray
+    airspeed_m_s: float
+    accel_body_m_s2: FloatArray
+
+
+@dataclass
+class LaunchRequest:
+    """The sim should (re)create the airframe here, flying at airspeed_m_s on heading_rad."""
+
+    pos_ned_m: FloatArray
+    heading_rad: float
+    airspeed_m_s: float
+
+
+@dataclass
+class OffboardSetpoint:
+    """The last SET_ATTITUDE_TARGET."""
+
+    time_s: float
+    quat: FloatArray | None
+    """(4,) attitude (w, x, y, z), or None when the attitude is ignored (rate control)."""
+    body_rates_rad_s: FloatArray | None
+    """(3,) body-rate setpoint, or None when ignored."""
+    thrust: float | None
+    """Throttle [0, 1], or None when ignored (then TECS holds the airspeed)."""
+
+
+@dataclass
+class Battery:
+    """A simple LiPo model: charge drawn by a throttle-dependent current."""
+
+    capacity_mah: float
+    cells: int
+    max_current_a: float
+    used_mah: float = 0.0
+    current_a: float = 0.0
+
+    @property
+    def remaining(self) -> float:
+        """Remaining charge, fraction [0, 1]."""
+        return max(0.0, 1.0 - self.used_mah / self.capacity_mah)
+
+    @property
+    def cell_voltage_v(self) -> float:
+        return 3.5 + 0.7 * self.remaining - 0.004 * self.current_a
+
+    def update(self, throttle: float, dt_s: float, armed: bool) -> None:
+        self.current_a = (0.5 + self.max_current_a * max(0.0, throttle) ** 1.5) if armed else 0.3
+        self.used_mah += self.current_a * dt_s / 3.6
+
+
+@dataclass
+class Events:
+    """What happened since the node last looked (it turns these into messages)."""
+
+    texts: list[tuple[int, str]] = field(default_factory=list)
+    """(MAV_SEVERITY, text) to send as STATUSTEXT."""
+    reached: list[int] = field(default_factory=list)
+    """Mission items reached (MISSION_ITEM_REACHED)."""
+    mission_current_changed: bool = False
+
+
+class Vehicle:
+    """Flight controller of one UAV; see the module docstring."""
+
+    def __init__(
+        self,
+        index: int,
+        origin: GeodeticOrigin,
+        pad_pos_ned_m: FloatArray,
+        pad_heading_rad: float,
+        ground_alt_m: float,
+        params: ParamStore | None = None,
+    ) -> None:
+        """index: fleet index (sysid = index + 1); origin: the scenario origin; pad_pos_ned_m: (3,)
+        the pad (home) on the ground; ground_alt_m: ground height above the origin, m."""
+        self.index = index
+        self.sysid = index + 1
+        self.origin = origin
+        self.geo = LocalGeodetic(origin)
+        self.params = params if params is not None else ParamStore()
+        self.pad_pos_ned_m = np.asarray(pad_pos_ned_m, dtype=float).copy()
+        self.pad_heading_rad = float(pad_heading_rad)
+        self.ground_alt_m = float(ground_alt_m)
+        self.home_ned_m = self.pad_pos_ned_m.copy()
+        self.events = Events()
+        self.armed = False
+        self.mode = FlightMode.LOITER  # PX4 fixed-wing boots into hold
+        self.landed = True
+        self.crashed = False
+        self.landing = False
+        self.launch_request: LaunchRequest | None = None
+        self.park_request = False
+        self.time_s = 0.0
+        self.mission: list[MissionItem] = []
+        self.mission_current = 0
+        self._mission_leg_start_ne: FloatArray | None = None
+        self.airspeed_sp_m_s = self.params["FW_AIRSPD_TRIM"]
+        self._speed_override: float | None = None
+        self.loiter_center_ne_m = self.pad_pos_ned_m[:2].copy()
+        self.loiter_alt_m = self.params["MIS_TAKEOFF_ALT"] + self.ground_alt_m
+        self.loiter_radius_m = self.params["NAV_LOITER_RAD"]
+        self.takeoff_alt_m = self.params["MIS_TAKEOFF_ALT"]
+        self._takeoff_then: FlightMode = FlightMode.LOITER
+        self._land_course_rad = 0.0
+        self.offboard: OffboardSetpoint | None = None
+        self.manual = (0.0, 0.0, 0.0, 0.5)  # MANUAL_CONTROL (pitch, roll, yaw, throttle) normalised
+        self.controls = np.zeros(4)
+        self.battery = Battery(self.params["BAT1_CAPACITY"], int(self.params["BAT1_N_CELLS"]), 30.0)
+        self.gcs_heartbeat_s: float | None = None
+        self._dl_lost = False
+        self.setpoints = (0.0, 0.0, 0.0)  # roll, pitch, throttle last commanded (debug)
+        self.truth: TruthSample | None = None
+        """The true state at the last step (debug stream only; the controller never reads it unless SIM_EST_TRUTH)."""
+        self.rays: RayFrame | None = None
+        """The latest ray distances (set by the sim)."""
+        self.last_gps: tuple[FloatArray, FloatArray] | None = None
+        """The latest raw GPS fix (pos NED m, vel NED m/s)."""
+        self._build_estimator()
+        self._apply_params()
+        self.params.on_change(lambda _n, _v: self._apply_params())
+
+    # --- set-up -------------------------------------------------------------------------------
+
+    def _apply_params(self) -> None:
+        p = self.params
+        att_gains = gains_from_params(AttitudeGains, p)
+        tecs_gains = gains_from_params(TecsGains, p)
+        if not hasattr(self, "att"):
+            self.att = AttitudeController(att_gains)
+            self.tecs = Tecs(tecs_gains)
+            self.l1 = L1Guidance()
+        self.att.gains = att_gains
+        self.tecs.gains = tecs_gains
+        self.l1.gains = L1Gains(period_s=p["FW_L1_PERIOD"], damping=p["FW_L1_DAMPING"])
+        self.ekf.noise = EkfNoise(
+            gps_pos_m=p["EKF2_GPS_P_NOISE"],
+            gps_vel_m_s=p["EKF2_GPS_V_NOISE"],
+            baro_m=p["EKF2_BARO_NOISE"],
+            airspeed_m_s=p["EKF2_EAS_NOISE"],
+            accel_m_s2=p["EKF2_ACC_NOISE"],
+            gps_delay_s=p["EKF2_GPS_DELAY"] / 1000.0,
+        )
+        self.battery.capacity_mah = p["BAT1_CAPACITY"]
+        self.battery.cells = int(p["BAT1_N_CELLS"])
+        self.battery.max_current_a = p["SIM_BAT_MAX_A"]
+        if self._speed_override is None:
+            self.airspeed_sp_m_s = p["FW_AIRSPD_TRIM"]
+
+    def _build_estimator(self) -> None:
+        self.attitude = AttitudeFilter(yaw_rad=self.pad_heading_rad)
+        self.ekf = NavEkf(self.pad_pos_ned_m)
+        self._last_baro = math.nan
+        self._launch_time_s = -math.inf
+        self._acc_sum = np.zeros(3)
+        self._acc_n = 0
+        self._acc_dt = 0.0
+        self._gps_pending: tuple[FloatArray, FloatArray, float] | None = None
+        self._ekf_pos = self.pad_pos_ned_m.copy()
+        self._ekf_vel = np.zeros(3)
+        self._ekf_wind = np.zeros(3)
+        self._ekf_time_s = 0.0
+        self._last_airspeed = math.nan
+        self.estimate = Estimate(
+            pos_ned_m=self.pad_pos_ned_m.copy(),
+            vel_ned_m_s=np.zeros(3),
+            quat=quat_from_euler(0.0, 0.0, self.pad_heading_rad),
+            euler_rad=(0.0, 0.0, self.pad_heading_rad % (2 * math.pi)),
+            rates_rad_s=np.zeros(3),
+            airspeed_m_s=0.0,
+            wind_ned_m_s=np.zeros(3),
+            accel_body_m_s2=np.array([0.0, 0.0, -G_M_S2]),
+        )
+
+    # --- helpers ------------------------------------------------------------------------------
+
+    def say(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
+        """Queue a STATUSTEXT (and log it)."""
+        log.info("vehicle %d: %s", self.sysid, text)
+        self.events.texts.append((severity, text[:50]))
+
+    @property
+    def in_air(self) -> bool:
+        return not self.landed and not self.crashed
+
+    @property
+    def home_alt_m(self) -> float:
+        """Home height above the origin, m."""
+        return float(-self.home_ned_m[2])
+
+    def lla_to_ned(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> FloatArray:
+        return self.geo.lla_to_ned(lat_deg, lon_deg, alt_amsl_m)
+
+    def ned_to_lla(self, pos_ned_m: FloatArray) -> tuple[float, float, float]:
+        return self.geo.ned_to_lla(pos_ned_m)
+
+    def item_target_ned(self, item: MissionItem) -> FloatArray:
+        """NED position (3,) of a global-frame mission item; relative altitudes are above home."""
+        alt_amsl = item.z + (self.origin.alt_m + self.home_alt_m if item.relative_alt else 0.0)
+        return self.lla_to_ned(item.lat_deg, item.lon_deg, alt_amsl)
+
+    # --- commands (called by the MAVLink side; each returns a MAV_RESULT) -----------------------
+
+    def arm(self, force: bool = False) -> int:
+        if self.crashed:
+            self.say("Arming denied: vehicle crashed", M.MAV_SEVERITY_CRITICAL)
+            return int(M.MAV_RESULT_DENIED)
+        if self.armed:
+            return int(M.MAV_RESULT_ACCEPTED)
+        if self.mode == FlightMode.OFFBOARD and not force:
+            self.say("Arming denied: switch to a flight mode first", M.MAV_SEVERITY_WARNING)
+            return int(M.MAV_RESULT_DENIED)
+        self.armed = True
+        self.say("Armed")
+        return int(M.MAV_RESULT_ACCEPTED)
+
+    def disarm(self, force: bool = False) -> int:
+        if not self.armed:
+            return int(M.MAV_RESULT_ACCEPTED)
+        if self.in_air and not force:
+            self.say("Disarming denied: in air", M.MAV_SEVERITY_WARNING)
+            return int(M.MAV_RESULT_DENIED)
+        self.armed = False
+        self.say("Disarmed")
+        return int(M.MAV_RESULT_ACCEPTED)
+
+    def set_mode(self, mode: FlightMode, quiet: bool = False) -> int:
+        """Switch mode (as DO_SET_MODE does); OFFBOARD needs setpoints streaming."""
+        if self.crashed:
+            return int(M.MAV_RESULT_DENIED)
+        if mode == FlightMode.OFFBOARD and not self._offboard_fresh():
+            self.say("Offboard denied: no setpoints", M.MAV_SEVERITY_WARNING)
+            return int(M.MAV_RESULT_TEMPORARILY_REJECTED)
+        if mode == self.mode:
+            return int(M.MAV_RESULT_ACCEPTED)
+        prev = self.mode
+        self.mode = mode
+        self.landing = mode == FlightMode.LAND
+        if mode == FlightMode.LOITER:
+            self._enter_loiter_here()
+        elif mode == FlightMode.MISSION:
+            self._mission_leg_start_ne = self.estimate.pos_ned_m[:2].copy()
+        elif mode == FlightMode.TAKEOFF:
+            self._takeoff_then = FlightMode.LOITER
+        elif mode == FlightMode.LAND:
+            v = self.estimate.vel_ned_m_s
+            self._land_course_rad = math.atan2(v[1], v[0]) if math.hypot(v[0], v[1]) > 3 else self.estimate.euler_rad[2]
+        if not quiet:
+            self.say(f"Mode {prev.px4_name} -> {mode.px4_name}")
+        return int(M.MAV_RESULT_ACCEPTED)
+
+    def takeoff(self, alt_above_home_m: float | None = None) -> int:
+        """NAV_TAKEOFF: launch (if parked) and climb to alt_above_home_m (default MIS_TAKEOFF_ALT)."""
+        if not self.armed:
+            self.say("Takeoff denied: disarmed", M.MAV_SEVERITY_WARNING)
+            return int(M.MAV_RESULT_DENIED)
+        alt = self.params["MIS_TAKEOFF_ALT"] if alt_above_home_m is None else alt_above_home_m
+        d = self.params.defs["MIS_TAKEOFF_ALT"]
+        if not d.min <= alt <= d.max:
+            self.say(f"Takeoff denied: altitude {alt:.0f} m out of range", M.MAV_SEVERITY_WARNING)
+            return int(M.MAV_RESULT_DENIED)
+        self.takeoff_alt_m = alt
+        self.set_mode(FlightMode.TAKEOFF)
+        return int(M.MAV_RESULT_ACCEPTED)
+
+    def rtl(self) -> int:
+        if self.landed:
+            return int(M.MAV_RESULT_DENIED)
+        return self.set_mode(FlightMode.RTL)
+
+    def land(self) -> int:
+        if self.landed:
+            return int(M.MAV_RESULT_DENIED)
+        return self.set_mode(FlightMode.LAND)
+
+    def reposition(self, lat_deg: float, lon_deg: float, alt_amsl_m: float, radius_m: float, speed_m_s: float) -> int:
+        """DO_REPOSITION: loiter at the given point (NaN keeps the current value of that field)."""
+        if not self.in_air:
+            return int(M.MAV_RESULT_DENIED)
+        if math.isfinite(speed_m_s) and speed_m_s > 0:
+            r = self.change_speed(speed_m_s)
+            if r != M.MAV_RESULT_ACCEPTED:
+                return r
+        self.set_mode(FlightMode.LOITER)
+        if math.isfinite(lat_deg) and math.isfinite(lon_deg):
+            pos = self.lla_to_ned(lat_deg, lon_deg, self.origin.alt_m)
+            self.loiter_center_ne_m = pos[:2].copy()
+        if math.isfinite(alt_amsl_m):
+            self.loiter_alt_m = alt_amsl_m - self.origin.alt_m
+        if math.isfinite(radius_m) and radius_m != 0:
+            self.loiter_radius_m = max(25.0, abs(radius_m))
+        self.say("Repositioning")
+        return int(M.MAV_RESULT_ACCEPTED)
+
+    def change_speed(self, airspeed_m_s: float) -> int:
+        """DO_CHANGE_SPEED (airspeed); -1 keeps, -2 restores FW_AIRSPD_TRIM."""
+        if airspeed_m_s == -1.0:
+            return int(M.MAV_RESULT_ACCEPTED)
+        if airspeed_m_s == -2.0:
+            self._speed_override = None
+            self.airspeed_sp_m_s = self.params["FW_AIRSPD_TRIM"]
+            return int(M.MAV_RESULT_ACCEPTED)
+        lo, hi = self.params["FW_AIRSPD_MIN"], self.params["FW_AIRSPD_MAX"]
+        if not (math.isfinite(airspeed_m_s) and lo <= airspeed_m_s <= hi):
+            self.say(f"Speed {airspeed_m_s:g} m/s outside [{lo:g}, {hi:g}]", M.MAV_SEVERITY_WARNING)
+            return int(M.MAV_RESULT_DENIED)
+        self._speed_override = airspeed_m_s
+        self.airspeed_sp_m_s = airspeed_m_s
+        return int(M.MAV_RESULT_ACCEPTED)
+
+    def set_attitude_target(
+        self, quat: FloatArray | None, body_rates: FloatArray | None, thrust: float | None, time_s: float
+    ) -> None:
+        self.offboard = OffboardSetpoint(time_s, quat, body_rates, thrust)
+
+    def _offboard_fresh(self) -> bool:
+        return self.offboard is not None and self.time_s - self.offboard.time_s < self.params["COM_OF_LOSS_T"]
+
+    # --- mission ------------------------------------------------------------------------------
+
+    def set_mission(self, items: list[MissionItem]) -> None:
+        self.mission = list(items)
+        self.mission_current = 0
+        self.events.mission_current_changed = True
+        self.say(f"Mission accepted: {len(items)} items" if items else "Mission cleared")
+
+    def set_mission_current(self, seq: int) -> bool:
+        if not 0 <= seq < max(1, len(self.mission)):
+            return False
+        self.mission_current = seq
+        self._mission_leg_start_ne = self.estimate.pos_ned_m[:2].copy()
+        self.events.mission_current_changed = True
+        return True
+
+    # --- sim events ---------------------------------------------------------------------------
+
+    def on_collision(self, detail: str) -> None:
+        if self.crashed:
+            return
+        self.crashed = True
+        self.armed = False
+        self.say(f"Collision with {detail}: crashed", M.MAV_SEVERITY_CRITICAL)
+
+    def on_out_of_bounds(self, detail: str) -> None:
+        self.say(f"Geofence: left the world {detail}"[:50], M.MAV_SEVERITY_WARNING)
+
+    def on_launched(self, pos_ned_m: FloatArray, heading_rad: float, airspeed_m_s: float) -> None:
+        """The sim launched the airframe: re-seat the estimator on the release pose."""
+        self.landed = False
+        self._launch_time_s = self.time_s
+        vel = np.array([math.cos(heading_rad), math.sin(heading_rad), 0.0]) * airspeed_m_s
+        self.ekf.reset_at(pos_ned_m, vel)
+        self._ekf_pos, self._ekf_vel, self._ekf_time_s = pos_ned_m.copy(), vel, self.time_s
+        self._acc_sum, self._acc_n, self._acc_dt = np.zeros(3), 0, 0.0
+        self.attitude.q = quat_from_euler(0.0, 0.0, heading_rad)
+        self.att.reset()
+        self.tecs.reset()
+        self.tecs.i_pitch = 0.05
+        self.say("Launch detected")
+
+    def on_parked(self) -> None:
+        self.landed = True
+        self.landing = False
+        self.armed = False
+        self.say("Landing detected")
+        self.say("Disarmed")
+        self.mode = FlightMode.LOITER
+
+    # --- the control step ---------------------------------------------------------------------
+
+    def _estimate_step(self, s: SensorSample, dt_s: float) -> None:
+        ekf = self.ekf
+        airspeed = s.airspeed_m_s if math.isfinite(s.airspeed_m_s) else 0.0
+        course = None
+        v = self._ekf_vel
+        w = self._ekf_wind
+        if self.in_air and math.hypot(v[0], v[1]) > 5.0 and airspeed > 8.0:
+            course = math.atan2(v[1] - w[1], v[0] - w[0])
+        self.attitude.update(s.gyro_rad_s, s.accel_m_s2, airspeed if self.in_air else 0.0, dt_s, course)
+        rot_q = self.attitude.q
+        acc_ned = quat_to_rot(rot_q) @ s.accel_m_s2 + np.array([0.0, 0.0, G_M_S2])
+        if self.landed:
+            acc_ned = np.zeros(3)
+        # the EKF runs at EKF_RATE_DIVIDER-th of the control rate on the mean acceleration (cost:
+        # filterpy's matrix algebra dominates a vehicle's step); between runs the estimate is
+        # extrapolated with the velocity
+        self._acc_sum += acc_ned
+        self._acc_n += 1
+        self._acc_dt += dt_s
+        if s.gps_pos_ned_m is not None and s.gps_vel_ned_m_s is not None:
+            self.last_gps = (s.gps_pos_ned_m, s.gps_vel_ned_m_s)
+            if s.gps_time_s > self._launch_time_s:
+                # fixes measured before a launch describe the parked airframe: never fuse them after it
+                self._gps_pending = (s.gps_pos_ned_m, s.gps_vel_ned_m_s, s.gps_time_s)
+        if self._acc_n >= EKF_RATE_DIVIDER:
+            ekf.predict(self._acc_sum / self._acc_n, self._acc_dt, s.time_s)
+            self._acc_sum = np.zeros(3)
+            self._acc_n = 0
+            self._acc_dt = 0.0
+            if self._gps_pending is not None:
+                ekf.fuse_gps(*self._gps_pending)
+                self._gps_pending = None
+            if math.isfinite(s.baro_alt_m) and s.baro_alt_m != self._last_baro:
+                self._last_baro = s.baro_alt_m
+                ekf.fuse_baro(s.baro_alt_m)
+            elif self.in_air and math.isfinite(s.airspeed_m_s) and s.airspeed_m_s != self._last_airspeed:
+                # baro and airspeed alternate: each is fused at about half the EKF rate
+                self._last_airspeed = s.airspeed_m_s
+                if s.airspeed_m_s > 8.0 and self.time_s - self._launch_time_s > 3.0:
+                    ekf.fuse_airspeed(s.airspeed_m_s)
+            self._ekf_pos = ekf.pos_ned_m
+            self._ekf_vel = ekf.vel_ned_m_s
+            self._ekf_wind = ekf.wind_ned_m_s
+            self._ekf_time_s = s.time_s
+        lag = s.time_s - self._ekf_time_s
+        pos = self._ekf_pos + self._ekf_vel * lag
+        vel = self._ekf_vel
+        if self.landed:
+            pos = self._ekf_pos
+        self.estimate = Estimate(
+            pos_ned_m=pos,
+            vel_ned_m_s=vel,
+            quat=rot_q.copy(),
+            euler_rad=quat_to_euler(rot_q),
+            rates_rad_s=self.attitude.rates_rad_s,
+            airspeed_m_s=airspeed,
+            wind_ned_m_s=self._ekf_wind,
+            accel_body_m_s2=np.asarray(s.accel_m_s2, dtype=float),
+        )
+
+    def update(self, sensors: SensorSample, truth: TruthSample | None, dt_s: float) -> FloatArray:
+        """One control step at sensors.time_s; returns (4,) aileron, elevator, rudder, throttle."""
+        self.time_s = sensors.time_s
+        self.truth = truth
+        self._estimate_step(sensors, dt_s)
+        if truth is not None and self.params["SIM_EST_TRUTH"] >= 1 and self.in_air:
+            roll, pitch, yaw = truth.euler_rad
+            self.estimate = Estimate(
+                pos_ned_m=truth.pos_ned_m.copy(),
+                vel_ned_m_s=truth.vel_ned_m_s.copy(),
+                quat=quat_from_euler(roll, pitch, yaw),
+                euler_rad=(roll, pitch, yaw % (2 * math.pi)),
+                rates_rad_s=truth.rates_rad_s.copy(),
+                airspeed_m_s=truth.airspeed_m_s,
+                wind_ned_m_s=self.estimate.wind_ned_m_s,
+                accel_body_m_s2=truth.accel_body_m_s2.copy(),
+            )
+        self._failsafes()
+        controls = self._fly(dt_s)
+        self.controls = controls
+        self.battery.update(float(controls[3]), dt_s, self.armed)
+        return controls
+
+    def _failsafes(self) -> None:
+        if self.mode == FlightMode.OFFBOARD and not self._offboard_fresh():
+            act = int(self.params["COM_OBL_RC_ACT"])
+            target = {3: FlightMode.RTL, 4: FlightMode.LAND}.get(act, FlightMode.LOITER)
+            self.say(f"Failsafe: offboard lost, switching to {target.px4_name}", M.MAV_SEVERITY_WARNING)
+            self.set_mode(target, quiet=True)
+        if self.gcs_heartbeat_s is not None and self.in_air and self.armed:
+            lost = self.time_s - self.gcs_heartbeat_s > self.params["COM_DL_LOSS_T"]
+            if lost and not self._dl_lost:
+                self._dl_lost = True
+                act = int(self.params["NAV_DLL_ACT"])
+                dll = {1: FlightMode.LOITER, 2: FlightMode.RTL, 3: FlightMode.LAND}.get(act)
+                if dll is None:
+                    self.say("Failsafe: GCS link lost (no action)", M.MAV_SEVERITY_WARNING)
+                else:
+                    self.say(f"Failsafe: GCS link lost, {dll.px4_name}", M.MAV_SEVERITY_CRITICAL)
+                    self.set_mode(dll, quiet=True)
+            elif not lost and self._dl_lost:
+                self._dl_lost = False
+                self.say("GCS link regained")
+
+    # --- guidance per mode --------------------------------------------------------------------
+
+    def _enter_loiter_here(self) -> None:
+        """Loiter centred so that the vehicle is already on the circle (clockwise), at its height."""
+        e = self.estimate
+        self.loiter_radius_m = self.params["NAV_LOITER_RAD"]
+        if not self.in_air:
+            self.loiter_center_ne_m = self.pad_pos_ned_m[:2].copy()
+            return
+        yaw = math.atan2(e.vel_ned_m_s[1], e.vel_ned_m_s[0])
+        right = np.array([-math.sin(yaw), math.cos(yaw)])
+        self.loiter_center_ne_m = e.pos_ned_m[:2] + right * self.loiter_radius_m
+        self.loiter_alt_m = max(float(-e.pos_ned_m[2]), self.ground_alt_m + 10.0)
+
+    def _fly(self, dt_s: float) -> FloatArray:
+        if self.crashed or not self.armed:
+            return np.array([0.0, 0.0, 0.0, 0.0])
+        if self.landed:
+            if self.mode in (FlightMode.TAKEOFF, FlightMode.MISSION):
+                self._request_launch()
+            return np.array([0.0, 0.0, 0.0, 0.0])
+        e = self.estimate
+        pos_ne, vel_ne = e.pos_ned_m[:2], e.vel_ned_m_s[:2]
+        alt = float(-e.pos_ned_m[2])
+        climb = float(-e.vel_ned_m_s[2])
+        roll_lim = self.att.gains.roll_limit_rad
+        speed_sp = self.airspeed_sp_m_s
+        pitch_min: float | None = None
+        climb_sp: float | None = None
+        mode = self.mode
+        if mode == FlightMode.OFFBOARD:
+            return self._fly_offboard(dt_s)
+        if mode in (FlightMode.MANUAL, FlightMode.STABILIZED):
+            return self._fly_manual(dt_s)
+        if mode == FlightMode.TAKEOFF:
+            a = self.pad_pos_ned_m[:2]
+            b = a + 5000.0 * np.array([math.cos(self.pad_heading_rad), math.sin(self.pad_heading_rad)])
+            accel = self.l1.line(pos_ne, vel_ne, a, b)
+            alt_sp = self.home_alt_m + self.takeoff_alt_m
+            pitch_min = self.params["FW_TKO_PITCH_MIN"] * _DEG if alt < alt_sp - 10.0 else None
+            roll_lim = min(roll_lim, 15 * _DEG)
+            if alt > alt_sp - 3.0:
+                self.say("Takeoff finished")
+                self.set_mode(self._takeoff_then)
+                self.loiter_alt_m = alt_sp
+        elif mode == FlightMode.MISSION:
+            accel, alt_sp = self._fly_mission(pos_ne, vel_ne, alt)
+        elif mode == FlightMode.RTL:
+            home_ne = self.home_ned_m[:2]
+            r = self.params["NAV_LOITER_RAD"]
+            rtl_alt = self.home_alt_m + self.params["RTL_RETURN_ALT"]
+            # return at least RTL_RETURN_ALT high (keeping a higher altitude up to 120 m), then loiter at it
+            near = float(np.hypot(*(pos_ne - home_ne))) < 3 * r
+            alt_sp = rtl_alt if near else max(rtl_alt, min(alt, self.home_alt_m + 120.0))
+            accel = self.l1.loiter(pos_ne, vel_ne, home_ne, r, clockwise=True)
+        elif mode == FlightMode.LAND:
+            course = self._land_course_rad
+            b = pos_ne + 1000.0 * np.array([math.cos(course), math.sin(course)])
+            accel = self.l1.line(pos_ne, vel_ne, pos_ne - 10.0 * np.array([math.cos(course), math.sin(course)]), b)
+            speed_sp = max(self.params["FW_AIRSPD_MIN"] + 2.0, 14.0)
+            climb_sp = -max(e.airspeed_m_s, 10.0) * math.tan(self.params["FW_LND_ANG"] * _DEG)
+            alt_sp = self.ground_alt_m
+            if alt - self.ground_alt_m < self.params["FW_LND_FLALT"]:
+                self.park_request = True
+        else:  # LOITER
+            accel = self.l1.loiter(pos_ne, vel_ne, self.loiter_center_ne_m, self.loiter_radius_m, clockwise=True)
+            alt_sp = self.loiter_alt_m
+        roll_sp = self.l1.roll_for_accel(accel, roll_lim)
+        pitch_sp, throttle = self.tecs.update(
+            alt, climb, e.airspeed_m_s, alt_sp, speed_sp, dt_s, pitch_min_rad=pitch_min, climb_rate_sp_m_s=climb_sp
+        )
+        return self._attitude(roll_sp, pitch_sp, throttle, dt_s)
+
+    def _attitude(self, roll_sp: float, pitch_sp: float, throttle: float, dt_s: float) -> FloatArray:
+        e = self.estimate
+        self.setpoints = (roll_sp, pitch_sp, throttle)
+        rates_sp = self.att.rates_for_angles(e.euler_rad, roll_sp, pitch_sp, e.airspeed_m_s)
+        ail, ele, rud = self.att.surfaces_for_rates(e.rates_rad_s, rates_sp, e.airspeed_m_s, dt_s)
+        return np.array([ail, ele, rud, throttle])
+
+    def _request_launch(self) -> None:
+        if self.launch_request is not None:
+            return
+        pos = self.pad_pos_ned_m.copy()
+        pos[2] -= self.params["SIM_LAUNCH_ALT"]
+        if self.mode == FlightMode.MISSION:
+            self._takeoff_then = FlightMode.MISSION
+            self.takeoff_alt_m = self.params["MIS_TAKEOFF_ALT"]
+            self.mode = FlightMode.TAKEOFF
+        self.launch_request = LaunchRequest(pos, self.pad_heading_rad, self.params["FW_AIRSPD_TRIM"])
+
+    def _fly_mission(self, pos_ne: FloatArray, vel_ne: FloatArray, alt: float) -> tuple[float, float]:
+        """Lateral acceleration and height setpoint of AUTO.MISSION; sequences the items."""
+        for _ in range(len(self.mission) + 1):  # non-position items are consumed immediately
+            if self.mission_current >= len(self.mission):
+                # the end of the mission: loiter at the last position item (PX4 fixed-wing behaviour)
+                self.set_mode(FlightMode.LOITER)
+                return self.l1.loiter(pos_ne, vel_ne, self.loiter_center_ne_m, self.loiter_radius_m, True), alt
+            item = self.mission[self.mission_current]
+            if item.command == M.MAV_CMD_DO_CHANGE_SPEED:
+                if item.param2 > 0:
+                    self.change_speed(item.param2)
+                elif item.param2 == -2.0:
+                    self.change_speed(-2.0)
+                self._advance()
+                continue
+            if item.command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+                self._advance(reached=True)
+                self.set_mode(FlightMode.RTL)
+                return 0.0, alt
+            if item.command == M.MAV_CMD_NAV_LAND:
+                self._advance(reached=True)
+                self.set_mode(FlightMode.LAND)
+                return 0.0, alt
+            break
+        target = self.item_target_ned(item)
+        tgt_ne = target[:2]
+        if self._mission_leg_start_ne is None:
+            self._mission_leg_start_ne = pos_ne.copy()
+        start = self._mission_leg_start_ne
+        if item.command == M.MAV_CMD_NAV_LOITER_UNLIM:
+            self.loiter_center_ne_m = tgt_ne.copy()
+            self.loiter_alt_m = float(-target[2])
+            r = item.param3 if math.isfinite(item.param3) and abs(item.param3) >= 25 else self.params["NAV_LOITER_RAD"]
+            self.loiter_radius_m = abs(r)
+            return self.l1.loiter(pos_ne, vel_ne, tgt_ne, abs(r), clockwise=r > 0), float(-target[2])
+        acc_r = item.param2 if math.isfinite(item.param2) and item.param2 > 0 else self.params["NAV_ACC_RAD"]
+        dist = float(np.hypot(*(tgt_ne - pos_ne)))
+        leg = tgt_ne - start
+        passed = float(leg @ (pos_ne - tgt_ne)) > 0.0 and float(np.hypot(*leg)) > 1.0 and dist < 3 * acc_r
+        if dist < acc_r or passed:
+            self.loiter_center_ne_m = tgt_ne.copy()
+            self.loiter_alt_m = float(-target[2])
+            self.loiter_radius_m = self.params["NAV_LOITER_RAD"]
+            self._advance(reached=True)
+            self._mission_leg_start_ne = tgt_ne.copy()
+        return self.l1.line(pos_ne, vel_ne, start, tgt_ne), float(-target[2])
+
+    def _advance(self, reached: bool = False) -> None:
+        if reached:
+            self.events.reached.append(self.mission_current)
+            self.say(f"Reached mission item {self.mission_current}")
+        self.mission_current += 1
+        self.events.mission_current_changed = True
+
+    def _fly_offboard(self, dt_s: float) -> FloatArray:
+        sp = self.offboard
+        assert sp is not None
+        e = self.estimate
+        if sp.thrust is not None:
+            throttle = max(0.0, min(1.0, sp.thrust))
+        else:
+            _, throttle = self.tecs.update(
+                float(-e.pos_ned_m[2]), float(-e.vel_ned_m_s[2]), e.airspeed_m_s, float(-e.pos_ned_m[2]),
+                self.airspeed_sp_m_s, dt_s,
+            )  # fmt: skip
+        if sp.quat is not None:
+            roll_sp, pitch_sp, _ = quat_to_euler(sp.quat)
+            self.setpoints = (roll_sp, pitch_sp, throttle)
+            rates = self.att.rates_for_angles(e.euler_rad, roll_sp, pitch_sp, e.airspeed_m_s)
+            if sp.body_rates_rad_s is not None:
+                rates = tuple(a + b for a, b in zip(rates, sp.body_rates_rad_s, strict=True))  # type: ignore[assignment]
+        elif sp.body_rates_rad_s is not None:
+            rates = (float(sp.body_rates_rad_s[0]), float(sp.body_rates_rad_s[1]), float(sp.body_rates_rad_s[2]))
+        else:
+            rates = (0.0, 0.0, 0.0)
+        ail, ele, rud = self.att.surfaces_for_rates(e.rates_rad_s, rates, e.airspeed_m_s, dt_s)
+        return np.array([ail, ele, rud, throttle])
+
+    def _fly_manual(self, dt_s: float) -> FloatArray:
+        """MANUAL: MANUAL_CONTROL sticks straight to the surfaces; STABILIZED: sticks as roll/pitch angles."""
+        pitch_in, roll_in, yaw_in, thr = self.manual
+        if self.mode == FlightMode.MANUAL:
+            return np.array([roll_in, -pitch_in, -yaw_in, thr])
+        g = self.att.gains
+        roll_sp = roll_in * g.roll_limit_rad
+        pitch_sp = pitch_in * (g.pitch_max_rad if pitch_in > 0 else -g.pitch_min_rad)
+        return self._attitude(roll_sp, pitch_sp, thr, dt_s)

@@ -1,0 +1,104 @@
+"""``swarm sitl``: N JSBSim UAVs of a scenario as MAVLink 2 vehicles on UDP (PX4 SITL port layout)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import signal
+import sys
+from typing import Any
+
+from swarmcli.errors import UserError
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser(
+        "sitl",
+        help="run a scenario's UAVs as MAVLink vehicles (MAVSDK, MAVProxy, pymavlink)",
+        description="Start N JSBSim UAVs of a 3D scenario in one process, each a MAVLink 2 system "
+        "(sysid i+1, compid 1) on UDP with PX4 SITL's ports: API link local 14580+i -> 14540+i, GCS link "
+        "local 18570+i -> 14550. Every socket binds to loopback unless --host says otherwise. Ctrl-C stops it. "
+        "See docs/sitl.md.",
+    )
+    p.add_argument("scenario", metavar="SCENARIO", help="scenario .toml file (3D)")
+    p.add_argument("--count", type=int, default=None, metavar="N", help="fly the first N UAVs (default: the fleet)")
+    pace = p.add_mutually_exclusive_group()
+    pace.add_argument("--speedup", type=float, default=1.0, metavar="X", help="run X times faster than real time")
+    pace.add_argument(
+        "--lockstep", action="store_true", help="advance only as attached lockstep clients allow (docs/sitl.md)"
+    )
+    p.add_argument("--port-offset", type=int, default=0, metavar="K", help="add K to every UDP port")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p.add_argument("--remote-host", default=None, help="address the links send to (default: --host)")
+    p.add_argument("--control-hz", type=float, default=40.0, help="flight-controller rate, Hz (default 40)")
+    p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S simulated seconds")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="log more (-v info, -vv debug)")
+    p.set_defaults(func=run)
+
+
+class _RateLimit(logging.Filter):
+    """At most 5 records per message template and 10 s (a flood of bad frames must not flood the log)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._seen: dict[tuple[str, str], tuple[float, int]] = {}
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        key = (record.name, str(record.msg))
+        start, n = self._seen.get(key, (record.created, 0))
+        if record.created - start > 10.0:
+            start, n = record.created, 0
+        self._seen[key] = (start, n + 1)
+        if n == 5:
+            record.msg = f"{record.msg} (more like this suppressed for 10 s)"
+        return n <= 5
+
+
+def run(args: argparse.Namespace) -> int:
+    from flightsim.scenario import ScenarioError, load_scenario
+
+    try:
+        scn = load_scenario(args.scenario)
+    except ScenarioError as exc:
+        raise UserError(str(exc)) from None
+    except OSError as exc:
+        raise UserError(f"{args.scenario}: {exc.strerror or exc}") from None
+    if scn.dim != 3:
+        raise UserError(f"{args.scenario}: world.dimension: swarm sitl flies 3D scenarios, got a 2D map")
+    if args.count is not None and not 1 <= args.count <= scn.fleet.count:
+        raise UserError(f"--count: expected 1..{scn.fleet.count} (the scenario's fleet.count), got {args.count}")
+    if not (math.isfinite(args.speedup) and args.speedup > 0):
+        raise UserError(f"--speedup: expected a positive number, got {args.speedup}")
+    if not 0 <= args.port_offset <= 40000:
+        raise UserError(f"--port-offset: expected 0..40000, got {args.port_offset}")
+    ratio = scn.timing.physics_hz / args.control_hz if args.control_hz > 0 else 0.0
+    if args.control_hz <= 0 or abs(ratio - round(ratio)) > 1e-9:
+        raise UserError(f"--control-hz: must divide the scenario's physics_hz ({scn.timing.physics_hz:g})")
+    level = logging.WARNING if args.verbose == 0 else logging.INFO if args.verbose == 1 else logging.DEBUG
+    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    for h in logging.getLogger().handlers:
+        h.addFilter(_RateLimit())
+
+    from autopilot.sitl import Sitl, SitlConfig, describe_mode
+
+    cfg = SitlConfig(
+        count=args.count, speedup=args.speedup, lockstep=args.lockstep, port_offset=args.port_offset,
+        host=args.host, remote_host=args.remote_host, control_hz=args.control_hz, seed=args.seed,
+    )  # fmt: skip
+    try:
+        sitl = Sitl(scn, cfg)
+    except OSError as exc:
+        raise UserError(f"cannot open the UDP ports (offset {args.port_offset}): {exc.strerror or exc}") from None
+    signal.signal(signal.SIGTERM, lambda *_: sitl.stop())
+    print(f"swarm sitl: {scn.name}, {sitl.count} vehicles, {describe_mode(cfg)}")
+    print(sitl.port_table(), flush=True)
+    try:
+        sitl.run(duration_s=args.duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        sitl.close()
+    print(f"swarm sitl: stopped after {sitl.swarm.time_s:.1f} s simulated", file=sys.stderr)
+    return 0
