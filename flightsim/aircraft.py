@@ -491,6 +491,24 @@ class Aircraft:
             if not -_HUGE < vt() + udot() + rpm() < _HUGE:
                 self._fail(self._nan_report())
 
+    def kinematics_raw(self) -> tuple[float, ...]:
+        """(v_n, v_e, v_d m/s, p, q, r rad/s, f_x, f_y, f_z m/s^2, airspeed m/s): the rates a swarm's truth
+        needs every control step, without building a full :class:`AircraftState`."""
+        f_per_m = N_PER_LBF / (self._g_mass() * KG_PER_SLUG)
+        v, w, f = self._g_vel, self._g_pqr, self._g_force
+        return (
+            v[0]() * M_PER_FT,
+            v[1]() * M_PER_FT,
+            v[2]() * M_PER_FT,
+            w[0](),
+            w[1](),
+            w[2](),
+            f[0]() * f_per_m,
+            f[1]() * f_per_m,
+            f[2]() * f_per_m,
+            self._g_vt() * M_PER_FT,
+        )
+
     def advance(self) -> None:
         """One physics step without the per-step NaN watch of :meth:`step`.
 

@@ -266,11 +266,8 @@ class Swarm:
 
     def truth(self) -> SwarmTruth:
         """True state of every UAV now."""
-        st = self.states()
-        vel = np.array([s.vel_ned_m_s for s in st])
-        rates = np.array([s.body_rates_rad_s for s in st])
-        force = np.array([s.specific_force_body_m_s2 for s in st])
-        airspeed = np.array([s.airspeed_m_s for s in st])
+        k = np.array([ac.kinematics_raw() for ac in self.aircraft])
+        vel, rates, force, airspeed = k[:, 0:3], k[:, 3:6], k[:, 6:9], k[:, 9]
         dead = ~self.alive
         vel[dead] = 0.0
         rates[dead] = 0.0

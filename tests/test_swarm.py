@@ -178,3 +178,17 @@ def test_rejects_2d_scenarios_and_bad_count() -> None:
         Swarm(planar)
     with pytest.raises(ValueError, match="count must be in 1..2"):
         Swarm(_scenario(), count=3)
+
+
+def test_truth_matches_the_full_aircraft_states() -> None:
+    sw = Swarm(_scenario(wind={"mean_ned_m_s": [3.0, 1.0, 0.0]}))
+    pilot = _level(sw)
+    for _ in range(15):
+        st = sw.step(pilot)
+    for i, s in enumerate(sw.states()):
+        np.testing.assert_allclose(st.truth.pos_ned_m[i], s.pos_ned_m, atol=0)
+        np.testing.assert_allclose(st.truth.vel_ned_m_s[i], s.vel_ned_m_s, rtol=1e-12)
+        np.testing.assert_allclose(st.truth.body_rates_rad_s[i], s.body_rates_rad_s, rtol=1e-12)
+        np.testing.assert_allclose(st.truth.specific_force_body_m_s2[i], s.specific_force_body_m_s2, rtol=1e-12)
+        assert st.truth.airspeed_m_s[i] == pytest.approx(s.airspeed_m_s, rel=1e-12)
+        np.testing.assert_allclose(st.truth.euler_rad[i], s.euler_rad, atol=0)
