@@ -18,6 +18,10 @@ SUBCOMMANDS: dict[str, str] = {
     "scenario": "swarmcli.scenario_cmd",
     "simulate": "swarmcli.simulate_cmd",
     "sitl": "swarmcli.sitl_cmd",
+    "train": "swarmcli.train_cmd",
+    "export": "swarmcli.export_cmd",
+    "evaluate": "swarmcli.evaluate_cmd",
+    "compare": "swarmcli.compare_cmd",
 }
 
 

@@ -1,0 +1,161 @@
+"""Algorithm configs: preset TOML files loaded into the algorithms' config dataclasses, validated.
+
+Presets live in ``policies/presets/``:
+
+* ``<env>/<algo>.toml`` for the swarm environments (``p2d``, ``course3d``), one flat table of
+  config fields;
+* ``gym.toml`` for Gymnasium ids: tables ``[<gym id>.<algo>]`` (e.g. ``[Pendulum-v1.sac]``) and
+  ``[default.<algo>]`` for ids without their own table.
+
+Precedence: dataclass defaults (the paper's Table 2 where it gives a value) < preset < overrides.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from pathlib import Path
+from typing import Any, TypeVar
+
+PRESETS = Path(__file__).parent / "presets"
+
+C = TypeVar("C")
+
+
+class ConfigError(ValueError):
+    """A preset or override that does not fit the config dataclass (message names the key)."""
+
+
+def preset_table(env: str, algo: str, root: Path = PRESETS) -> tuple[dict[str, Any], str]:
+    """The preset values for (env, algo) and where they came from ('' when no preset exists)."""
+    if env.startswith("gym:"):
+        path = root / "gym.toml"
+        if not path.exists():
+            return {}, ""
+        data = tomllib.loads(path.read_text())
+        gid = env[4:]
+        for key in (gid, "default"):
+            if key in data and algo in data[key]:
+                return dict(data[key][algo]), f"{path}[{key}.{algo}]"
+        return {}, ""
+    path = root / env / f"{algo}.toml"
+    if not path.exists():
+        return {}, ""
+    return tomllib.loads(path.read_text()), str(path)
+
+
+def _coerce(name: str, tp: Any, value: Any) -> Any:
+    """Check/convert one TOML value to the field's annotated type."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        errors = []
+        for arg in typing.get_args(tp):
+            try:
+                return _coerce(name, arg, value)
+            except ConfigError as exc:
+                errors.append(str(exc))
+        raise ConfigError(errors[0])
+    if origin is typing.Literal:
+        if value not in typing.get_args(tp):
+            allowed = ", ".join(repr(a) for a in typing.get_args(tp))
+            raise ConfigError(f"{name}: {value!r} is not one of {allowed}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{name}: expected a list, got {value!r}")
+        (elem,) = typing.get_args(tp)[:1]
+        return tuple(_coerce(f"{name}[{i}]", elem, v) for i, v in enumerate(value))
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name}: expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                return int(value)
+            raise ConfigError(f"{name}: expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{name}: expected a number, got {value!r}")
+        if not math.isfinite(float(value)):
+            raise ConfigError(f"{name}: expected a finite number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{name}: expected a string, got {value!r}")
+        return value
+    raise ConfigError(f"{name}: unsupported config type {tp!r}")
+
+
+def build_config(cls: type[C], values: dict[str, Any], where: str = "config") -> C:
+    """An instance of dataclass ``cls`` from ``values``; unknown keys and bad types raise ConfigError.
+
+    The dataclass may define ``validate(self)`` raising ValueError for out-of-range values.
+    """
+    assert dataclasses.is_dataclass(cls)
+    hints = typing.get_type_hints(cls)
+    fields = {f.name for f in dataclasses.fields(cls)}
+    kwargs = {}
+    for k, v in values.items():
+        if k not in fields:
+            close = [f for f in fields if f.replace("_", "") == k.replace("_", "").replace("-", "")]
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ConfigError(f"{where}: unknown key {k!r}{hint}; expected one of: {', '.join(sorted(fields))}")
+        kwargs[k] = _coerce(f"{where}: {k}", hints[k], v)
+    cfg = cls(**kwargs)
+    validate = getattr(cfg, "validate", None)
+    if validate is not None:
+        try:
+            validate()
+        except ValueError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
+    return cfg
+
+
+def load_config(cls: type[C], env: str, algo: str, overrides: dict[str, Any] | None = None) -> tuple[C, str]:
+    """(config, description of its source) for ``algo`` on ``env`` with ``overrides`` applied last."""
+    values, where = preset_table(env, algo)
+    base = build_config(cls, values, where or f"{algo} defaults")  # validates the preset on its own
+    if overrides:
+        merged = {**dataclasses.asdict(base), **overrides}  # type: ignore[call-overload]
+        base = build_config(cls, merged, "--set")
+    return base, where or "defaults"
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``key=value`` with a TOML value (``lr=3e-4``, ``hidden=[64, 64]``); bare words are strings."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected KEY=VALUE")
+    key, raw = (s.strip() for s in text.split("=", 1))
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key, value
+
+
+def to_toml(table: dict[str, Any]) -> str:
+    """A flat or one-level-nested dict of scalars/lists as TOML text (for the saved resolved config)."""
+
+    def fmt(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, int | float):
+            return repr(v)
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        if isinstance(v, list | tuple):
+            return "[" + ", ".join(fmt(x) for x in v) + "]"
+        if v is None:
+            return '""'
+        raise TypeError(f"cannot write {v!r} as TOML")
+
+    lines = [f"{k} = {fmt(v)}" for k, v in table.items() if not isinstance(v, dict)]
+    for k, v in table.items():
+        if isinstance(v, dict):
+            lines += ["", f"[{k}]"] + [f"{kk} = {fmt(vv)}" for kk, vv in v.items() if not isinstance(vv, dict)]
+    return "\n".join(lines) + "\n"

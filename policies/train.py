@@ -1,0 +1,381 @@
+"""The training loop shared by every algorithm: env construction, logging, evaluation, checkpoints, resume.
+
+``train(TrainSpec)`` runs one training job into a run folder holding:
+
+* ``config.toml`` -- the resolved algorithm config and a ``[run]`` table (env, algo, seed, ...);
+* ``run.json`` -- the same plus the env's SpaceSpec (what ``swarm export`` reads);
+* ``metrics.csv`` and ``tb/`` -- logs (train/..., eval/..., loss/...);
+* ``checkpoint.pt`` -- everything needed to resume, rewritten atomically (temp file + os.replace).
+
+Determinism: the same seed on CPU gives the same weights (one torch thread; every random draw
+comes from generators seeded from ``seed`` and saved in checkpoints). Resume is exact when the
+environment can be pickled into the checkpoint (Gymnasium and the toy envs can); otherwise the
+env is reset on resume and the run continues from the checkpoint's weights, buffers and counters.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import pickle
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from flightsim.envs.api import SpaceSpec
+from policies.base import algo_module, from_env_actions
+from policies.buffers import copies_reset, true_next_obs
+from policies.config import load_config, to_toml
+
+CHECKPOINT = "checkpoint.pt"
+CHECKPOINT_FORMAT = "swarm-checkpoint/1"
+SWARM_ENVS = ("p2d", "course3d")
+
+
+class TrainError(Exception):
+    """Bad input found by the training code (the CLI prints it as one line)."""
+
+
+def make_env(env: str, num_envs: int, scenario: str | None = None, options: dict[str, Any] | None = None) -> Any:
+    """A BatchedEnv: 'p2d'/'course3d' (need a scenario), 'gym:<id>' or a toy env ('toy:bandit', ...)."""
+    options = dict(options or {})
+    if env.startswith("gym:"):
+        import gymnasium as gym
+
+        from policies.gym_adapter import GymBatched
+
+        try:
+            return GymBatched(env[4:], num_envs, **options)
+        except gym.error.Error as exc:
+            raise TrainError(f"--env {env}: {exc}") from None
+        except ValueError as exc:
+            raise TrainError(str(exc)) from None
+    if env.startswith("toy:"):
+        from policies.toy_envs import make_toy
+
+        try:
+            return make_toy(env, num_envs, **options)
+        except ValueError as exc:
+            raise TrainError(str(exc)) from None
+    if env in SWARM_ENVS:
+        from flightsim import envs
+
+        if scenario is None:
+            raise TrainError(f"--env {env} needs --scenario FILE")
+        if not Path(scenario).is_file():
+            raise TrainError(f"scenario file not found: {scenario}")
+        try:
+            return envs.make_batched(env, scenario=scenario, num_envs=num_envs, **options)
+        except ModuleNotFoundError as exc:
+            raise TrainError(f"environment {env!r} is not available in this checkout ({exc})") from None
+    raise TrainError(
+        f"unknown environment {env!r}; expected one of: {', '.join(SWARM_ENVS)}, gym:<Gymnasium id>, "
+        "toy:bandit, toy:bandit-discrete, toy:signal"
+    )
+
+
+@dataclass
+class TrainSpec:
+    """One training job."""
+
+    env: str
+    """'p2d', 'course3d', 'gym:<id>' or 'toy:<name>'."""
+    algo: str
+    """'ddpg', 'sac', 'ppo', 'trpo' or 'maddpg'."""
+    steps: int
+    """Total env steps (summed over copies, as SB3 counts them)."""
+    out: Path
+    """Run folder."""
+    seed: int = 0
+    scenario: str | None = None
+    overrides: dict[str, Any] = field(default_factory=dict)
+    """Config fields set on the command line (``--set key=value``)."""
+    env_options: dict[str, Any] = field(default_factory=dict)
+    """Extra keyword arguments for the env constructor."""
+    eval_every: int = 0
+    """Env steps between evaluations (0: ten per run)."""
+    eval_episodes: int = 5
+    checkpoint_every: int = 0
+    """Env steps between checkpoints (0: ten per run); one is always written at the end."""
+    log_every: int = 1000
+    """Env steps between train/ log rows."""
+    tensorboard: bool = True
+    progress: bool = True
+    threads: int = 1
+    """torch intra-op threads (1 by default: reproducible and fair on shared machines)."""
+    resume: bool = False
+
+
+def _spec_dict(spec: SpaceSpec) -> dict[str, Any]:
+    d = dataclasses.asdict(spec)
+    d["obs_names"], d["act_names"] = list(spec.obs_names), list(spec.act_names)
+    return d
+
+
+def evaluate(agent: Any, env: Any, episodes: int, seed: int) -> dict[str, float]:
+    """Deterministic actions for ``episodes`` episodes (copies that reset); mean return per agent."""
+    actor = agent.export_module()
+    spec: SpaceSpec = agent.spec
+    obs = env.reset(seed=seed)
+    b, n = obs.shape[:2]
+    ret = np.zeros((b, n))
+    length = np.zeros(b)
+    returns: list[float] = []
+    lengths: list[float] = []
+    from policies.base import to_env_actions
+
+    with torch.no_grad():
+        while len(returns) < episodes:
+            a = actor(torch.from_numpy(obs.reshape(b * n, -1))).numpy()
+            st = env.step(to_env_actions(a, spec, b, n))
+            ret += np.where(st.active, st.rewards, 0.0)
+            length += 1
+            for i in np.flatnonzero(copies_reset(st.terminated, st.truncated, st.active)):
+                returns.append(float(ret[i].mean()))
+                lengths.append(float(length[i]))
+                ret[i] = 0.0
+                length[i] = 0
+            obs = st.obs
+    return {
+        "eval/return": float(np.mean(returns)),
+        "eval/return_std": float(np.std(returns)),
+        "eval/length": float(np.mean(lengths)),
+    }
+
+
+def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
+    """torch.save to a temp file beside ``path``, then os.replace: readers never see half a file."""
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    """A checkpoint written by :func:`save_checkpoint`; TrainError when missing or corrupt."""
+    if not path.is_file():
+        raise TrainError(f"no checkpoint at {path}")
+    try:
+        # our own files: the pickled env and numpy RNG states need full unpickling
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure means a bad file
+        raise TrainError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {str(exc)[:120]})") from None
+    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
+        raise TrainError(f"{path}: not a swarm checkpoint (format {CHECKPOINT_FORMAT!r} expected)")
+    return ck
+
+
+def build_agent(algo: str, spec: SpaceSpec, num_envs: int, num_agents: int, cfg: Any, seed: int) -> Any:
+    mod = algo_module(algo)
+    try:
+        return mod.Agent(spec, num_envs, num_agents, cfg, seed)
+    except ValueError as exc:
+        raise TrainError(str(exc)) from None
+
+
+def agent_from_run(run_dir: Path) -> tuple[Any, dict[str, Any]]:
+    """(agent with the checkpoint's weights, run.json metadata) of a run folder (for export/eval)."""
+    from policies.config import build_config
+
+    meta_path = run_dir / "run.json"
+    if not meta_path.is_file():
+        raise TrainError(f"{run_dir}: not a training run folder (no run.json)")
+    try:
+        meta = json.loads(meta_path.read_text())
+        spec = SpaceSpec(
+            **{
+                **meta["spec"],
+                "obs_names": tuple(meta["spec"]["obs_names"]),
+                "act_names": tuple(meta["spec"]["act_names"]),
+            }
+        )
+        cfg = build_config(algo_module(meta["algo"]).Config, meta["config"], f"{meta_path}: config")
+    except (ValueError, KeyError, TypeError) as exc:
+        raise TrainError(f"{meta_path}: unreadable run metadata ({exc})") from None
+    ck = load_checkpoint(run_dir / CHECKPOINT)
+    agent = build_agent(meta["algo"], spec, meta["num_envs"], meta["num_agents"], cfg, meta["seed"])
+    try:
+        agent.load_state_dict(ck["agent"])
+    except (KeyError, RuntimeError, ValueError, TypeError) as exc:
+        raise TrainError(f"{run_dir / CHECKPOINT}: does not fit the run's config ({str(exc)[:160]})") from None
+    meta["checkpoint_step"] = ck["step"]
+    return agent, meta
+
+
+def train(job: TrainSpec) -> dict[str, Any]:
+    """Run (or resume) one job; returns a summary (final step, last eval return, run folder)."""
+    torch.set_num_threads(job.threads)
+    if job.steps < 1:
+        raise TrainError(f"--steps must be >= 1, got {job.steps}")
+    mod = algo_module(job.algo)
+    out = Path(job.out)
+    ck: dict[str, Any] | None = None
+    if job.resume:
+        ck = load_checkpoint(out / CHECKPOINT)
+        meta = json.loads((out / "run.json").read_text())
+        for k in ("env", "algo", "seed", "scenario"):
+            setattr(job, k, meta[k])
+        job.env_options = meta.get("env_options", {})
+        cfg_values = meta["config"]
+        from policies.config import build_config
+
+        try:
+            cfg = build_config(mod.Config, cfg_values, f"{out}/run.json: config")
+        except ValueError as exc:
+            raise TrainError(str(exc)) from None
+        source = meta.get("config_source", "")
+    else:
+        try:
+            cfg, source = load_config(mod.Config, job.env, job.algo, job.overrides)
+        except ValueError as exc:
+            raise TrainError(str(exc)) from None
+
+    if hasattr(cfg, "total_steps"):
+        cfg.total_steps = job.steps  # for learning-rate schedules
+    env = make_env(job.env, cfg.num_envs, job.scenario, job.env_options)
+    eval_env = make_env(job.env, 1, job.scenario, job.env_options)
+    spec: SpaceSpec = env.spec
+    b, n = env.num_envs, env.num_agents
+    agent = build_agent(job.algo, spec, b, n, cfg, job.seed)
+
+    eval_every = job.eval_every or max(job.steps // 10, 1)
+    ckpt_every = job.checkpoint_every or max(job.steps // 10, 1)
+    meta = {
+        "env": job.env,
+        "algo": job.algo,
+        "seed": job.seed,
+        "scenario": job.scenario,
+        "env_options": job.env_options,
+        "num_envs": b,
+        "num_agents": n,
+        "spec": _spec_dict(spec),
+        "config": dataclasses.asdict(cfg),
+        "config_source": source,
+        "steps": job.steps,
+    }
+    meta["config"]["hidden"] = list(cfg.hidden)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "run.json").write_text(json.dumps(meta, indent=2, default=list) + "\n")
+    run_table = {k: meta[k] for k in ("env", "algo", "seed", "steps", "num_envs", "num_agents", "config_source")}
+    run_table["scenario"] = job.scenario or ""
+    (out / "config.toml").write_text(
+        f"# resolved config of this run ({job.algo} on {job.env})\n" + to_toml({**meta["config"], "run": run_table})
+    )
+    if job.scenario and not (out / "scenario.toml").exists():
+        (out / "scenario.toml").write_text(Path(job.scenario).read_text())
+
+    # --- state that a checkpoint restores ---
+    step = 0
+    obs = env.reset(seed=job.seed)
+    ep_ret = np.zeros((b, n))
+    ep_len = np.zeros(b)
+    recent: deque[float] = deque(maxlen=20)
+    elapsed = 0.0
+    if ck is not None:
+        agent.load_state_dict(ck["agent"])
+        step, elapsed = int(ck["step"]), float(ck["elapsed"])
+        loop = ck["loop"]
+        ep_ret, ep_len, recent = loop["ep_ret"], loop["ep_len"], deque(loop["recent"], maxlen=20)
+        torch.set_rng_state(ck["torch_rng"])
+        if ck.get("env") is not None:
+            env.close()
+            env = pickle.loads(ck["env"])
+            obs = loop["obs"]
+        else:
+            ep_ret[:] = 0.0
+            ep_len[:] = 0
+    else:
+        torch.manual_seed(job.seed)
+    from policies.logger import RunLogger
+
+    logger = RunLogger(out, tensorboard=job.tensorboard, resume_step=step if ck is not None else None)
+
+    def checkpoint() -> None:
+        try:
+            env_blob: bytes | None = pickle.dumps(env)
+        except Exception:  # noqa: BLE001 - envs holding C handles cannot be pickled: inexact resume
+            env_blob = None
+        save_checkpoint(
+            out / CHECKPOINT,
+            {
+                "format": CHECKPOINT_FORMAT,
+                "algo": job.algo,
+                "env_name": job.env,
+                "spec": _spec_dict(spec),
+                "step": step,
+                "elapsed": elapsed + (time.perf_counter() - t0),
+                "agent": agent.state_dict(),
+                "torch_rng": torch.get_rng_state(),
+                "env": env_blob,
+                "loop": {"obs": obs, "ep_ret": ep_ret, "ep_len": ep_len, "recent": list(recent)},
+            },
+        )
+
+    bar: Any = None
+    if job.progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=job.steps, initial=step, unit="step", dynamic_ncols=True, desc=f"{job.algo} {job.env}")
+    t0 = time.perf_counter()
+    last_log_t, last_log_step = t0, step
+    losses: dict[str, list[float]] = {}
+    next_eval = (step // eval_every + 1) * eval_every
+    next_ckpt = (step // ckpt_every + 1) * ckpt_every
+    next_log = (step // job.log_every + 1) * job.log_every
+    last_eval: dict[str, float] = {}
+    try:
+        while step < job.steps:
+            actions = agent.act(obs, np.ones((b, n), bool))
+            st = env.step(actions)
+            reset = copies_reset(st.terminated, st.truncated, st.active)
+            nxt = true_next_obs(st.obs, st.info, reset)
+            for k, v in agent.observe(obs, from_env_actions(actions, spec), st, nxt).items():
+                losses.setdefault(k, []).append(v)
+            ep_ret += np.where(st.active, st.rewards, 0.0)
+            ep_len += 1
+            for i in np.flatnonzero(reset):
+                recent.append(float(ep_ret[i].mean()))
+                ep_ret[i] = 0.0
+                ep_len[i] = 0
+            obs = st.obs
+            step += b
+            if bar is not None:
+                bar.update(b)
+            if step >= next_log or step >= job.steps:
+                now = time.perf_counter()
+                rate = (step - last_log_step) / max(now - last_log_t, 1e-9)
+                row = {"train/steps_per_s": rate, "train/agent_transitions_per_s": rate * n}
+                if recent:
+                    row["train/episode_return"] = float(np.mean(recent))
+                row.update({k: float(np.mean(v)) for k, v in losses.items()})
+                logger.log(step, elapsed + now - t0, row)
+                losses.clear()
+                last_log_t, last_log_step = now, step
+                next_log += job.log_every
+                if bar is not None and recent:
+                    bar.set_postfix(ret=f"{np.mean(recent):.1f}", refresh=False)
+            if step >= next_eval or step >= job.steps:
+                last_eval = evaluate(agent, eval_env, job.eval_episodes, seed=job.seed + 1_000_003)
+                logger.log(step, elapsed + time.perf_counter() - t0, last_eval)
+                next_eval += eval_every
+            if step >= next_ckpt or step >= job.steps:
+                checkpoint()
+                next_ckpt += ckpt_every
+    finally:
+        if bar is not None:
+            bar.close()
+        logger.close()
+        env.close()
+        eval_env.close()
+    return {
+        "run_dir": str(out),
+        "step": step,
+        "eval_return": last_eval.get("eval/return"),
+        "train_return": float(np.mean(recent)) if recent else None,
+        "elapsed_s": elapsed + time.perf_counter() - t0,
+    }

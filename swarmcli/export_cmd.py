@@ -1,0 +1,39 @@
+"""``swarm export RUN_DIR --out policy.onnx``: the run's actor as ONNX plus a JSON spec sidecar."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from swarmcli.errors import UserError
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser(
+        "export",
+        help="export a trained run's policy as ONNX with a JSON spec sidecar",
+        description="Write the run's actor as ONNX (deterministic action: the mean or argmax; obs (batch, obs_dim) "
+        "float32 -> action (batch, act_dim)) and OUT.json describing the observation and action spec, "
+        "environment, algorithm, scenario and training run. onnxruntime alone runs it (policies.onnx_policy).",
+    )
+    p.add_argument("run_dir", metavar="RUN_DIR", type=Path, help="a run folder written by 'swarm train'")
+    p.add_argument("--out", metavar="FILE", type=Path, default=None, help="ONNX file (default RUN_DIR/policy.onnx)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not args.run_dir.is_dir():
+        raise UserError(f"run folder not found: {args.run_dir}")
+    out = args.out if args.out is not None else args.run_dir / "policy.onnx"
+    from policies.export import export_run
+    from policies.train import TrainError
+
+    try:
+        meta = export_run(args.run_dir, out)
+    except TrainError as exc:
+        raise UserError(str(exc)) from None
+    s = meta["spec"]
+    kind = f"{s['act_dim']} x {s['n_choices']} choices" if s["discrete"] else f"{s['act_dim']} continuous"
+    print(f"policy: {out} ({meta['algo']} on {meta['env']}, obs {s['obs_dim']} -> action {kind}; spec in {out}.json)")
+    return 0

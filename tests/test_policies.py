@@ -1,0 +1,231 @@
+"""Unit tests of policies/: configs and presets, buffers and GAE, the gym adapter, networks, and
+fast learning checks of every algorithm on tiny envs with known optima (toy_envs)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from policies import config as pconfig
+from policies.base import ALGOS, algo_module
+from policies.buffers import ReplayBuffer, copies_reset, gae, true_next_obs
+from policies.gym_adapter import GymBatched
+from policies.train import TrainSpec, train
+
+torch.set_num_threads(1)
+
+
+# --- configs and presets -------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+@pytest.mark.parametrize("env", ["p2d", "course3d", "gym:Pendulum-v1", "gym:CartPole-v1"])
+def test_every_preset_loads_and_validates(env: str, algo: str) -> None:
+    cfg, where = pconfig.load_config(algo_module(algo).Config, env, algo)
+    assert dataclasses.is_dataclass(cfg)
+    if env in ("p2d", "course3d"):
+        assert where.endswith(f"{env}/{algo}.toml")
+
+
+def test_table2_defaults() -> None:
+    """The dataclass defaults carry the paper's Table 2."""
+    sac, ddpg, ppo = (algo_module(a).Config() for a in ("sac", "ddpg", "ppo"))
+    trpo, maddpg = algo_module("trpo").Config(), algo_module("maddpg").Config()
+    assert (sac.buffer_size, sac.batch_size, sac.gamma, sac.tau) == (20_480, 2048, 0.99, 0.005)
+    assert (ddpg.buffer_size, ddpg.batch_size, ddpg.tau, ddpg.noise_std) == (100_000, 256, 0.005, 0.2)
+    assert (ppo.rollout_size, ppo.clip_range, ppo.gae_lambda, ppo.gamma) == (2048, 0.2, 0.95, 0.99)
+    assert (trpo.rollout_size, trpo.max_kl, trpo.gae_lambda) == (5000, 0.01, 0.97)
+    assert (maddpg.buffer_size, maddpg.batch_size, maddpg.gamma, maddpg.tau, maddpg.noise_std) == (
+        1_000_000,
+        1024,
+        0.95,
+        0.01,
+        0.2,
+    )
+
+
+def test_config_validation_messages() -> None:
+    cls = algo_module("sac").Config
+    with pytest.raises(pconfig.ConfigError, match="unknown key 'batchsize'.*did you mean 'batch_size'"):
+        pconfig.build_config(cls, {"batchsize": 3})
+    with pytest.raises(pconfig.ConfigError, match="batch_size: expected an integer"):
+        pconfig.build_config(cls, {"batch_size": "big"})
+    with pytest.raises(pconfig.ConfigError, match="gamma must be in"):
+        pconfig.build_config(cls, {"gamma": 1.5})
+    with pytest.raises(pconfig.ConfigError, match="hidden"):
+        pconfig.build_config(cls, {"hidden": [64, "x"]})
+    assert pconfig.parse_override("hidden=[32, 32]") == ("hidden", [32, 32])
+    assert pconfig.parse_override("actor_update=joint") == ("actor_update", "joint")
+    cfg, _ = pconfig.load_config(cls, "p2d", "sac", {"batch_size": 64})
+    assert cfg.batch_size == 64 and cfg.buffer_size == 20_480
+
+
+# --- buffers, GAE, step bookkeeping ----------------------------------------------------------------
+
+
+def test_replay_buffer_wraps_and_samples_reproducibly() -> None:
+    buf = ReplayBuffer(5, {"x": ((2,), torch.float32), "r": ((), torch.float32)}, seed=1)
+    for i in range(3):
+        buf.add(x=np.full((3, 2), i, np.float32), r=np.arange(3, dtype=np.float32) + 10 * i)
+    assert buf.size == 5 and buf.pos == 4
+    # 9 rows into 5 slots: the newest five survive, the ring position wrapped to 9 % 5
+    assert sorted(buf.data["r"].tolist()) == [11.0, 12.0, 20.0, 21.0, 22.0]
+    state = buf.state_dict()
+    a = buf.sample(4)["r"]
+    buf.load_state_dict(state)
+    assert torch.equal(buf.sample(4)["r"], a)
+
+
+def test_gae_matches_hand_computation() -> None:
+    gamma, lam = 0.9, 0.8
+    r = np.array([[1.0], [2.0], [3.0]], np.float32)
+    v = np.array([[0.5], [0.4], [0.3]], np.float32)
+    nv = np.array([[0.4], [0.3], [0.7]], np.float32)  # V(s_{t+1}); the last is a truncation bootstrap
+    term = np.zeros((3, 1), bool)
+    ended = np.array([[False], [False], [True]])
+    adv, ret = gae(r, v, nv, term, ended, gamma, lam)
+    d = r[:, 0] + gamma * nv[:, 0] - v[:, 0]
+    a2 = d[2]
+    a1 = d[1] + gamma * lam * a2
+    a0 = d[0] + gamma * lam * a1
+    np.testing.assert_allclose(adv[:, 0], [a0, a1, a2], rtol=1e-6)
+    np.testing.assert_allclose(ret, adv + v)
+    # termination: no bootstrap at all
+    adv_t, _ = gae(r[2:], v[2:], nv[2:], np.ones((1, 1), bool), np.ones((1, 1), bool), gamma, lam)
+    np.testing.assert_allclose(adv_t[0, 0], r[2, 0] - v[2, 0], rtol=1e-6)
+
+
+def test_true_next_obs_uses_final_obs_of_reset_copies() -> None:
+    obs = np.zeros((2, 2, 1), np.float32)
+    term = np.array([[True, True], [True, False]])
+    active = np.ones((2, 2), bool)
+    reset = copies_reset(term, np.zeros_like(term), active)
+    assert reset.tolist() == [True, False]
+    nxt = true_next_obs(obs, {"final_obs": [np.ones((2, 1)), None]}, reset)
+    assert nxt[0].tolist() == [[1.0], [1.0]] and nxt[1].tolist() == [[0.0], [0.0]]
+    # an agent that ended earlier (inactive) does not keep its copy from resetting
+    assert copies_reset(np.array([[False, True]]), np.zeros((1, 2), bool), np.array([[False, True]])).tolist() == [True]
+
+
+def test_gym_adapter_shapes_scaling_and_autoreset() -> None:
+    env = GymBatched("Pendulum-v1", num_envs=3)
+    assert (env.spec.obs_dim, env.spec.act_dim, env.spec.discrete) == (3, 1, False)
+    obs = env.reset(seed=0)
+    assert obs.shape == (3, 1, 3) and obs.dtype == np.float32
+    assert env._to_gym(np.array([1.0]))[0] == pytest.approx(2.0)  # [-1, 1] -> Pendulum's [-2, 2]
+    assert env._to_gym(np.array([-3.0]))[0] == pytest.approx(-2.0)
+    for _ in range(200):
+        st = env.step(np.zeros((3, 1, 1), np.float32))
+    assert st.truncated.all() and all(f is not None for f in st.info["final_obs"])
+    cp = GymBatched("CartPole-v1", num_envs=2)
+    assert (cp.spec.discrete, cp.spec.n_choices, cp.spec.act_dim) == (True, 2, 1)
+    cp.reset(seed=1)
+    assert cp.step(np.zeros((2, 1), np.int64)).obs.shape == (2, 1, 4)
+
+
+def test_squashed_gaussian_logprob_matches_torch_distributions() -> None:
+    from policies.networks import SquashedGaussianActor
+
+    torch.manual_seed(0)
+    actor = SquashedGaussianActor(3, 2, (16, 16))
+    obs = torch.randn(64, 3)
+    gen = torch.Generator().manual_seed(3)
+    a, logp = actor.sample(obs, gen)
+    mean, log_std = actor._mean_log_std(obs)
+    u = torch.atanh(a.clamp(-0.999999, 0.999999))
+    ref = torch.distributions.Normal(mean, log_std.exp()).log_prob(u).sum(-1) - torch.log(1 - a.square() + 1e-12).sum(
+        -1
+    )
+    torch.testing.assert_close(logp, ref, atol=2e-3, rtol=1e-3)
+
+
+# --- learning on tiny envs with known optima ------------------------------------------------------
+
+FAST = {
+    "sac": {"batch_size": 64, "hidden": [64, 64], "learning_starts": 200, "buffer_size": 5000},
+    "ddpg": {"batch_size": 64, "hidden": [64, 64], "learning_starts": 200, "buffer_size": 5000},
+    "maddpg": {"batch_size": 64, "hidden": [64, 64], "learning_starts": 200, "buffer_size": 5000},
+    "ppo": {"rollout_size": 256, "minibatch_size": 64, "lr": 3e-3},
+    "trpo": {"rollout_size": 256, "max_kl": 0.05},
+}
+
+
+def _fit(tmp_path: Path, algo: str, env: str, steps: int, **extra: object) -> float:
+    job = TrainSpec(
+        env=env,
+        algo=algo,
+        steps=steps,
+        out=tmp_path / f"{algo}_{env.replace(':', '_')}",
+        overrides={**FAST[algo], **extra},
+        eval_every=steps,
+        eval_episodes=100,
+        tensorboard=False,
+        progress=False,
+    )
+    ret = train(job)["eval_return"]
+    assert ret is not None
+    return float(ret)
+
+
+@pytest.mark.parametrize(
+    ("algo", "steps"), [("sac", 1000), ("ddpg", 1000), ("maddpg", 1000), ("ppo", 2048), ("trpo", 2048)]
+)
+def test_learns_continuous_bandit(tmp_path: Path, algo: str, steps: int) -> None:
+    """Optimum 0, uniform random about -1.09."""
+    assert _fit(tmp_path, algo, "toy:bandit", steps) > -0.25
+
+
+@pytest.mark.parametrize("algo", ["ppo", "trpo"])
+def test_learns_discrete_bandit(tmp_path: Path, algo: str) -> None:
+    """Optimum 1, random 0.25."""
+    assert _fit(tmp_path, algo, "toy:bandit-discrete", 3072) > 0.8
+
+
+def test_continuous_only_algorithms_refuse_discrete_envs(tmp_path: Path) -> None:
+    from policies.train import TrainError
+
+    with pytest.raises(TrainError, match="needs continuous actions"):
+        _fit(tmp_path, "sac", "toy:bandit-discrete", 10)
+
+
+@pytest.mark.parametrize("n", [6, 10, 20])
+def test_maddpg_trains_and_evaluates_at_swarm_sizes(tmp_path: Path, n: int) -> None:
+    job = TrainSpec(
+        env="toy:signal",
+        algo="maddpg",
+        steps=120,
+        out=tmp_path / f"n{n}",
+        overrides={"batch_size": 32, "hidden": [32, 32], "learning_starts": 60, "buffer_size": 1000},
+        env_options={"num_agents": n},
+        eval_every=120,
+        eval_episodes=3,
+        tensorboard=False,
+        progress=False,
+    )
+    out = train(job)
+    assert out["eval_return"] is not None and np.isfinite(out["eval_return"])
+
+
+def test_maddpg_single_agent_equals_ddpg() -> None:
+    """With N = 1 the centralised critic is DDPG's critic: the same seed gives the same actor."""
+    from flightsim.envs.api import BatchStep
+    from policies import ddpg, maddpg
+    from policies.toy_envs import BanditEnv
+
+    outs = []
+    for mod in (ddpg, maddpg):
+        env = BanditEnv(2, 1)
+        cfg = mod.Config(batch_size=16, hidden=(16,), learning_starts=20, buffer_size=100, num_envs=2)
+        ag = mod.Agent(env.spec, 2, 1, cfg, seed=5)
+        obs = env.reset(seed=1)
+        for _ in range(40):
+            a = ag.act(obs, np.ones((2, 1), bool))
+            st: BatchStep = env.step(a)
+            ag.observe(obs, a, st, st.info["final_obs"])
+            obs = st.obs
+        outs.append(torch.cat([p.detach().flatten() for p in ag.actor.parameters()]))
+    torch.testing.assert_close(outs[0], outs[1])
