@@ -5,7 +5,8 @@
   fixed-wing turn removed (omega x [V, 0, 0]); a gyro-bias integrator takes out the turn-on bias.
   No magnetometer is simulated: yaw starts from the pad heading and is corrected from the
   air-relative course (GPS velocity minus the EKF's wind), which is the heading in coordinated flight.
-* :class:`NavEkf`: a filterpy ``ExtendedKalmanFilter`` with 9 states: position NED (m), velocity
+* :class:`NavEkf`: a filterpy ``ExtendedKalmanFilter`` (state, covariance, prediction; the
+  measurement update is its equations written out, see :meth:`NavEkf._update`) with 9 states: position NED (m), velocity
   NED (m/s), baro bias (m), horizontal wind NE (m/s). It predicts with the accelerometer rotated
   to NED by the attitude filter, fuses GPS position and velocity (delayed by ``EKF2_GPS_DELAY``: the
   innovation is formed against the state of that long ago and applied now), baro altitude
@@ -166,6 +167,13 @@ class NavEkf:
         self.kf.P = np.diag([4.0, 4.0, 9.0, 1.0, 1.0, 1.0, 4.0, 4.0, 4.0])
         self._history: deque[tuple[float, FloatArray]] = deque(maxlen=64)
         self.time_s = 0.0
+        # constant model matrices, built once (the EKF runs for every vehicle at 20 Hz): predict's
+        # F, B, Q per (dt, accel noise), the linear measurement Jacobians
+        self._predict_cache: dict[tuple[float, float], tuple[FloatArray, FloatArray, FloatArray]] = {}
+        self._eye = np.eye(self.N_STATES)
+        self._h_gps = np.hstack([np.eye(6), np.zeros((6, self.N_STATES - 6))])
+        self._h_baro = np.zeros((1, self.N_STATES))
+        self._h_baro[0, 2], self._h_baro[0, 6] = -1.0, 1.0
 
     @property
     def pos_ned_m(self) -> FloatArray:
@@ -195,21 +203,47 @@ class NavEkf:
         self.kf.P[6:, 0:6] = 0.0
         self._history.clear()
 
+    def _model(self, dt_s: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(F (9, 9), B (9, 3), Q (9, 9)) of a dt_s step (cached: dt is the same every step)."""
+        key = (round(dt_s, 9), self.noise.accel_m_s2)
+        m = self._predict_cache.get(key)
+        if m is None:
+            f = np.eye(self.N_STATES)
+            f[0:3, 3:6] = np.eye(3) * dt_s
+            b = np.zeros((self.N_STATES, 3))
+            b[0:3, :] = np.eye(3) * 0.5 * dt_s * dt_s
+            b[3:6, :] = np.eye(3) * dt_s
+            qa = (self.noise.accel_m_s2 * dt_s) ** 2
+            q = np.diag([0.25 * qa * dt_s * dt_s] * 3 + [qa] * 3 + [1e-4 * dt_s, 0.01 * dt_s, 0.01 * dt_s])
+            m = self._predict_cache[key] = (f, b, q)
+            if len(self._predict_cache) > 8:  # a varying dt (tests): keep the cache small
+                self._predict_cache = {key: m}
+        return m
+
     def predict(self, accel_ned_m_s2: FloatArray, dt_s: float, time_s: float) -> None:
         """Propagate by dt_s with the NED acceleration (3,), m/s^2 (gravity included)."""
         kf = self.kf
-        f = np.eye(self.N_STATES)
-        f[0:3, 3:6] = np.eye(3) * dt_s
-        kf.F = f
-        b = np.zeros((self.N_STATES, 3))
-        b[0:3, :] = np.eye(3) * 0.5 * dt_s * dt_s
-        b[3:6, :] = np.eye(3) * dt_s
-        kf.B = b
-        qa = (self.noise.accel_m_s2 * dt_s) ** 2
-        kf.Q = np.diag([0.25 * qa * dt_s * dt_s] * 3 + [qa] * 3 + [1e-4 * dt_s, 0.01 * dt_s, 0.01 * dt_s])
+        kf.F, kf.B, kf.Q = self._model(dt_s)
         kf.predict(u=np.asarray(accel_ned_m_s2, dtype=float).reshape(3, 1))
         self.time_s = time_s
         self._history.append((time_s, kf.x[0:6, 0].copy()))
+
+    def _update(self, z: FloatArray, h: FloatArray, hx: FloatArray, r: FloatArray) -> None:
+        """The EKF measurement update of filterpy's ``ExtendedKalmanFilter.update`` (Joseph form), on
+        its x and P: z (m, 1) measurement, h (m, 9) Jacobian, hx (m, 1) predicted measurement, r (m, m).
+
+        Written out because filterpy's version inverts S with scipy's general ``inv`` and copies its
+        posterior: about 90 us a call, against about 15 us here for the 1- and 6-row updates this
+        filter makes (for every vehicle, several times per EKF step).
+        """
+        kf = self.kf
+        p = kf.P
+        pht = p @ h.T
+        s = h @ pht + r
+        k = pht / s[0, 0] if s.shape == (1, 1) else pht @ np.linalg.inv(s)
+        kf.x = kf.x + k @ (z - hx)
+        ikh = self._eye - k @ h
+        kf.P = ikh @ p @ ikh.T + k @ r @ k.T
 
     def _past(self, time_s: float) -> FloatArray:
         """State (6,) p, v at ``time_s`` from the history (nearest sample at or before)."""
@@ -227,17 +261,14 @@ class NavEkf:
         past = self._past(measured_at_s)
         now = self.kf.x[0:6, 0]
         z = np.concatenate([pos_ned_m, vel_ned_m_s]) + (now - past)
-        h = np.zeros((6, self.N_STATES))
-        h[0:6, 0:6] = np.eye(6)
+        h = self._h_gps
         r = np.diag([n.gps_pos_m**2, n.gps_pos_m**2, (2 * n.gps_pos_m) ** 2] + [n.gps_vel_m_s**2] * 3)
-        self.kf.update(z.reshape(6, 1), lambda x: h, lambda x: h @ x, R=r)
+        self._update(z.reshape(6, 1), h, h @ self.kf.x, r)
 
     def fuse_baro(self, alt_m: float) -> None:
         """Fuse a baro altitude (height above the origin plus the baro bias), m."""
-        h = np.zeros((1, self.N_STATES))
-        h[0, 2] = -1.0
-        h[0, 6] = 1.0
-        self.kf.update(np.array([[alt_m]]), lambda x: h, lambda x: h @ x, R=np.array([[self.noise.baro_m**2]]))
+        h = self._h_baro
+        self._update(np.array([[alt_m]]), h, h @ self.kf.x, np.array([[self.noise.baro_m**2]]))
 
     def fuse_airspeed(self, airspeed_m_s: float) -> None:
         """Fuse a true airspeed, m/s: h(x) = |v - wind| (the wind has no vertical part)."""
@@ -252,9 +283,10 @@ class NavEkf:
             h[0, 3], h[0, 4], h[0, 5], h[0, 7], h[0, 8] = dn / s, de / s, dd / s, -dn / s, -de / s
             return h
 
-        if abs(airspeed_m_s - float(hx(self.kf.x)[0, 0])) > 5.0:
+        pred = hx(self.kf.x)
+        if abs(airspeed_m_s - float(pred[0, 0])) > 5.0:
             return  # innovation gate: a transient (launch) or a bad sample, not wind
-        self.kf.update(np.array([[airspeed_m_s]]), jac, hx, R=np.array([[self.noise.airspeed_m_s**2]]))
+        self._update(np.array([[airspeed_m_s]]), jac(self.kf.x), pred, np.array([[self.noise.airspeed_m_s**2]]))
 
 
 @dataclass

@@ -22,9 +22,10 @@ from autopilot.commands import Command, CommandHandler
 from autopilot.mission import MissionProtocol
 from autopilot.modes import mode_from_custom_mode
 from autopilot.params import ParamProtocol
-from autopilot.telemetry import BUILDERS, Streams
+from autopilot.telemetry import BUILDERS, DEFAULT_RATES_HZ, GCS_DEFAULT_RATES_HZ, Streams
 from autopilot.transport import MavEndpoint, UdpLink
 from autopilot.vehicle import Vehicle
+from autopilot.wire import Encoded, encode
 
 log = logging.getLogger(__name__)
 M = mavlink
@@ -60,7 +61,8 @@ class Ports:
 class VehicleNode:
     """One vehicle's MAVLink presence; call :meth:`poll` for input and :meth:`publish` after each step."""
 
-    def __init__(self, vehicle: Vehicle, ports: Ports, remote_host: str | None = None) -> None:
+    def __init__(self, vehicle: Vehicle, ports: Ports, remote_host: str | None = None, count: int = 1) -> None:
+        """count: vehicles in the swarm (spreads the telemetry phases of vehicle.index over the steps)."""
         self.v = vehicle
         self.ports = ports
         rhost = remote_host or ports.host
@@ -72,7 +74,13 @@ class VehicleNode:
             UdpLink((ports.host, ports.gcs_local), (rhost, ports.gcs_remote), f"uav{sysid} gcs"), sysid
         )
         self.endpoints = [self.api, self.gcs]
-        self.streams = {id(self.api): Streams(), id(self.gcs): Streams()}
+        # stream phases differ by vehicle (phase = index / count): a swarm's messages spread over the steps
+        # instead of every vehicle sending its 1 Hz messages in the same step (pacing jitter)
+        phase = vehicle.index / max(1, count)
+        self.streams = {
+            id(self.api): Streams(DEFAULT_RATES_HZ, phase),
+            id(self.gcs): Streams(GCS_DEFAULT_RATES_HZ, phase),
+        }
         self.commands = CommandHandler(vehicle)
         self.params = ParamProtocol(vehicle.params, self._notify)
         self.mission = MissionProtocol(
@@ -102,7 +110,7 @@ class VehicleNode:
                     self._handle(ep, msg)
                 except Exception:  # noqa: BLE001 - one bad message must not stop the vehicle
                     log.exception("vehicle %d: error handling %s", self.v.sysid, msg.get_type())
-        self.mission.tick()
+        self.mission.tick()  # the sim also ticks every node's mission protocol between messages
         return n
 
     def _for_us(self, msg: Any) -> bool:
@@ -114,7 +122,11 @@ class VehicleNode:
         v = self.v
 
         def send(m: Any) -> None:
-            ep.send(m)
+            if isinstance(m, tuple):  # a pre-encoded message (autopilot.wire)
+                ep.queue(m)
+                ep.flush()
+            else:
+                ep.send(m)
 
         if t == "HEARTBEAT":
             if ep is self.gcs and msg.type == M.MAV_TYPE_GCS:
@@ -188,22 +200,43 @@ class VehicleNode:
     # --- output -------------------------------------------------------------------------------
 
     def publish(self, time_s: float) -> None:
-        """Send what is due at time_s on both links, then queued STATUSTEXTs and mission events."""
+        """Send what is due at time_s on both links, then queued STATUSTEXTs and mission events.
+
+        Each message is built and packed once per step, however many links it goes to; each link
+        frames it with its own sequence number and sends the step's frames in one datagram.
+        """
         v = self.v
         ev = v.events
-        for ep in self.endpoints:
-            for mid in self.streams[id(ep)].due(time_s):
-                out = BUILDERS[mid](v)
-                if out is None:
-                    continue
-                for m in out if isinstance(out, list) else [out]:
-                    ep.send(m)
-            for sev, text in ev.texts:
-                ep.send(M.MAVLink_statustext_message(sev, text.encode("ascii", errors="replace")[:50], 0, 0))
-            for seq in ev.reached:
-                ep.send(M.MAVLink_mission_item_reached_message(seq))
-            if ev.mission_current_changed:
-                ep.send(BUILDERS[M.MAVLINK_MSG_ID_MISSION_CURRENT](v))
+        due = [self.streams[id(ep)].due(time_s) for ep in self.endpoints]
+        if not (due[0] or due[1] or ev.texts or ev.reached or ev.mission_current_changed):
+            return
+        cache: dict[int, list[Encoded]] = {}
+        extra: list[Encoded] = []
+        for sev, text in ev.texts:
+            extra.append(encode(M.MAVLink_statustext_message(sev, text.encode("ascii", errors="replace")[:50], 0, 0)))
+        for seq in ev.reached:
+            extra.append(encode(M.MAVLink_mission_item_reached_message(seq)))
+        if ev.mission_current_changed:
+            extra.append(encode(BUILDERS[M.MAVLINK_MSG_ID_MISSION_CURRENT](v)))
         ev.texts.clear()
         ev.reached.clear()
         ev.mission_current_changed = False
+        for ep, ep_due in zip(self.endpoints, due, strict=True):
+            todo: list[Encoded] = []
+            for mid in ep_due:
+                encs = cache.get(mid)
+                if encs is None:
+                    encs = cache[mid] = _encode_all(BUILDERS[mid](v))
+                todo += encs
+            todo += extra
+            if todo:
+                ep.queue_many(todo)
+                ep.flush()
+
+
+def _encode_all(out: Any) -> list[Encoded]:
+    """A builder's result (None, a message, an Encoded, or a list of them) as a list of Encoded."""
+    if out is None:
+        return []
+    items = out if isinstance(out, list) else [out]
+    return [x if isinstance(x, tuple) else encode(x) for x in items]

@@ -22,6 +22,7 @@ Lockstep protocol (UDP, ASCII datagrams, on ``lockstep_port``, default 4560 + po
 from __future__ import annotations
 
 import contextlib
+import gc
 import logging
 import math
 import select
@@ -120,7 +121,7 @@ class Sitl:
                 self._park(i, pad, heading)
                 v = Vehicle(i, self.swarm.origin, pad, heading, ground)
                 self.vehicles.append(v)
-                self.nodes.append(VehicleNode(v, Ports.px4(i, cfg.port_offset, cfg.host), cfg.remote_host))
+                self.nodes.append(VehicleNode(v, Ports.px4(i, cfg.port_offset, cfg.host), cfg.remote_host, self.count))
             self._refresh_poses()
             # fresh sensors: the swarm's first samples saw the airframes at their (airborne) start poses
             self.swarm.sensors = SwarmSensors(scn.sensors, self.count, self.swarm.seed)
@@ -137,6 +138,8 @@ class Sitl:
         self.lock_clients: dict[tuple[str, int], _LockstepClient] = {}
         self.stats = LoopStats()
         self._fds = [fd for n in self.nodes for fd in n.fileno_list()]
+        self._node_of_fd = {fd: k for k, n in enumerate(self.nodes) for fd in n.fileno_list()}
+        self._last_tick_s = 0.0
         if self.lock_sock is not None:
             self._fds.append(self.lock_sock.fileno())
         self._running = False
@@ -181,23 +184,19 @@ class Sitl:
         tr = last.truth
         gps = r.gps
         controls = np.zeros((self.count, 4))
+        # per-vehicle scalars as Python floats in one conversion per array (not one per element)
+        baro, airspeed = r.baro_alt_m.tolist(), r.airspeed_m_s.tolist()
+        euler, tas = tr.euler_rad.tolist(), tr.airspeed_m_s.tolist()
+        range_m = self.swarm.rays.layout.range_m
         for i, v in enumerate(self.vehicles):
-            s = SensorSample(
-                time_s=r.time_s, gyro_rad_s=r.gyro_rad_s[i], accel_m_s2=r.accel_m_s2[i],
-                baro_alt_m=float(r.baro_alt_m[i]), airspeed_m_s=float(r.airspeed_m_s[i]),
-            )  # fmt: skip
+            s = SensorSample(r.time_s, r.gyro_rad_s[i], r.accel_m_s2[i], baro[i], airspeed[i])
             if r.gps_new and gps is not None:
                 s.gps_pos_ned_m, s.gps_vel_ned_m_s, s.gps_time_s = gps.pos_ned_m[i], gps.vel_ned_m_s[i], gps.time_s
-            t = TruthSample(
-                tr.pos_ned_m[i],
-                tr.vel_ned_m_s[i],
-                tuple(float(x) for x in tr.euler_rad[i]),  # type: ignore[arg-type]
-                tr.body_rates_rad_s[i],
-                float(tr.airspeed_m_s[i]),
-                tr.specific_force_body_m_s2[i],
-            )
+            e = euler[i]
+            t = TruthSample(tr.pos_ned_m[i], tr.vel_ned_m_s[i], (e[0], e[1], e[2]), tr.body_rates_rad_s[i], tas[i],
+                            tr.specific_force_body_m_s2[i])  # fmt: skip
             controls[i] = v.update(s, t, self.dt_s)
-            v.rays = RayFrame(last.rays.distance_m[i], self._ray_quats, self.swarm.rays.layout.range_m)
+            v.rays = RayFrame(last.rays.distance_m[i], self._ray_quats, range_m)
             if v.launch_request is not None:
                 req = v.launch_request
                 v.launch_request = None
@@ -226,18 +225,29 @@ class Sitl:
     # --- IO -----------------------------------------------------------------------------------
 
     def poll_io(self, timeout_s: float) -> None:
-        """Wait up to timeout_s for input on any socket, then handle everything waiting."""
-        if timeout_s > 0:
-            try:
-                ready, _, _ = select.select(self._fds, [], [], timeout_s)
-            except InterruptedError:
-                ready = []
-            if not ready:
-                return
-        for n in self.nodes:
-            n.poll()
-        if self.lock_sock is not None:
-            self._poll_lockstep()
+        """Wait up to timeout_s for input on any socket, then handle what is waiting on the ready ones
+        (one select for all sockets: most steps nothing has arrived, and 2 N empty reads cost more)."""
+        try:
+            ready, _, _ = select.select(self._fds, [], [], max(timeout_s, 0.0))
+        except InterruptedError:
+            ready = []
+        lock_fd = self.lock_sock.fileno() if self.lock_sock is not None else -1
+        polled: set[int] = set()
+        for fd in ready:
+            if fd == lock_fd:
+                self._poll_lockstep()
+                continue
+            k = self._node_of_fd[fd]
+            if k not in polled:
+                polled.add(k)
+                self.nodes[k].poll()
+        now = time.monotonic()
+        if now - self._last_tick_s > 0.1:  # mission-protocol retry timers (wall clock, 1 s resolution)
+            self._last_tick_s = now
+            for n in self.nodes:
+                n.mission.tick()
+        if self.lock_sock is not None and lock_fd not in ready and self.lock_clients:
+            self._expire_lockstep(now)
 
     def _poll_lockstep(self) -> None:
         assert self.lock_sock is not None
@@ -268,6 +278,9 @@ class Sitl:
                 self._lock_send(addr, "DETACHED")
             else:
                 log.warning("lockstep: bad datagram %r from %s", data[:40], addr)
+        self._expire_lockstep(now)
+
+    def _expire_lockstep(self, now: float) -> None:
         for addr, c in list(self.lock_clients.items()):
             if now - c.last_heard_s > LOCKSTEP_TIMEOUT_S and c.grant <= self.stats.steps:
                 log.warning("lockstep client %s silent for %.0f s: detached", addr, LOCKSTEP_TIMEOUT_S)
@@ -295,6 +308,10 @@ class Sitl:
         """Run until :meth:`stop` (or KeyboardInterrupt), or for duration_s of simulation time."""
         cfg = self.config
         self._running = True
+        # the set-up objects (airframes, parameters, pymavlink tables) never die: move them out of the
+        # collector's view, so its full passes do not stall a control step (pacing jitter)
+        gc.collect()
+        gc.freeze()
         stop_at = None if duration_s is None else self.swarm.time_s + duration_s
         period = self.dt_s / max(cfg.speedup, 1e-6)
         t0 = time.perf_counter()

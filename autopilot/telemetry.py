@@ -13,6 +13,7 @@ Range rays: each of the scenario's rays (15 by default) is one DISTANCE_SENSOR p
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -20,6 +21,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.wire import Encoded, packer
 
 if TYPE_CHECKING:
     from autopilot.vehicle import Vehicle
@@ -140,40 +143,48 @@ def home_position(v: Vehicle) -> Any:
     )  # fmt: skip
 
 
-def attitude(v: Vehicle) -> Any:
+# the 10 Hz / 5 Hz streams are packed without pymavlink message objects (autopilot.wire.packer;
+# fields in the constructor's order, as the pymavlink class documents them)
+_pack_attitude = packer(M.MAVLink_attitude_message)
+_pack_attitude_quaternion = packer(M.MAVLink_attitude_quaternion_message)
+_pack_global_position_int = packer(M.MAVLink_global_position_int_message)
+_pack_local_position_ned = packer(M.MAVLink_local_position_ned_message)
+_pack_vfr_hud = packer(M.MAVLink_vfr_hud_message)
+_pack_altitude = packer(M.MAVLink_altitude_message)
+_NO_OFFSET_Q = (0.0, 0.0, 0.0, 0.0)
+
+
+def attitude(v: Vehicle) -> Encoded:
     e = v.estimate
     r, p, y = e.euler_rad
     y = (y + math.pi) % (2 * math.pi) - math.pi
-    w = e.rates_rad_s
-    return M.MAVLink_attitude_message(_time_ms(v), r, p, y, float(w[0]), float(w[1]), float(w[2]))
+    wx, wy, wz = e.rates_rad_s.tolist()
+    return _pack_attitude(_time_ms(v), r, p, y, wx, wy, wz)
 
 
-def attitude_quaternion(v: Vehicle) -> Any:
+def attitude_quaternion(v: Vehicle) -> Encoded:
     e = v.estimate
-    q, w = e.quat, e.rates_rad_s
-    return M.MAVLink_attitude_quaternion_message(
-        _time_ms(v), float(q[0]), float(q[1]), float(q[2]), float(q[3]), float(w[0]), float(w[1]), float(w[2]),
-        [0.0, 0.0, 0.0, 0.0],
-    )  # fmt: skip
+    q0, q1, q2, q3 = e.quat.tolist()
+    wx, wy, wz = e.rates_rad_s.tolist()
+    return _pack_attitude_quaternion(_time_ms(v), q0, q1, q2, q3, wx, wy, wz, _NO_OFFSET_Q)
 
 
-def global_position_int(v: Vehicle) -> Any:
+def global_position_int(v: Vehicle) -> Encoded:
     e = v.estimate
     lat, lon, alt = _lla(v, e.pos_ned_m)
-    vel = e.vel_ned_m_s
+    vn, ve, vd = e.vel_ned_m_s.tolist()
     hdg = int(round(math.degrees(e.euler_rad[2]) * 100)) % 36000
-    return M.MAVLink_global_position_int_message(
-        _time_ms(v), lat, lon, int(alt * 1000), int((-e.pos_ned_m[2] - v.home_alt_m) * 1000),
-        int(vel[0] * 100), int(vel[1] * 100), int(vel[2] * 100), hdg,
+    return _pack_global_position_int(
+        _time_ms(v), lat, lon, int(alt * 1000), int((-float(e.pos_ned_m[2]) - v.home_alt_m) * 1000),
+        int(vn * 100), int(ve * 100), int(vd * 100), hdg,
     )  # fmt: skip
 
 
-def local_position_ned(v: Vehicle) -> Any:
+def local_position_ned(v: Vehicle) -> Encoded:
     e = v.estimate
-    p, vel = e.pos_ned_m, e.vel_ned_m_s
-    return M.MAVLink_local_position_ned_message(
-        _time_ms(v), float(p[0]), float(p[1]), float(p[2]), float(vel[0]), float(vel[1]), float(vel[2])
-    )
+    pn, pe, pd = e.pos_ned_m.tolist()
+    vn, ve, vd = e.vel_ned_m_s.tolist()
+    return _pack_local_position_ned(_time_ms(v), pn, pe, pd, vn, ve, vd)
 
 
 def gps_raw_int(v: Vehicle) -> Any:
@@ -258,33 +269,47 @@ def hil_state_quaternion(v: Vehicle) -> Any:
     )  # fmt: skip
 
 
-def distance_sensors(v: Vehicle) -> list[Any]:
-    """One DISTANCE_SENSOR per ray (see the module docstring)."""
+_DIST = M.MAVLink_distance_sensor_message
+_DIST_HEAD = struct.Struct("<IHHH")
+"""DISTANCE_SENSOR's leading fields: time_boot_ms, min, max, current distance (cm); the rest of the
+payload (type, id, orientation, covariance, fovs, quaternion, signal quality) is fixed per ray."""
+_dist_tails: dict[int, tuple[FloatArray, list[bytes]]] = {}
+
+
+def _ray_tails(quats: FloatArray) -> list[bytes]:
+    """The fixed payload tail of each ray (cached per quaternion array: the sim's ray layout)."""
+    hit = _dist_tails.get(id(quats))
+    if hit is not None and hit[0] is quats:
+        return hit[1]
+    full = _DIST.unpacker
+    tails = [
+        full.pack(0, 0, 0, 0, M.MAV_DISTANCE_SENSOR_LASER, k, M.MAV_SENSOR_ROTATION_CUSTOM, 255, 0.0, 0.0,
+                  *(float(x) for x in q), 100)[_DIST_HEAD.size:]
+        for k, q in enumerate(quats)
+    ]  # fmt: skip
+    _dist_tails[id(quats)] = (quats, tails)
+    return tails
+
+
+def distance_sensors(v: Vehicle) -> list[Encoded]:
+    """One DISTANCE_SENSOR per ray (see the module docstring), packed straight from the ray arrays.
+
+    15 rays a tick on two links made these the most numerous messages: no pymavlink message objects;
+    per ray one 4-field ``struct`` call on the fixed tail (the generated class's payload layout).
+    """
     rays = v.rays
     if rays is None:
         return []
     t = _time_ms(v)
     max_cm = min(int(rays.range_m * 100), U16_MAX - 1)
-    out = []
-    for k, d in enumerate(rays.distance_m):
-        q = rays.quats[k]
-        out.append(
-            M.MAVLink_distance_sensor_message(
-                time_boot_ms=t,
-                min_distance=1,
-                max_distance=max_cm,
-                current_distance=min(int(d * 100), max_cm),
-                type=M.MAV_DISTANCE_SENSOR_LASER,
-                id=k,
-                orientation=M.MAV_SENSOR_ROTATION_CUSTOM,
-                covariance=255,
-                horizontal_fov=0.0,
-                vertical_fov=0.0,
-                quaternion=[float(q[0]), float(q[1]), float(q[2]), float(q[3])],
-                signal_quality=100,
-            )  # fmt: skip
-        )
-    return out
+    head = _DIST_HEAD.pack
+    mid, extra = int(_DIST.id), int(_DIST.crc_extra)
+    tails = _ray_tails(rays.quats)
+    # the tail ends in signal_quality = 100: nothing to truncate
+    return [
+        (mid, extra, head(t, 1, max_cm, min(int(d * 100), max_cm)) + tail)
+        for d, tail in zip(rays.distance_m.tolist(), tails, strict=True)
+    ]
 
 
 def autopilot_version(v: Vehicle) -> Any:
@@ -297,6 +322,7 @@ def autopilot_version(v: Vehicle) -> Any:
 
 
 Builder = Callable[["Vehicle"], Any]
+"""Returns a pymavlink message, an autopilot.wire.Encoded, a list of either, or None (nothing to send)."""
 
 BUILDERS: dict[int, Builder] = {
     M.MAVLINK_MSG_ID_HEARTBEAT: heartbeat,
@@ -338,45 +364,70 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
     M.MAVLINK_MSG_ID_DISTANCE_SENSOR: 2.0,
 }
-"""Default stream rates (simulation-time Hz); HIL_STATE_QUATERNION is off by default."""
+"""Default stream rates of the API link (simulation-time Hz); HIL_STATE_QUATERNION is off by default."""
+
+GCS_DEFAULT_RATES_HZ: dict[int, float] = {
+    **DEFAULT_RATES_HZ,
+    M.MAVLINK_MSG_ID_ATTITUDE: 4.0,
+    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 1.0,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 4.0,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1.0,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+    M.MAVLINK_MSG_ID_VFR_HUD: 2.0,
+    M.MAVLINK_MSG_ID_ALTITUDE: 1.0,
+    M.MAVLINK_MSG_ID_DISTANCE_SENSOR: 0.5,
+}
+"""Default rates of the GCS link: what a ground station displays, at map / HUD refresh rates (as PX4's
+"normal" link mode is lower than its "onboard" API link). A swarm's GCS link is shared by all vehicles."""
 
 
 class Streams:
     """Stream schedule of one link: interval per message id, sent when due (simulation time)."""
 
-    def __init__(self, rates_hz: dict[int, float] | None = None) -> None:
+    def __init__(self, rates_hz: dict[int, float] | None = None, phase: float = 0.0) -> None:
+        """rates_hz: the link's default rates (SET_MESSAGE_INTERVAL 0 restores them); DEFAULT_RATES_HZ if None.
+        phase: in [0, 1), each stream's first slot is phase x its interval (vehicles of a swarm take turns)."""
+        self.defaults_hz = dict(rates_hz if rates_hz is not None else DEFAULT_RATES_HZ)
+        self.phase = phase % 1.0
         self.interval_s: dict[int, float] = {}
         self._next_s: dict[int, float] = {}
-        for mid, hz in (rates_hz if rates_hz is not None else DEFAULT_RATES_HZ).items():
+        self._soonest_s = 0.0
+        """No stream is due before this simulation time (a lower bound; any change resets it to 0)."""
+        for mid, hz in self.defaults_hz.items():
             self.set_rate(mid, hz)
 
     def set_rate(self, msg_id: int, rate_hz: float) -> None:
         """Stream msg_id at rate_hz (<= 0 stops it)."""
+        self._soonest_s = 0.0
         if rate_hz <= 0:
             self.interval_s.pop(msg_id, None)
             self._next_s.pop(msg_id, None)
         else:
             self.interval_s[msg_id] = 1.0 / rate_hz
-            self._next_s.setdefault(msg_id, 0.0)
+            self._next_s.setdefault(msg_id, self.phase / rate_hz)
 
     def set_interval_us(self, msg_id: int, interval_us: float) -> bool:
         """SET_MESSAGE_INTERVAL semantics: -1 stop, 0 default rate, > 0 that interval; False if not streamable."""
         if msg_id not in BUILDERS:
             return False
+        self._soonest_s = 0.0
         if interval_us == -1:
             self.set_rate(msg_id, 0.0)
         elif interval_us == 0:
-            self.set_rate(msg_id, DEFAULT_RATES_HZ.get(msg_id, 0.0))
+            self.set_rate(msg_id, self.defaults_hz.get(msg_id, 0.0))
         elif interval_us > 0:
             self.interval_s[msg_id] = max(interval_us * 1e-6, 1e-3)
-            self._next_s[msg_id] = 0.0
+            self._next_s[msg_id] = 0.0  # the first one now
         else:
             return False
         return True
 
     def due(self, time_s: float) -> list[int]:
         """Message ids due at time_s (each advances to its next slot, without drift)."""
+        if time_s + 1e-9 < self._soonest_s:
+            return []  # most steps: nothing due (a 10 Hz stream is due every 4th step at 40 Hz)
         out = []
+        soonest = math.inf
         for mid, nxt in self._next_s.items():
             if time_s + 1e-9 >= nxt:
                 out.append(mid)
@@ -385,4 +436,7 @@ class Streams:
                 if nxt < time_s:  # fell behind (or just started): resume from now
                     nxt = time_s + iv
                 self._next_s[mid] = nxt
+            if nxt < soonest:
+                soonest = nxt
+        self._soonest_s = soonest
         return out

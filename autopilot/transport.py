@@ -6,6 +6,12 @@ to it (so a client that connects from another port is answered there). :class:`M
 pymavlink's codec (``mavlink.MAVLink(file)``, which needs only ``write()``) on a link and turns
 received datagrams into messages; frames that do not parse (bad CRC, truncated, unknown id) come
 back counted and logged, never raised.
+
+Sending: replies (:meth:`MavEndpoint.send`) leave at once, one datagram each. Telemetry is queued
+pre-encoded (:meth:`MavEndpoint.queue`, see autopilot.wire) and :meth:`MavEndpoint.flush` sends
+the step's frames packed into as few datagrams as fit ``MAX_BATCH_BYTES`` (as PX4 does on UDP:
+one ``sendto`` per link and step instead of one per message; every MAVLink parser reads several
+frames from one datagram).
 """
 
 from __future__ import annotations
@@ -18,10 +24,14 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.wire import Encoded, frame, frames
+
 log = logging.getLogger(__name__)
 
 Address = tuple[str, int]
 _MAX_DATAGRAM = 65535
+MAX_BATCH_BYTES = 1400
+"""Largest datagram of batched telemetry: under a 1500-byte Ethernet MTU (no IP fragments off loopback)."""
 
 
 class UdpLink:
@@ -94,9 +104,37 @@ class MavEndpoint:
         self.mav = mavlink.MAVLink(link, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
         self.stats = LinkStats()
+        self._out: list[bytes] = []
 
     def send(self, msg: Any) -> None:
+        """Send a message now (its own datagram)."""
         self.mav.send(msg)
+
+    def queue(self, enc: Encoded) -> None:
+        """Frame an encoded message with this link's next sequence number; sent by :meth:`flush`."""
+        mav = self.mav
+        self._out.append(frame(enc, mav.seq, mav.srcSystem, mav.srcComponent))
+        mav.seq = (mav.seq + 1) % 256
+
+    def queue_many(self, encs: list[Encoded]) -> None:
+        """:meth:`queue` for several messages (one call for a step's telemetry)."""
+        mav = self.mav
+        out, mav.seq = frames(encs, mav.seq, mav.srcSystem, mav.srcComponent)
+        self._out.extend(out)
+
+    def flush(self) -> None:
+        """Send the queued frames, as few datagrams of at most MAX_BATCH_BYTES as they fit in."""
+        out = self._out
+        if not out:
+            return
+        self._out = []
+        buf = b""
+        for f in out:
+            if buf and len(buf) + len(f) > MAX_BATCH_BYTES:
+                self.link.write(buf)
+                buf = b""
+            buf += f
+        self.link.write(buf)
 
     def receive(self) -> list[Any]:
         """Decoded messages from every waiting datagram; bad frames are counted and logged (rate limited)."""

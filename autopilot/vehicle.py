@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.controller import AttitudeController, AttitudeGains, Tecs, TecsGains, gains_from_params
-from autopilot.ekf import AttitudeFilter, EkfNoise, Estimate, NavEkf, quat_from_euler, quat_to_euler, quat_to_rot
+from autopilot.ekf import AttitudeFilter, EkfNoise, Estimate, NavEkf, quat_from_euler, quat_to_euler
 from autopilot.geo import LocalGeodetic
 from autopilot.guidance import L1Gains, L1Guidance
 from autopilot.mission import MissionItem
@@ -134,6 +134,19 @@ class Events:
     mission_current_changed: bool = False
 
 
+def _rotate(q: FloatArray, f: FloatArray) -> FloatArray:
+    """(3,) R(q) f + (0, 0, g): body specific force f (3,) m/s^2 to NED acceleration, q = (w, x, y, z)."""
+    w, x, y, z = q.tolist()
+    a, b, c = f.tolist()
+    return np.array(
+        [
+            (1 - 2 * (y * y + z * z)) * a + 2 * (x * y - w * z) * b + 2 * (x * z + w * y) * c,
+            2 * (x * y + w * z) * a + (1 - 2 * (x * x + z * z)) * b + 2 * (y * z - w * x) * c,
+            2 * (x * z - w * y) * a + 2 * (y * z + w * x) * b + (1 - 2 * (x * x + y * y)) * c + G_M_S2,
+        ]
+    )
+
+
 class Vehicle:
     """Flight controller of one UAV; see the module docstring."""
 
@@ -229,6 +242,7 @@ class Vehicle:
         self._acc_sum = np.zeros(3)
         self._acc_n = 0
         self._acc_dt = 0.0
+        self._ekf_phase = self.index
         self._gps_pending: tuple[FloatArray, FloatArray, float] | None = None
         self._ekf_pos = self.pad_pos_ned_m.copy()
         self._ekf_vel = np.zeros(3)
@@ -452,21 +466,22 @@ class Vehicle:
             course = math.atan2(v[1] - w[1], v[0] - w[0])
         self.attitude.update(s.gyro_rad_s, s.accel_m_s2, airspeed if self.in_air else 0.0, dt_s, course)
         rot_q = self.attitude.q
-        acc_ned = quat_to_rot(rot_q) @ s.accel_m_s2 + np.array([0.0, 0.0, G_M_S2])
-        if self.landed:
-            acc_ned = np.zeros(3)
-        # the EKF runs at EKF_RATE_DIVIDER-th of the control rate on the mean acceleration (cost:
-        # filterpy's matrix algebra dominates a vehicle's step); between runs the estimate is
-        # extrapolated with the velocity
-        self._acc_sum += acc_ned
+        if not self.landed:
+            # body specific force to NED plus gravity (R(q) f + g, written out: no 3x3 matrix per step)
+            self._acc_sum += _rotate(rot_q, s.accel_m_s2)
         self._acc_n += 1
         self._acc_dt += dt_s
+        self._ekf_phase += 1
+        # the EKF runs at EKF_RATE_DIVIDER-th of the control rate on the mean acceleration (cost:
+        # filterpy's matrix algebra dominates a vehicle's step), vehicles in turn (the phase is
+        # offset by the vehicle index, so a swarm's steps cost about the same); between runs the
+        # estimate is extrapolated with the velocity
         if s.gps_pos_ned_m is not None and s.gps_vel_ned_m_s is not None:
             self.last_gps = (s.gps_pos_ned_m, s.gps_vel_ned_m_s)
             if s.gps_time_s > self._launch_time_s:
                 # fixes measured before a launch describe the parked airframe: never fuse them after it
                 self._gps_pending = (s.gps_pos_ned_m, s.gps_vel_ned_m_s, s.gps_time_s)
-        if self._acc_n >= EKF_RATE_DIVIDER:
+        if self._ekf_phase % EKF_RATE_DIVIDER == 0:
             ekf.predict(self._acc_sum / self._acc_n, self._acc_dt, s.time_s)
             self._acc_sum = np.zeros(3)
             self._acc_n = 0
@@ -491,16 +506,9 @@ class Vehicle:
         vel = self._ekf_vel
         if self.landed:
             pos = self._ekf_pos
-        self.estimate = Estimate(
-            pos_ned_m=pos,
-            vel_ned_m_s=vel,
-            quat=rot_q.copy(),
-            euler_rad=quat_to_euler(rot_q),
-            rates_rad_s=self.attitude.rates_rad_s,
-            airspeed_m_s=airspeed,
-            wind_ned_m_s=self._ekf_wind,
-            accel_body_m_s2=np.asarray(s.accel_m_s2, dtype=float),
-        )
+        # rot_q is the filter's own new array of this step (it never changes it in place): no copy
+        self.estimate = Estimate(pos, vel, rot_q, quat_to_euler(rot_q), self.attitude.rates_rad_s, airspeed,
+                                 self._ekf_wind, s.accel_m_s2)  # fmt: skip
 
     def update(self, sensors: SensorSample, truth: TruthSample | None, dt_s: float) -> FloatArray:
         """One control step at sensors.time_s; returns (4,) aileron, elevator, rudder, throttle."""

@@ -3,7 +3,8 @@
 For N in (1, 6, 20) vehicles (default), every telemetry stream at 10 Hz or more on both links:
 
 * lockstep real-time factor: a lockstep client (this script) grants steps in batches of 40 and the
-  SITL runs as fast as it can; RTF = simulated seconds / wall seconds;
+  SITL runs as fast as it can; RTF = simulated seconds / wall seconds (and / CPU seconds of this
+  process, "(CPU)": on a shared machine the wall figure moves by +-20 % between runs, the CPU one less);
 * real-time jitter: lateness of each control step's start against its schedule (p50, p99), ms;
 * command latency: a pymavlink client sends COMMAND_LONG (an unsupported command, so nothing
   changes) and times the COMMAND_ACK (p50, p99), ms, against a real-time SITL subprocess.
@@ -51,7 +52,9 @@ def _fly_all(sitl: Sitl) -> None:
         v.takeoff(None)
 
 
-def lockstep_rtf(scn_path: Path, n: int, seconds: float) -> float:
+def lockstep_rtf(scn_path: Path, n: int, seconds: float) -> tuple[float, float]:
+    """(wall-clock RTF, CPU-time RTF): the second divides by this process's CPU seconds instead, so
+    it shows the SITL's own cost when other work on a shared machine slows the wall clock."""
     sitl = Sitl(load_scenario(scn_path), SitlConfig(count=n, lockstep=True, port_offset=OFFSET))
     _all_streams_10hz(sitl)
     _fly_all(sitl)
@@ -64,16 +67,19 @@ def lockstep_rtf(scn_path: Path, n: int, seconds: float) -> float:
     cli.recvfrom(256)
     steps = int(seconds * sitl.config.control_hz)
     t0 = time.perf_counter()
+    c0 = time.process_time()
     done = 0
     while done < steps:
         cli.sendto(b"STEP 40", ("127.0.0.1", port))
         cli.recvfrom(256)
         done += 40
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     cli.sendto(b"STEP 1000000", ("127.0.0.1", port))
     th.join()
     sitl.close()
-    return done / sitl.config.control_hz / wall
+    sim_s = done / sitl.config.control_hz
+    return sim_s / wall, sim_s / cpu
 
 
 def realtime_jitter_ms(scn_path: Path, n: int, seconds: float) -> tuple[float, float]:
@@ -117,12 +123,14 @@ def main() -> int:
         # the open course3d has 6 UAVs: widen the fleet for 20
         text = scn.read_text().replace("count = 6", f"count = {max(args.counts)}")
         scn.write_text(text)
-        print(f"{'N':>3} {'lockstep RTF':>13} {'jitter p50 ms':>14} {'p99 ms':>8} {'ack p50 ms':>11} {'p99 ms':>8}")
+        print(f"{'N':>3} {'lockstep RTF':>13} {'(CPU)':>7} {'jitter p50 ms':>14} {'p99 ms':>8} {'ack p50 ms':>11}"
+              f" {'p99 ms':>8}")  # fmt: skip
         for n in args.counts:
-            rtf = lockstep_rtf(scn, n, args.seconds)
+            rtf, rtf_cpu = lockstep_rtf(scn, n, args.seconds)
             j50, j99 = realtime_jitter_ms(scn, n, min(args.seconds, 10.0))
             a50, a99 = ack_latency_ms(scn, n, args.samples)
-            print(f"{n:>3} {rtf:>12.2f}x {j50:>14.2f} {j99:>8.2f} {a50:>11.2f} {a99:>8.2f}", flush=True)
+            row = f"{n:>3} {rtf:>12.2f}x {rtf_cpu:>6.2f}x {j50:>14.2f} {j99:>8.2f} {a50:>11.2f} {a99:>8.2f}"
+            print(row, flush=True)
     return 0
 
 

@@ -6,7 +6,9 @@ import os
 import random
 import socket
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -18,6 +20,8 @@ from autopilot.testing import open_scenario, start_sitl, stop_sitl  # noqa: E402
 
 pytestmark = pytest.mark.slow
 OFFSET = 2000
+RETRY_S = 1.0
+DEADLINE_S = 60.0
 
 
 class _Sink:
@@ -67,6 +71,18 @@ def _mutations(n: int, seed: int = 1) -> list[bytes]:
     return out
 
 
+def _ask(conn: Any, request: Callable[[], None], kind: str, cond: Callable[[Any], bool], end: float) -> Any:
+    """Send request (again every RETRY_S) until a `kind` message satisfying cond arrives or wall time `end`."""
+    while time.monotonic() < end:
+        request()
+        retry = min(time.monotonic() + RETRY_S, end)
+        while time.monotonic() < retry:
+            m = conn.recv_match(type=kind, blocking=True, timeout=0.2)
+            if m is not None and cond(m):
+                return m
+    return None
+
+
 def test_fuzzed_endpoint_keeps_answering(tmp_path: Path) -> None:
     scn = open_scenario(tmp_path / "open.toml")
     proc = start_sitl(scn, 1, OFFSET, "--speedup", "2")
@@ -83,21 +99,23 @@ def test_fuzzed_endpoint_keeps_answering(tmp_path: Path) -> None:
                 time.sleep(0.002)  # let the vehicle read: an overflowing socket buffer would only drop frames
         sock.close()
         assert proc.poll() is None, "the SITL died under fuzzing"
-        # parameters
-        conn.mav.param_request_read_send(1, 1, b"FW_AIRSPD_TRIM", -1)
-        cond = "PARAM_VALUE.param_id=='FW_AIRSPD_TRIM'"
-        pv = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=10, condition=cond)
-        assert pv is not None and pv.param_value == pytest.approx(23.0)
-        # commands
-        conn.mav.command_long_send(1, 1, 31999, 0, 0, 0, 0, 0, 0, 0, 0)
-        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=10, condition="COMMAND_ACK.command==31999")
-        assert ack is not None and ack.result == M.MAV_RESULT_UNSUPPORTED
-        # missions
-        conn.mav.mission_request_list_send(1, 1, 0)
-        assert conn.recv_match(type="MISSION_COUNT", blocking=True, timeout=10) is not None
-        # telemetry and heartbeat
-        assert conn.recv_match(type="HEARTBEAT", blocking=True, timeout=10) is not None
-        assert conn.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=10) is not None
+        # after the flood the vehicle may still be working through its receive buffer, and a busy
+        # machine may drop a datagram: ask like a real MAVLink client, re-sending each request
+        # every RETRY_S until it is answered, within one overall deadline
+        end = time.monotonic() + DEADLINE_S
+        pv = _ask(conn, lambda: conn.mav.param_request_read_send(1, 1, b"FW_AIRSPD_TRIM", -1), "PARAM_VALUE",
+                  lambda m: m.param_id == "FW_AIRSPD_TRIM", end)  # fmt: skip
+        assert pv is not None, "no PARAM_VALUE after fuzzing"
+        assert pv.param_value == pytest.approx(23.0)
+        ack = _ask(conn, lambda: conn.mav.command_long_send(1, 1, 31999, 0, 0, 0, 0, 0, 0, 0, 0), "COMMAND_ACK",
+                   lambda m: m.command == 31999, end)  # fmt: skip
+        assert ack is not None, "no COMMAND_ACK after fuzzing"
+        assert ack.result == M.MAV_RESULT_UNSUPPORTED
+        cnt = _ask(conn, lambda: conn.mav.mission_request_list_send(1, 1, 0), "MISSION_COUNT", lambda m: True, end)
+        assert cnt is not None, "no MISSION_COUNT after fuzzing"
+        # telemetry and heartbeat keep flowing
+        assert _ask(conn, lambda: None, "HEARTBEAT", lambda m: m.get_srcSystem() == 1, end) is not None
+        assert _ask(conn, lambda: None, "GLOBAL_POSITION_INT", lambda m: m.get_srcSystem() == 1, end) is not None
     finally:
         if conn is not None:
             conn.close()

@@ -229,5 +229,8 @@ def test_mode_changes_takeoff_and_flight(sitl: Any) -> None:
     assert _mode(sitl) == "LOITER"
     # disarming in the air is refused without force
     assert command(sitl, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_DENIED
-    # vehicle 2 is still on the ground: RTL is refused there
+    # a command for system 2 sent to vehicle 1's link is not vehicle 1's: no ACK from it
     sitl.mav.command_long_send(2, 1, M.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0, 0, 0)
+    ack = recv(sitl, "COMMAND_ACK", 1.5, cond=lambda m: m.command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+    assert ack is None
+    assert _mode(sitl) == "LOITER"

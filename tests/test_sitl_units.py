@@ -58,3 +58,106 @@ def test_mission_item_validation() -> None:
     assert validate_item(dataclasses.replace(ok, frame=M.MAV_FRAME_BODY_FRD)) == M.MAV_MISSION_UNSUPPORTED_FRAME
     assert validate_item(dataclasses.replace(ok, command=M.MAV_CMD_DO_JUMP)) == M.MAV_MISSION_UNSUPPORTED
     assert validate_item(dataclasses.replace(ok, x=2_000_000_000)) == M.MAV_MISSION_INVALID_PARAM5_X
+
+
+def test_wire_frames_equal_pymavlinks_bytes() -> None:
+    from autopilot.telemetry import distance_sensors
+    from autopilot.wire import encode, frame
+
+    class _Sink:
+        def __init__(self) -> None:
+            self.out: list[bytes] = []
+
+        def write(self, b: bytes) -> None:
+            self.out.append(bytes(b))
+
+    sink = _Sink()
+    mav = M.MAVLink(sink, srcSystem=7, srcComponent=1)
+    msgs = [
+        M.MAVLink_attitude_message(1234, 0.1, -0.2, 3.0, 0.0, 0.0, 0.0),  # trailing zeros: truncated
+        M.MAVLink_heartbeat_message(1, 12, 29, 50593792, 3, 3),
+        M.MAVLink_statustext_message(6, b"Mode AUTO.LOITER -> AUTO.RTL", 0, 0),
+    ]
+    for k, m in enumerate(msgs):
+        mav.seq = 250 + k  # across the sequence wrap
+        mav.send(m)
+        assert frame(encode(m), 250 + k, 7, 1) == sink.out[-1]
+    # the hand-packed DISTANCE_SENSOR equals the generated class's frame
+    from types import SimpleNamespace
+
+    from autopilot.telemetry import RayFrame
+
+    rays = RayFrame(np.array([12.5, 200.0]), np.array([[1.0, 0, 0, 0], [0.9, 0.1, 0.2, 0.3]]), 200.0)
+    v = SimpleNamespace(rays=rays, time_s=3.25)
+    for k, enc in enumerate(distance_sensors(v)):  # type: ignore[arg-type]
+        q = [float(x) for x in rays.quats[k]]
+        cm = int(rays.distance_m[k] * 100)
+        ref = M.MAVLink_distance_sensor_message(3250, 1, 20000, cm, M.MAV_DISTANCE_SENSOR_LASER, k,
+                                                M.MAV_SENSOR_ROTATION_CUSTOM, 255, 0.0, 0.0, q, 100)  # fmt: skip
+        mav.seq = k
+        mav.send(ref)
+        assert frame(enc, k, 7, 1) == sink.out[-1]
+
+
+def test_ekf_update_equals_filterpys() -> None:
+    """NavEkf's written-out measurement update gives filterpy's ExtendedKalmanFilter.update result."""
+    from autopilot.ekf import NavEkf
+
+    a, b = NavEkf(np.zeros(3)), NavEkf(np.zeros(3))
+    rng = np.random.default_rng(0)
+    h_gps = np.hstack([np.eye(6), np.zeros((6, 3))])
+    h_baro = np.zeros((1, 9))
+    h_baro[0, 2], h_baro[0, 6] = -1.0, 1.0
+    n = b.noise
+    r_gps = np.diag([n.gps_pos_m**2, n.gps_pos_m**2, (2 * n.gps_pos_m) ** 2] + [n.gps_vel_m_s**2] * 3)
+    for k in range(30):
+        u = rng.normal(size=3)
+        a.predict(u, 0.05, k * 0.05)
+        b.predict(u, 0.05, k * 0.05)
+        g = rng.normal(size=6)
+        a.fuse_gps(g[:3], g[3:], k * 0.05)
+        z = g + (b.kf.x[0:6, 0] - b._past(k * 0.05))
+        b.kf.update(z.reshape(6, 1), lambda x: h_gps, lambda x: h_gps @ x, R=r_gps)
+        a.fuse_baro(0.3 * k)
+        b.kf.update(np.array([[0.3 * k]]), lambda x: h_baro, lambda x: h_baro @ x, R=np.array([[n.baro_m**2]]))
+    assert np.allclose(a.kf.x, b.kf.x, atol=1e-10) and np.allclose(a.kf.P, b.kf.P, atol=1e-12)
+
+
+def test_wire_frames_batch_equals_single_frames() -> None:
+    from autopilot.wire import encode, frame, frames
+
+    encs = [encode(M.MAVLink_attitude_message(k, 0.1 * k, 0.0, 0.0, 0.0, 0.0, 0.0)) for k in range(5)]
+    out, nxt = frames(encs, 254, 3, 1)
+    assert out == [frame(e, (254 + k) % 256, 3, 1) for k, e in enumerate(encs)] and nxt == 3
+
+
+def test_wire_packer_equals_pymavlink_encoding() -> None:
+    from autopilot.wire import encode, packer
+
+    cases = [
+        (M.MAVLink_attitude_message, (1234, 0.1, -0.2, 3.0, 0.01, 0.0, 0.0)),
+        (M.MAVLink_attitude_quaternion_message, (99, 1.0, 0.0, 0.1, 0.0, 0.2, 0.0, 0.0, [0.0, 0.0, 0.0, 0.0])),
+        (M.MAVLink_global_position_int_message, (5, 473977420, 85455940, 538000, 50000, 2300, -10, 5, 9000)),
+        (M.MAVLink_vfr_hud_message, (23.0, 22.5, 90, 60, 538.2, -0.3)),
+        (M.MAVLink_altitude_message, (5_000_000, 538.0, 538.0, 50.0, 49.5, 50.0, 50.0)),
+    ]
+    for cls, fields in cases:
+        assert packer(cls)(*fields) == encode(cls(*fields)), cls.__name__
+
+
+def test_streams_rates_phases_and_interval_changes() -> None:
+    from autopilot.telemetry import Streams
+
+    hb, att = M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_ATTITUDE
+    s = Streams({hb: 1.0, att: 10.0}, phase=0.5)
+    sent: dict[int, list[float]] = {hb: [], att: []}
+    for k in range(400):  # 10 s at 40 Hz
+        t = k / 40.0
+        if k == 200:
+            assert s.set_interval_us(att, 500_000)  # 2 Hz from t = 5 s, the first one at once
+        for mid in s.due(t):
+            sent[mid].append(t)
+    assert sent[hb] == pytest.approx([0.5 + k for k in range(10)])  # phase 0.5 of a 1 s period
+    assert len([t for t in sent[att] if t < 5.0]) == 50 and sent[att][0] == pytest.approx(0.05)
+    assert [t for t in sent[att] if t >= 5.0] == pytest.approx([5.0 + 0.5 * k for k in range(10)])
+    assert s.set_interval_us(att, 0) and s.interval_s[att] == pytest.approx(0.1)  # the link's default

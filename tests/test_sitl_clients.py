@@ -1,0 +1,109 @@
+"""Real clients against the SITL: the MAVSDK 4.x examples (mission + RTL on 3 vehicles, Offboard attitude
+turn) and MAVProxy (from PyPI) switching a vehicle's mode non-interactively."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil  # noqa: E402
+
+from autopilot.testing import ROOT, open_scenario, start_sitl, stop_sitl  # noqa: E402
+
+pytestmark = pytest.mark.slow
+MISSION_OFFSET = 6000  # each test its own ports: API 14540+K+i, GCS 14550+K, lockstep 4560+K
+OFFBOARD_OFFSET = 6100
+MAVPROXY_OFFSET = 6200
+EXAMPLES = ROOT / "examples"
+
+
+def _run_example(script: str, args: list[str], timeout_s: float) -> subprocess.CompletedProcess[str]:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run(
+        [sys.executable, str(EXAMPLES / script), *args], cwd=ROOT, env=env, capture_output=True, text=True,
+        timeout=timeout_s,
+    )  # fmt: skip
+
+
+def _client_lines(r: subprocess.CompletedProcess[str]) -> str:
+    # MAVSDK's own log goes to stdout too: keep the example's lines for the failure message
+    return "\n".join(line for line in (r.stdout + r.stderr).splitlines() if "|Debug" not in line)
+
+
+def test_mavsdk_mission_and_rtl_on_three_vehicles(tmp_path: Path) -> None:
+    pytest.importorskip("mavsdk")
+    speedup = "6"
+    proc = start_sitl(open_scenario(tmp_path / "open.toml"), 3, MISSION_OFFSET, "--speedup", speedup)
+    try:
+        r = _run_example("mavsdk_mission.py", ["--count", "3", "--port-offset", str(MISSION_OFFSET),
+                                               "--speedup", speedup], timeout_s=300)  # fmt: skip
+    finally:
+        sitl_out = stop_sitl(proc)
+    out = _client_lines(r)
+    assert r.returncode == 0, f"{out}\n--- sitl ---\n{sitl_out[-3000:]}"
+    assert "all vehicles passed" in out
+    for n in (1, 2, 3):
+        assert f"uav{n}: loitered a full turn around home after RTL" in out
+    # every vehicle sends MISSION_ITEM_REACHED 3 once; on a starved machine MAVSDK may miss one
+    # datagram (then its mission progress still completes, from MISSION_CURRENT): most must be seen
+    assert sum(f"uav{n}: MISSION_ITEM_REACHED 3" in out for n in (1, 2, 3)) >= 2, out
+
+
+def test_mavsdk_offboard_attitude_coordinated_turn(tmp_path: Path) -> None:
+    pytest.importorskip("mavsdk")
+    # MAVSDK streams setpoints at 20 Hz wall: 0.1 s simulated apart at 2x, so the 0.5 s setpoint-loss
+    # failsafe needs a 250 ms stall of MAVSDK's sender to trip (a loaded CI machine has them at 4x)
+    speedup = "2"
+    proc = start_sitl(open_scenario(tmp_path / "open.toml"), 1, OFFBOARD_OFFSET, "--speedup", speedup)
+    try:
+        r = _run_example("mavsdk_offboard.py", ["--port-offset", str(OFFBOARD_OFFSET), "--speedup", speedup],
+                         timeout_s=200)  # fmt: skip
+    finally:
+        sitl_out = stop_sitl(proc)
+    out = _client_lines(r)
+    assert r.returncode == 0, f"{out}\n--- sitl ---\n{sitl_out[-3000:]}"
+    assert "coordinated turn: OK" in out
+
+
+def test_mavproxy_switches_mode_non_interactively(tmp_path: Path) -> None:
+    mavproxy = Path(sys.executable).with_name("mavproxy.py")
+    if not mavproxy.exists():
+        pytest.skip("MAVProxy is not installed")
+    proc = start_sitl(open_scenario(tmp_path / "open.toml"), 2, MAVPROXY_OFFSET, "--speedup", "4")
+    conn = mp = None
+    try:
+        # the check: vehicle 2's HEARTBEAT on its API link (MAVProxy holds the GCS port)
+        conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14541 + MAVPROXY_OFFSET}", source_system=245)
+        assert conn.wait_heartbeat(timeout=30) is not None
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(EXAMPLES), str(ROOT)]))
+        mp = subprocess.Popen(
+            [sys.executable, str(mavproxy), f"--master=udpin:127.0.0.1:{14550 + MAVPROXY_OFFSET}",
+             "--target-system=2", "--non-interactive", "--no-state", "--default-modules=",
+             "--cmd=module load mavproxy_px4mode; px4mode STABILIZED"],
+            cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
+        mode = None
+        end = time.monotonic() + 60
+        while time.monotonic() < end and mode != "STABILIZED":
+            hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=1)
+            if hb is not None and hb.get_srcSystem() == 2:
+                mode = mavutil.mode_string_v10(hb)
+        time.sleep(2.0)  # MAVProxy confirms on the next heartbeat it hears
+        mp.terminate()
+        mp_out = mp.communicate(timeout=20)[0]
+        assert mode == "STABILIZED", mp_out
+        assert "px4mode: vehicle 2 in STABILIZED" in mp_out
+        assert "DO_SET_MODE: ACCEPTED" in mp_out
+    finally:
+        if mp is not None and mp.poll() is None:
+            mp.kill()
+            mp.wait()
+        if conn is not None:
+            conn.close()
+        stop_sitl(proc)
