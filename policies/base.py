@@ -8,6 +8,7 @@ carries ``num_agents`` agent transitions).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -85,3 +86,46 @@ def check_discrete_ok(spec: SpaceSpec, algo: str, allowed: bool) -> None:
         )
     if spec.discrete and spec.n_choices < 2:
         raise ValueError(f"{spec.env}: discrete actions need n_choices >= 2, got {spec.n_choices}")
+
+
+def save_state(owner: object, names: Sequence[str]) -> dict[str, Any]:
+    """``{name: state of owner.<name>}`` for a checkpoint.
+
+    Modules, optimisers and buffers give their ``state_dict()``, tensors a detached clone, torch
+    generators ``get_state()``, numpy generators their bit-generator state, ints themselves.
+    """
+    import torch
+
+    out: dict[str, Any] = {}
+    for name in names:
+        obj = getattr(owner, name)
+        if isinstance(obj, torch.Generator):
+            out[name] = obj.get_state()
+        elif isinstance(obj, np.random.Generator):
+            out[name] = obj.bit_generator.state
+        elif isinstance(obj, torch.Tensor):
+            out[name] = obj.detach().clone()
+        elif isinstance(obj, int):
+            out[name] = obj
+        else:
+            out[name] = obj.state_dict()
+    return out
+
+
+def load_state(owner: object, names: Sequence[str], state: dict[str, Any]) -> None:
+    """Restore what :func:`save_state` saved, in place (ints are set, tensors copied into)."""
+    import torch
+
+    for name in names:
+        obj, value = getattr(owner, name), state[name]
+        if isinstance(obj, torch.Generator):
+            obj.set_state(value)
+        elif isinstance(obj, np.random.Generator):
+            obj.bit_generator.state = value
+        elif isinstance(obj, torch.Tensor):
+            with torch.no_grad():
+                obj.copy_(value)
+        elif isinstance(obj, int):
+            setattr(owner, name, int(value))
+        else:
+            obj.load_state_dict(value)

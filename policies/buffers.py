@@ -8,12 +8,16 @@ MADDPG stores joint transitions (N agents at once). On-policy methods keep (T, B
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable, Iterator
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 import torch
 from numpy.typing import NDArray
-from torch import Tensor
+from torch import Tensor, nn
+
+from flightsim.envs.api import BatchStep, SpaceSpec
+from policies.base import to_env_actions
 
 
 def true_next_obs(obs: NDArray[np.float32], info: dict[str, Any], reset: NDArray[np.bool_]) -> NDArray[np.float32]:
@@ -207,27 +211,210 @@ class RunningReturnScale:
         self.mean, self.var, self.count = s["mean"], s["var"], s["count"]
 
 
-class OnPolicyRollout:
-    """Fills a :class:`RolloutBuffer` from batched steps (shared by PPO and TRPO).
+class ReplayConfig(Protocol):
+    """The config fields that :class:`OffPolicyReplay` reads (SAC, DDPG and MADDPG all have them)."""
 
-    ``record`` stores one step; agents whose episode was truncated get V(final obs) as their
-    bootstrap (``value_fn`` maps obs (M, obs_dim) -> values (M,)); inactive agents are cut off.
-    With ``scale_rewards`` rewards are divided by the running std of the discounted return.
+    buffer_size: int
+    learning_starts: int
+    train_freq: int
+    gradient_steps: int
+
+
+class OffPolicyReplay:
+    """The act/observe plumbing of the off-policy agents: replay buffer, warm-up and when to train.
+
+    Per-agent mode (SAC, DDPG) pools every active agent's transition as one row: fields obs
+    (obs_dim,), act (act_dim,), rew (), next_obs (obs_dim,), term () float 0/1. Joint mode
+    (``joint_agents=N``, MADDPG) stores one row per copy with anyone active: obs (N, obs_dim),
+    act (N, act_dim), rew (N,), next_obs (N, obs_dim), term (N,) and active (N,) float 0/1.
+    ``steps`` counts env steps (B per batched step), ``calls`` batched steps. Random draws: the
+    buffer's generator is seeded ``seed + 1``, the numpy generator (warm-up actions, exploration
+    noise) ``seed + 3``.
     """
 
     def __init__(
-        self,
-        t: int,
-        b: int,
-        n: int,
-        obs_dim: int,
-        act_shape: tuple[int, ...],
-        act_dtype: Any,
-        gamma: float,
-        scale_rewards: bool,
+        self, cfg: ReplayConfig, obs_dim: int, act_dim: int, seed: int, joint_agents: int | None = None
     ) -> None:
-        self.buf = RolloutBuffer(t, b, n, obs_dim, act_shape, act_dtype)
-        self.scaler = RunningReturnScale((b, n), gamma) if scale_rewards else None
+        self.cfg, self.joint = cfg, joint_agents is not None
+        lead: tuple[int, ...] = () if joint_agents is None else (joint_agents,)
+        fields = {
+            "obs": ((*lead, obs_dim), torch.float32),
+            "act": ((*lead, act_dim), torch.float32),
+            "rew": (lead, torch.float32),
+            "next_obs": ((*lead, obs_dim), torch.float32),
+            "term": (lead, torch.float32),
+        }
+        if self.joint:
+            fields["active"] = (lead, torch.float32)
+        self.buffer = ReplayBuffer(cfg.buffer_size, fields, seed=seed + 1)
+        self.np_rng = np.random.default_rng(seed + 3)
+        self.steps = 0
+        self.calls = 0
+
+    @property
+    def warming_up(self) -> bool:
+        """True for the first ``learning_starts`` env steps (uniform random actions, no training)."""
+        return self.steps < self.cfg.learning_starts
+
+    def act(self, obs: NDArray[np.float32], spec: SpaceSpec, policy: Callable[[Tensor], NDArray[Any]]) -> NDArray[Any]:
+        """Env actions for ``obs`` (B, N, obs_dim): uniform in [-1, 1] while warming up, else
+        ``policy(flat obs (B*N, obs_dim))`` -> (B*N, act_dim), run without autograd."""
+        b, n = obs.shape[:2]
+        if self.warming_up:
+            a = self.np_rng.uniform(-1.0, 1.0, (b * n, spec.act_dim))
+        else:
+            with torch.no_grad():
+                a = policy(torch.from_numpy(obs.reshape(b * n, -1)))
+        return to_env_actions(a, spec, b, n)
+
+    def noisy(self, a: NDArray[Any], std: float) -> NDArray[Any]:
+        """``a`` (M, act_dim) plus N(0, std^2) exploration noise, clipped to [-1, 1]."""
+        return np.clip(a + std * self.np_rng.standard_normal(a.shape), -1.0, 1.0)
+
+    def observe(
+        self,
+        obs: NDArray[np.float32],
+        actions: NDArray[Any],
+        step: BatchStep,
+        next_obs: NDArray[np.float32],
+        update: Callable[[], dict[str, float]],
+    ) -> dict[str, float]:
+        """Store the batched step; run ``update`` ``gradient_steps`` times when training is due.
+
+        Returns the last update's losses ({} when none ran).
+        """
+        keep = step.active.any(axis=1) if self.joint else step.active
+        rows = {
+            "obs": obs[keep],
+            "act": actions[keep],
+            "rew": step.rewards[keep],
+            "next_obs": next_obs[keep],
+            "term": step.terminated[keep].astype(np.float32),
+        }
+        if self.joint:
+            rows["active"] = step.active[keep].astype(np.float32)
+        self.buffer.add(**rows)
+        self.steps += obs.shape[0]
+        self.calls += 1
+        if self.warming_up or self.calls % self.cfg.train_freq:
+            return {}
+        out: dict[str, float] = {}
+        for _ in range(self.cfg.gradient_steps):
+            out = update()
+        return out
+
+    def state_dict(self) -> dict[str, Any]:
+        """Flat keys buffer, np_rng, steps, calls (merged into the agent's checkpoint dict)."""
+        return {
+            "buffer": self.buffer.state_dict(),
+            "np_rng": self.np_rng.bit_generator.state,
+            "steps": self.steps,
+            "calls": self.calls,
+        }
+
+    def load_state_dict(self, s: dict[str, Any]) -> None:
+        self.buffer.load_state_dict(s["buffer"])
+        self.np_rng.bit_generator.state = s["np_rng"]
+        self.steps, self.calls = int(s["steps"]), int(s["calls"])
+
+
+class RolloutBatch(NamedTuple):
+    """A finished rollout's active agent-steps as rows (M = active agent-steps)."""
+
+    obs: Tensor
+    """(M, obs_dim) float32."""
+    act: Tensor
+    """(M, act_dim) float32 (the unclipped Gaussian sample) or int64."""
+    logp: Tensor
+    """(M,) log-probability of ``act`` under the acting policy."""
+    adv: Tensor
+    """(M,) GAE advantages."""
+    ret: Tensor
+    """(M,) returns (advantages + values), the value targets."""
+
+
+def minibatches(rows: int, size: int, gen: torch.Generator) -> Iterator[Tensor]:
+    """Index tensors of one shuffled pass over ``rows`` rows, ``size`` at a time (the last may be short).
+
+    The permutation is drawn from ``gen`` when iteration starts.
+    """
+    perm = torch.randperm(rows, generator=gen)
+    for start in range(0, rows, size):
+        yield perm[start : start + size]
+
+
+class RolloutConfig(Protocol):
+    """The config fields :class:`OnPolicyRollout` reads (PPO and TRPO have them)."""
+
+    rollout_size: int
+    gamma: float
+    gae_lambda: float
+    scale_rewards: bool
+
+
+class OnPolicyRollout:
+    """The act/observe plumbing of PPO and TRPO: sampling, the :class:`RolloutBuffer`, GAE.
+
+    ``act`` samples from the actor (folding the obs into its ObsNorm first) and keeps log-probs
+    and values for ``observe``; ``observe`` stores the step (agents whose episode was truncated
+    get V(final obs) as their bootstrap, inactive agents are cut off) and, when the buffer is
+    full, returns the finished :class:`RolloutBatch` and empties the buffer. With
+    ``scale_rewards`` rewards are divided by the running std of the discounted return.
+    Continuous actions are stored unclipped (what the log-prob is of); the env gets them clipped.
+    """
+
+    def __init__(self, spec: SpaceSpec, b: int, n: int, cfg: RolloutConfig) -> None:
+        self.spec, self.gamma, self.lam = spec, cfg.gamma, cfg.gae_lambda
+        self.t = max(1, cfg.rollout_size // (b * n))  # steps per copy
+        act_dtype = np.int64 if spec.discrete else np.float32
+        self.buf = RolloutBuffer(self.t, b, n, spec.obs_dim, (spec.act_dim,), act_dtype)
+        self.scaler = RunningReturnScale((b, n), cfg.gamma) if cfg.scale_rewards else None
+        self._pending: tuple[NDArray[Any], NDArray[Any], NDArray[Any] | None] | None = None
+
+    def act(self, actor: Any, critic: nn.Module, obs: NDArray[np.float32], gen: torch.Generator) -> NDArray[Any]:
+        """Env actions for ``obs`` (B, N, obs_dim) sampled with ``gen``."""
+        b, n = obs.shape[:2]
+        flat = torch.from_numpy(obs.reshape(b * n, -1))
+        actor.norm.update(flat)
+        with torch.no_grad():
+            a, logp = actor.sample(flat, gen)
+            v = critic(flat)
+        a_np = a.numpy()
+        raw = None
+        if not self.spec.discrete:
+            raw = a_np.reshape(b, n, -1)
+            a_np = np.clip(a_np, -1.0, 1.0)
+        self._pending = (logp.numpy().reshape(b, n), v.numpy().reshape(b, n), raw)
+        return to_env_actions(a_np, self.spec, b, n)
+
+    def observe(
+        self,
+        obs: NDArray[np.float32],
+        actions: NDArray[Any],
+        step: BatchStep,
+        next_obs: NDArray[np.float32],
+        critic: nn.Module,
+    ) -> RolloutBatch | None:
+        """Record the step that followed ``act``; the finished rollout when the buffer is full."""
+        assert self._pending is not None, "act() must come before observe()"
+        logp, values, raw = self._pending
+
+        def value_fn(x: NDArray[np.float32]) -> NDArray[np.float32]:
+            with torch.no_grad():
+                out: NDArray[np.float32] = critic(torch.from_numpy(x)).numpy()
+            return out
+
+        self.record(obs, actions if raw is None else raw, logp, values, step, next_obs, value_fn)
+        if not self.buf.full:
+            return None
+        b, n = obs.shape[:2]
+        last_v = value_fn(step.obs.reshape(b * n, -1)).reshape(b, n)
+        buf = self.buf
+        adv, ret = buf.finish(last_v, self.gamma, self.lam)
+        m = buf.active
+        batch = RolloutBatch(*(torch.from_numpy(x[m]) for x in (buf.obs, buf.actions, buf.logp, adv, ret)))
+        buf.ptr = 0
+        return batch
 
     def record(
         self,
@@ -237,8 +424,9 @@ class OnPolicyRollout:
         values: NDArray[np.float32],
         step: Any,
         next_obs: NDArray[np.float32],
-        value_fn: Any,
+        value_fn: Callable[[NDArray[np.float32]], NDArray[np.float32]],
     ) -> None:
+        """Store one batched step; ``value_fn`` maps obs (M, obs_dim) -> V (M,) for the bootstraps."""
         buf, i = self.buf, self.buf.ptr
         active = step.active
         ended = (step.terminated | step.truncated | ~active).copy()

@@ -159,3 +159,36 @@ def to_toml(table: dict[str, Any]) -> str:
         if isinstance(v, dict):
             lines += ["", f"[{k}]"] + [f"{kk} = {fmt(vv)}" for kk, vv in v.items() if not isinstance(vv, dict)]
     return "\n".join(lines) + "\n"
+
+
+# --- checks of the fields several algorithms share (each Config.validate calls these, then its own) ---
+
+
+def check_network(cfg: Any) -> None:
+    """``hidden`` (layer widths) and ``num_envs``, which every algorithm has."""
+    if not cfg.hidden or min(cfg.hidden) < 1:
+        raise ValueError("hidden needs at least one layer width >= 1")
+    if cfg.num_envs < 1:
+        raise ValueError("num_envs must be >= 1")
+
+
+def check_replay(cfg: Any) -> None:
+    """The off-policy fields (SAC, DDPG, MADDPG): buffer, batch, gamma, tau, training schedule, network."""
+    if cfg.buffer_size < 1 or cfg.batch_size < 1:
+        raise ValueError("buffer_size and batch_size must be >= 1")
+    if not 0.0 <= cfg.gamma <= 1.0 or not 0.0 < cfg.tau <= 1.0:
+        raise ValueError("gamma must be in [0, 1] and tau in (0, 1]")
+    if cfg.train_freq < 1 or cfg.gradient_steps < 0 or cfg.learning_starts < 0:
+        raise ValueError("train_freq >= 1; gradient_steps, learning_starts >= 0")
+    check_network(cfg)
+
+
+def check_rollout(cfg: Any) -> None:
+    """The on-policy fields (PPO, TRPO): rollout size, gamma, GAE lambda, activation, network."""
+    if cfg.rollout_size < 1:
+        raise ValueError("rollout_size must be >= 1")
+    if not 0.0 <= cfg.gamma <= 1.0 or not 0.0 <= cfg.gae_lambda <= 1.0:
+        raise ValueError("gamma and gae_lambda must be in [0, 1]")
+    if cfg.activation not in ("tanh", "relu", "elu"):
+        raise ValueError(f"activation must be 'tanh', 'relu' or 'elu', got {cfg.activation!r}")
+    check_network(cfg)

@@ -11,23 +11,32 @@ validation and object construction cost more than the maths at these network siz
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
+from typing import Protocol
 
 import torch
 from torch import Tensor, nn
+
+from flightsim.envs.api import SpaceSpec
 
 LOG_2PI = math.log(2.0 * math.pi)
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU}
 
 
+def activation_layer(name: str) -> nn.Module:
+    """The activation module ``name``; ReLU in place, which is exact and saves one (M, width) buffer
+    per layer: it always follows a matmul, whose backward does not need the overwritten output."""
+    return nn.ReLU(inplace=True) if name == "relu" else ACTIVATIONS[name]()
+
+
 def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, activation: str = "relu") -> nn.Sequential:
     """Linear layers with ``activation`` between them (none after the last)."""
-    act = ACTIVATIONS[activation]
     layers: list[nn.Module] = []
     d = in_dim
     for h in hidden:
-        layers += [nn.Linear(d, h), act()]
+        layers += [nn.Linear(d, h), activation_layer(activation)]
         d = h
     layers.append(nn.Linear(d, out_dim))
     return nn.Sequential(*layers)
@@ -100,7 +109,7 @@ class SquashedGaussianActor(nn.Module):
     def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int], activation: str = "relu") -> None:
         super().__init__()
         self.trunk = mlp(obs_dim, hidden[:-1], hidden[-1], activation)
-        self.act = ACTIVATIONS[activation]()
+        self.act = activation_layer(activation)
         self.head = nn.Linear(hidden[-1], 2 * act_dim)
         self.act_dim = act_dim
 
@@ -243,7 +252,7 @@ class QEnsemble(nn.Module):
             nn.init.uniform_(b, -bound, bound)
             self.weights.append(nn.Parameter(w))
             self.biases.append(nn.Parameter(b))
-        self.act = ACTIVATIONS[activation]()
+        self.act = activation_layer(activation)
 
     def forward(self, x: Tensor) -> Tensor:
         h = x.unsqueeze(0).expand(self.k, *x.shape) if x.dim() == 2 else x
@@ -271,6 +280,61 @@ class VCritic(nn.Module):
         if self._norm:
             obs = self._norm[0](obs)
         return self.net(obs).squeeze(-1)
+
+
+class ActorCriticConfig(Protocol):
+    """The config fields :func:`actor_critic` reads (PPO and TRPO have them)."""
+
+    hidden: tuple[int, ...]
+    activation: str
+    log_std_init: float
+    obs_norm: bool
+
+
+def actor_critic(spec: SpaceSpec, cfg: ActorCriticConfig) -> tuple[GaussianActor | CategoricalActor, VCritic]:
+    """The on-policy pair (PPO, TRPO): a Gaussian (continuous) or categorical (discrete) actor for
+    ``spec`` and a V critic sharing its ObsNorm.
+
+    Built actor first, so that a seed gives the same initial weights.
+    """
+    od, ad = spec.obs_dim, spec.act_dim
+    actor: GaussianActor | CategoricalActor
+    if spec.discrete:
+        actor = CategoricalActor(od, ad, spec.n_choices, cfg.hidden, cfg.activation, cfg.obs_norm)
+    else:
+        actor = GaussianActor(od, ad, cfg.hidden, cfg.activation, cfg.log_std_init, cfg.obs_norm)
+    return actor, VCritic(od, cfg.hidden, cfg.activation, obs_norm=actor.norm)
+
+
+def std_stats(actor: nn.Module) -> dict[str, float]:
+    """``{"train/std": mean exp(log_std)}`` for a Gaussian actor, ``{}`` otherwise (for the logs)."""
+    if isinstance(actor, GaussianActor):
+        return {"train/std": float(actor.log_std.detach().exp().mean())}
+    return {}
+
+
+def optimize(
+    opt: torch.optim.Optimizer, loss: Tensor, clip: float = 0.0, params: Iterable[Tensor] | None = None
+) -> None:
+    """One optimiser step on ``loss``: drop old gradients, backprop, clip the global norm (``clip`` > 0,
+    over ``params``), step."""
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    if clip > 0:
+        assert params is not None
+        nn.utils.clip_grad_norm_(params, clip, foreach=True)
+    opt.step()
+
+
+@contextmanager
+def frozen(module: nn.Module) -> Iterator[None]:
+    """Parameters of ``module`` need no gradient inside the block (the actor loss backprops through the
+    critic into the action, not into the critic's weights)."""
+    set_requires_grad(module, False)
+    try:
+        yield
+    finally:
+        set_requires_grad(module, True)
 
 
 @torch.no_grad()

@@ -17,9 +17,10 @@ from numpy.typing import NDArray
 from torch import nn
 
 from flightsim.envs.api import BatchStep, SpaceSpec
-from policies.base import check_discrete_ok, to_env_actions
-from policies.buffers import OnPolicyRollout
-from policies.networks import CategoricalActor, GaussianActor, VCritic
+from policies.base import check_discrete_ok, load_state, save_state
+from policies.buffers import OnPolicyRollout, RolloutBatch, minibatches
+from policies.config import check_rollout
+from policies.networks import actor_critic, optimize, std_stats
 
 
 @dataclass
@@ -68,84 +69,45 @@ class Config:
     """Run length in env steps, for ``anneal_lr`` (set by the training loop)."""
 
     def validate(self) -> None:
-        if min(self.rollout_size, self.minibatch_size, self.n_epochs, self.num_envs) < 1:
-            raise ValueError("rollout_size, minibatch_size, n_epochs and num_envs must be >= 1")
-        if not 0.0 <= self.gamma <= 1.0 or not 0.0 <= self.gae_lambda <= 1.0:
-            raise ValueError("gamma and gae_lambda must be in [0, 1]")
+        check_rollout(self)
+        if min(self.minibatch_size, self.n_epochs) < 1:
+            raise ValueError("minibatch_size and n_epochs must be >= 1")
         if self.clip_range <= 0 or self.lr <= 0 or self.max_grad_norm <= 0:
             raise ValueError("clip_range, lr and max_grad_norm must be > 0")
-        if self.activation not in ("tanh", "relu", "elu"):
-            raise ValueError(f"activation must be 'tanh', 'relu' or 'elu', got {self.activation!r}")
-        if not self.hidden or min(self.hidden) < 1:
-            raise ValueError("hidden needs at least one layer width >= 1")
 
 
 class Agent:
     """PPO over a B x N swarm. Shapes: obs (B, N, obs_dim); actions (B, N, act_dim) or (B, N) int."""
 
+    STATE = ("actor", "critic", "opt", "rollout", "gen", "steps", "updates")
+    """Attributes saved in checkpoints."""
+
     def __init__(self, spec: SpaceSpec, num_envs: int, num_agents: int, cfg: Config, seed: int = 0) -> None:
         check_discrete_ok(spec, "ppo", allowed=True)
-        self.spec, self.cfg, self.b, self.n = spec, cfg, num_envs, num_agents
+        self.spec, self.cfg = spec, cfg
         torch.manual_seed(seed)
-        od, ad = spec.obs_dim, spec.act_dim
-        self.actor: GaussianActor | CategoricalActor
-        if spec.discrete:
-            self.actor = CategoricalActor(od, ad, spec.n_choices, cfg.hidden, cfg.activation, cfg.obs_norm)
-        else:
-            self.actor = GaussianActor(od, ad, cfg.hidden, cfg.activation, cfg.log_std_init, cfg.obs_norm)
-        self.critic = VCritic(od, cfg.hidden, cfg.activation, obs_norm=self.actor.norm)
+        self.actor, self.critic = actor_critic(spec, cfg)
+        # foreach (default) Adam, not fused: fused rounds differently and would change same-seed results
         self.opt = torch.optim.Adam([*self.actor.parameters(), *self.critic.parameters()], lr=cfg.lr, eps=1e-5)
-        self.t = max(1, cfg.rollout_size // (num_envs * num_agents))
-        act_dtype = np.int64 if spec.discrete else np.float32
-        self.rollout = OnPolicyRollout(self.t, num_envs, num_agents, od, (ad,), act_dtype, cfg.gamma, cfg.scale_rewards)
-        self.gen = torch.Generator().manual_seed(seed + 2)
+        self.rollout = OnPolicyRollout(spec, num_envs, num_agents, cfg)
+        self.gen = torch.Generator().manual_seed(seed + 2)  # action samples and minibatch shuffles
         self.steps = 0
         self.updates = 0
-        self._pending: tuple[NDArray[Any], NDArray[Any]] | None = None
-
-    def _values(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
-        with torch.no_grad():
-            return self.critic(torch.from_numpy(obs)).numpy()
 
     def act(self, obs: NDArray[np.float32], active: NDArray[np.bool_]) -> NDArray[Any]:
-        b, n = obs.shape[:2]
-        flat = torch.from_numpy(obs.reshape(b * n, -1))
-        self.actor.norm.update(flat)
-        with torch.no_grad():
-            a, logp = self.actor.sample(flat, self.gen)
-            v = self.critic(flat)
-        self._pending = (logp.numpy().reshape(b, n), v.numpy().reshape(b, n))
-        a_np = a.numpy()
-        if not self.spec.discrete:
-            self._raw = a_np.reshape(b, n, -1)  # the unclipped sample is what the log-prob is of
-            a_np = np.clip(a_np, -1.0, 1.0)
-        return to_env_actions(a_np, self.spec, b, n)
+        return self.rollout.act(self.actor, self.critic, obs, self.gen)
 
     def observe(
         self, obs: NDArray[np.float32], actions: NDArray[Any], step: BatchStep, next_obs: Any
     ) -> dict[str, float]:
-        assert self._pending is not None, "act() must come before observe()"
-        logp, values = self._pending
-        stored = actions if self.spec.discrete else self._raw
-        self.rollout.record(obs, stored, logp, values, step, next_obs, self._values)
+        batch = self.rollout.observe(obs, actions, step, next_obs, self.critic)
         self.steps += obs.shape[0]
-        if not self.rollout.buf.full:
-            return {}
-        b, n = obs.shape[:2]
-        last_v = self._values(step.obs.reshape(b * n, -1)).reshape(b, n)
-        return self.update(last_v)
+        return {} if batch is None else self.update(batch)
 
-    def update(self, last_values: NDArray[np.float32]) -> dict[str, float]:
-        """Clipped-surrogate epochs over the full rollout; empties it."""
-        cfg, buf = self.cfg, self.rollout.buf
-        adv, ret = buf.finish(last_values, cfg.gamma, cfg.gae_lambda)
-        m = buf.active
-        obs = torch.from_numpy(buf.obs[m])
-        act = torch.from_numpy(buf.actions[m])
-        old_logp = torch.from_numpy(buf.logp[m])
-        advs = torch.from_numpy(adv[m])
-        rets = torch.from_numpy(ret[m])
-        buf.ptr = 0
+    def update(self, batch: RolloutBatch) -> dict[str, float]:
+        """Clipped-surrogate epochs over a finished rollout."""
+        cfg = self.cfg
+        obs, act, old_logp, advs, rets = batch
         if cfg.anneal_lr and cfg.total_steps > 0:
             for g in self.opt.param_groups:
                 g["lr"] = cfg.lr * max(0.0, 1.0 - self.steps / cfg.total_steps)
@@ -154,10 +116,8 @@ class Agent:
         stats = {"pg": 0.0, "vf": 0.0, "ent": 0.0, "kl": 0.0, "clipfrac": 0.0}
         count = 0
         for _epoch in range(cfg.n_epochs):
-            perm = torch.randperm(rows, generator=self.gen)
             kl_epoch = 0.0
-            for start in range(0, rows, cfg.minibatch_size):
-                idx = perm[start : start + cfg.minibatch_size]
+            for idx in minibatches(rows, cfg.minibatch_size, self.gen):
                 a_mb = adv_mb = advs[idx]
                 if cfg.normalize_advantage and idx.numel() > 1:
                     adv_mb = (a_mb - a_mb.mean()) / (a_mb.std() + 1e-8)
@@ -170,10 +130,7 @@ class Agent:
                 vf_loss = (self.critic(obs[idx]) - rets[idx]).square().mean()
                 ent_mean = ent.mean()
                 loss = pg_loss + cfg.vf_coef * vf_loss - cfg.ent_coef * ent_mean
-                self.opt.zero_grad(set_to_none=True)
-                loss.backward()
-                nn.utils.clip_grad_norm_(params, cfg.max_grad_norm, foreach=True)
-                self.opt.step()
+                optimize(self.opt, loss, cfg.max_grad_norm, params)
                 with torch.no_grad():
                     kl = ((ratio - 1) - log_ratio).mean().item()
                     stats["clipfrac"] += ((ratio - 1).abs() > cfg.clip_range).float().mean().item()
@@ -194,28 +151,13 @@ class Agent:
             "train/approx_kl": stats["kl"] / c,
             "train/clip_fraction": stats["clipfrac"] / c,
         }
-        if isinstance(self.actor, GaussianActor):
-            out["train/std"] = float(self.actor.log_std.detach().exp().mean())
-        return out
+        return {**out, **std_stats(self.actor)}
 
     def export_module(self) -> nn.Module:
         return self.actor
 
     def state_dict(self) -> dict[str, Any]:
-        return {
-            "actor": self.actor.state_dict(),
-            "critic": self.critic.state_dict(),
-            "opt": self.opt.state_dict(),
-            "rollout": self.rollout.state_dict(),
-            "gen": self.gen.get_state(),
-            "steps": self.steps,
-            "updates": self.updates,
-        }
+        return save_state(self, self.STATE)
 
     def load_state_dict(self, s: dict[str, Any]) -> None:
-        self.actor.load_state_dict(s["actor"])
-        self.critic.load_state_dict(s["critic"])
-        self.opt.load_state_dict(s["opt"])
-        self.rollout.load_state_dict(s["rollout"])
-        self.gen.set_state(s["gen"])
-        self.steps, self.updates = int(s["steps"]), int(s["updates"])
+        load_state(self, self.STATE, s)

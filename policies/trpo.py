@@ -19,9 +19,10 @@ from torch import Tensor, nn
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
 from flightsim.envs.api import BatchStep, SpaceSpec
-from policies.base import check_discrete_ok, to_env_actions
-from policies.buffers import OnPolicyRollout
-from policies.networks import CategoricalActor, GaussianActor, VCritic
+from policies.base import check_discrete_ok, load_state, save_state
+from policies.buffers import OnPolicyRollout, RolloutBatch, minibatches
+from policies.config import check_rollout
+from policies.networks import GaussianActor, actor_critic, optimize, std_stats
 
 
 @dataclass
@@ -66,18 +67,13 @@ class Config:
     """Environment copies stepped together."""
 
     def validate(self) -> None:
-        if min(self.rollout_size, self.cg_iters, self.n_critic_updates, self.critic_minibatch_size, self.num_envs) < 1:
-            raise ValueError("rollout_size, cg_iters, n_critic_updates, critic_minibatch_size, num_envs must be >= 1")
-        if not 0.0 <= self.gamma <= 1.0 or not 0.0 <= self.gae_lambda <= 1.0:
-            raise ValueError("gamma and gae_lambda must be in [0, 1]")
+        check_rollout(self)
+        if min(self.cg_iters, self.n_critic_updates, self.critic_minibatch_size) < 1:
+            raise ValueError("cg_iters, n_critic_updates and critic_minibatch_size must be >= 1")
         if self.max_kl <= 0 or self.critic_lr <= 0 or self.cg_damping < 0:
             raise ValueError("max_kl and critic_lr must be > 0, cg_damping >= 0")
         if not 0.0 < self.backtrack_coef < 1.0:
             raise ValueError("backtrack_coef must be in (0, 1)")
-        if self.activation not in ("tanh", "relu", "elu"):
-            raise ValueError(f"activation must be 'tanh', 'relu' or 'elu', got {self.activation!r}")
-        if not self.hidden or min(self.hidden) < 1:
-            raise ValueError("hidden needs at least one layer width >= 1")
 
 
 def conjugate_gradient(fvp: Any, b: Tensor, iters: int, tol: float = 1e-10) -> Tensor:
@@ -102,74 +98,39 @@ def conjugate_gradient(fvp: Any, b: Tensor, iters: int, tol: float = 1e-10) -> T
 class Agent:
     """TRPO over a B x N swarm. Shapes: obs (B, N, obs_dim); actions (B, N, act_dim) or (B, N) int."""
 
+    STATE = ("actor", "critic", "critic_opt", "rollout", "gen", "steps", "updates")
+    """Attributes saved in checkpoints."""
+
     def __init__(self, spec: SpaceSpec, num_envs: int, num_agents: int, cfg: Config, seed: int = 0) -> None:
         check_discrete_ok(spec, "trpo", allowed=True)
         self.spec, self.cfg = spec, cfg
         torch.manual_seed(seed)
-        od, ad = spec.obs_dim, spec.act_dim
-        self.actor: GaussianActor | CategoricalActor
-        if spec.discrete:
-            self.actor = CategoricalActor(od, ad, spec.n_choices, cfg.hidden, cfg.activation, cfg.obs_norm)
-        else:
-            self.actor = GaussianActor(od, ad, cfg.hidden, cfg.activation, cfg.log_std_init, cfg.obs_norm)
-        self.critic = VCritic(od, cfg.hidden, cfg.activation, obs_norm=self.actor.norm)
+        self.actor, self.critic = actor_critic(spec, cfg)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
-        self.t = max(1, cfg.rollout_size // (num_envs * num_agents))
-        act_dtype = np.int64 if spec.discrete else np.float32
-        self.rollout = OnPolicyRollout(self.t, num_envs, num_agents, od, (ad,), act_dtype, cfg.gamma, cfg.scale_rewards)
-        self.gen = torch.Generator().manual_seed(seed + 2)
+        self.rollout = OnPolicyRollout(spec, num_envs, num_agents, cfg)
+        self.gen = torch.Generator().manual_seed(seed + 2)  # action samples and minibatch shuffles
         self.steps = 0
         self.updates = 0
-        self._pending: tuple[NDArray[Any], NDArray[Any]] | None = None
-
-    def _values(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
-        with torch.no_grad():
-            return self.critic(torch.from_numpy(obs)).numpy()
 
     def act(self, obs: NDArray[np.float32], active: NDArray[np.bool_]) -> NDArray[Any]:
-        b, n = obs.shape[:2]
-        flat = torch.from_numpy(obs.reshape(b * n, -1))
-        self.actor.norm.update(flat)
-        with torch.no_grad():
-            a, logp = self.actor.sample(flat, self.gen)
-            v = self.critic(flat)
-        self._pending = (logp.numpy().reshape(b, n), v.numpy().reshape(b, n))
-        a_np = a.numpy()
-        if not self.spec.discrete:
-            self._raw = a_np.reshape(b, n, -1)
-            a_np = np.clip(a_np, -1.0, 1.0)
-        return to_env_actions(a_np, self.spec, b, n)
+        return self.rollout.act(self.actor, self.critic, obs, self.gen)
 
     def observe(
         self, obs: NDArray[np.float32], actions: NDArray[Any], step: BatchStep, next_obs: Any
     ) -> dict[str, float]:
-        assert self._pending is not None, "act() must come before observe()"
-        logp, values = self._pending
-        stored = actions if self.spec.discrete else self._raw
-        self.rollout.record(obs, stored, logp, values, step, next_obs, self._values)
+        batch = self.rollout.observe(obs, actions, step, next_obs, self.critic)
         self.steps += obs.shape[0]
-        if not self.rollout.buf.full:
-            return {}
-        b, n = obs.shape[:2]
-        last_v = self._values(step.obs.reshape(b * n, -1)).reshape(b, n)
-        return self.update(last_v)
+        return {} if batch is None else self.update(batch)
 
     def _kl(self, obs: Tensor, old: tuple[Tensor, ...]) -> Tensor:
         if isinstance(self.actor, GaussianActor):
             return self.actor.kl(obs, old[0], old[1])
         return self.actor.kl(obs, old[0])
 
-    def update(self, last_values: NDArray[np.float32]) -> dict[str, float]:
-        """One natural-gradient policy step with line search, then the value regression."""
-        cfg, buf = self.cfg, self.rollout.buf
-        adv_np, ret_np = buf.finish(last_values, cfg.gamma, cfg.gae_lambda)
-        m = buf.active
-        obs = torch.from_numpy(buf.obs[m])
-        act = torch.from_numpy(buf.actions[m])
-        old_logp = torch.from_numpy(buf.logp[m])
-        adv = torch.from_numpy(adv_np[m])
-        rets = torch.from_numpy(ret_np[m])
-        buf.ptr = 0
+    def update(self, batch: RolloutBatch) -> dict[str, float]:
+        """One natural-gradient policy step with line search on a finished rollout, then the value regression."""
+        cfg = self.cfg
+        obs, act, old_logp, adv, rets = batch
         if cfg.normalize_advantage and adv.numel() > 1:
             adv = (adv - adv.mean()) / (adv.std() + 1e-8)
 
@@ -215,13 +176,9 @@ class Agent:
         rows = obs.shape[0]
         vf_total, vf_n = 0.0, 0
         for _ in range(cfg.n_critic_updates):
-            perm = torch.randperm(rows, generator=self.gen)
-            for start in range(0, rows, cfg.critic_minibatch_size):
-                idx = perm[start : start + cfg.critic_minibatch_size]
+            for idx in minibatches(rows, cfg.critic_minibatch_size, self.gen):
                 vf_loss = (self.critic(obs[idx]) - rets[idx]).square().mean()
-                self.critic_opt.zero_grad(set_to_none=True)
-                vf_loss.backward()
-                self.critic_opt.step()
+                optimize(self.critic_opt, vf_loss)
                 vf_total += vf_loss.item()
                 vf_n += 1
         self.updates += 1
@@ -232,28 +189,13 @@ class Agent:
             "train/line_search_accepted": float(accepted),
             "train/step_fraction": frac if accepted else 0.0,
         }
-        if isinstance(self.actor, GaussianActor):
-            out["train/std"] = float(self.actor.log_std.detach().exp().mean())
-        return out
+        return {**out, **std_stats(self.actor)}
 
     def export_module(self) -> nn.Module:
         return self.actor
 
     def state_dict(self) -> dict[str, Any]:
-        return {
-            "actor": self.actor.state_dict(),
-            "critic": self.critic.state_dict(),
-            "critic_opt": self.critic_opt.state_dict(),
-            "rollout": self.rollout.state_dict(),
-            "gen": self.gen.get_state(),
-            "steps": self.steps,
-            "updates": self.updates,
-        }
+        return save_state(self, self.STATE)
 
     def load_state_dict(self, s: dict[str, Any]) -> None:
-        self.actor.load_state_dict(s["actor"])
-        self.critic.load_state_dict(s["critic"])
-        self.critic_opt.load_state_dict(s["critic_opt"])
-        self.rollout.load_state_dict(s["rollout"])
-        self.gen.set_state(s["gen"])
-        self.steps, self.updates = int(s["steps"]), int(s["updates"])
+        load_state(self, self.STATE, s)
