@@ -5,7 +5,9 @@ For N = 1, 6, 20 and 100 UAVs in a world of 200 obstacles it times
 (b) ``Swarm.step`` with held controls: collisions (swept) every physics step, rays and sensors at
     the control rate,
 and prints one JSON line per N with both figures, their ratio (b / a) and the real-time factor of
-(b). Target: ratio <= 1.5 at N = 20. Usage: ``python bench/flightsim_step.py [--seconds S]``.
+(b). Target: ratio <= 1.5 at N = 20. Then one line of Course3D environment throughput (agent-steps/s
+of ``Course3DCore.step`` with random actions, resets included), which Swarm speed bounds.
+Usage: ``python bench/flightsim_step.py [--seconds S] [--counts N ...] [--env-steps K]``.
 """
 
 from __future__ import annotations
@@ -80,10 +82,27 @@ def time_swarm(scn: Any, seconds: float) -> tuple[float, int]:
     return (time.perf_counter() - t0) / seconds, int(st.truth.alive.sum())
 
 
+def time_course3d(count: int, steps: int, seed: int = 0) -> float:
+    """Agent-steps per wall second of the Course3D env (shipped scenario, random actions, resets included)."""
+    from flightsim.envs.course3d import Course3DCore
+
+    core = Course3DCore(count=count, seed=seed)
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(-1.0, 1.0, (steps, core.n, 2))
+    t0 = time.perf_counter()
+    for a in actions:
+        core.step(a)
+        if core.done:
+            core.reset()
+    return steps * core.n / (time.perf_counter() - t0)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per measurement")
     parser.add_argument("--counts", type=int, nargs="+", default=[1, 6, 20, 100], help="fleet sizes")
+    parser.add_argument("--env-steps", type=int, default=300, help="Course3D decision steps (0: skip)")
+    parser.add_argument("--env-count", type=int, default=6, help="Course3D agents")
     args = parser.parse_args()
     for n in args.counts:
         scn = scenario(n)
@@ -96,6 +115,10 @@ def main() -> None:
             "ratio_swarm_over_raw": round(swarm / raw, 3), "swarm_real_time_factor": round(1.0 / swarm, 2),
             "raw_real_time_factor": round(1.0 / raw, 2), "uavs_alive_at_end": alive,
         }), flush=True)
+    if args.env_steps > 0:
+        rate = time_course3d(args.env_count, args.env_steps)
+        print(json.dumps({"env": "course3d", "agents": args.env_count, "steps": args.env_steps,
+                          "agent_steps_per_s": round(rate, 1)}), flush=True)
 
 
 if __name__ == "__main__":

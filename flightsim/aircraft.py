@@ -393,6 +393,31 @@ class Aircraft:
         g = self._g_euler
         return self._g_lat(), self._g_lon(), self._g_alt_ft() * M_PER_FT, g[0](), g[1](), g[2]()
 
+    def pose_getters(self) -> tuple[Callable[[], float], ...]:
+        """The six bound property readers behind :meth:`pose_raw`: (lat_deg, lon_deg, alt_geod_ft,
+        roll_rad, pitch_rad, yaw_rad). The altitude is in **feet** (multiply by :data:`M_PER_FT`).
+
+        For :class:`flightsim.swarm.Swarm`, which reads every aircraft's pose each physics step into
+        one array (a flat list of readers avoids a Python call and a tuple per aircraft).
+        """
+        g = self._g_euler
+        return self._g_lat, self._g_lon, self._g_alt_ft, g[0], g[1], g[2]
+
+    def kinematics_getters(self) -> tuple[Callable[[], float], ...]:
+        """The eleven bound property readers behind :meth:`kinematics_raw`, in JSBSim units:
+        (v_n, v_e, v_d ft/s, p, q, r rad/s, f_x, f_y, f_z lbf, airspeed ft/s, mass slug).
+
+        For :class:`flightsim.swarm.Swarm`, which converts the whole fleet's at once with the same
+        operations as :meth:`kinematics_raw` (so the same bits).
+        """
+        return (*self._g_vel, *self._g_pqr, *self._g_force, self._g_vt, self._g_mass)
+
+    def control_setters(self) -> tuple[Callable[[float], Any], ...]:
+        """The four bound command writers behind :meth:`set_controls` (aileron, elevator, rudder,
+        throttle), **without** its finite check and clipping: callers must do both (as
+        :class:`flightsim.swarm.Swarm` does for the whole fleet at once)."""
+        return self._s_controls
+
     # --- commands -----------------------------------------------------------------------------
 
     def set_controls(self, aileron: float, elevator: float, rudder: float, throttle: float) -> None:

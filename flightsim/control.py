@@ -171,12 +171,45 @@ class AttitudeSpeedHold:
         pitch_rate = q * cr - r * sr
         roll_cmd = min(g.roll_limit_rad, max(-g.roll_limit_rad, roll_cmd_rad))
         pitch_cmd = min(g.pitch_limit_rad, max(-g.pitch_limit_rad, pitch_cmd_rad))
-        aileron = self.roll_pid.update(roll_cmd - roll, dt_s, rate=roll_rate)
-        elevator = -self.pitch_pid.update(pitch_cmd - pitch, dt_s, rate=pitch_rate)
-        rudder = self.beta_pid.update(-beta_rad, dt_s)
+        # The four PID.update calls, inlined (an environment runs this for every UAV every physics
+        # step): the same operations in the same order, so the results are bitwise those of PID.update.
+        positive_dt = dt_s > 0.0
+        # roll and pitch: measured-rate derivative
+        pid = self.roll_pid
+        error = roll_cmd - roll
+        d = -pid.kd * roll_rate
+        pid._prev_error = error
+        pe = pid.kp * error
+        u = pe + pid.integral + d
+        if not ((u >= pid.out_max and error > 0.0) or (u <= pid.out_min and error < 0.0)) and positive_dt:
+            pid.integral = min(pid.i_max, max(pid.i_min, pid.integral + pid.ki * error * dt_s))
+        aileron = min(pid.out_max, max(pid.out_min, pe + pid.integral + d))
+        pid = self.pitch_pid
+        error = pitch_cmd - pitch
+        d = -pid.kd * pitch_rate
+        pid._prev_error = error
+        pe = pid.kp * error
+        u = pe + pid.integral + d
+        if not ((u >= pid.out_max and error > 0.0) or (u <= pid.out_min and error < 0.0)) and positive_dt:
+            pid.integral = min(pid.i_max, max(pid.i_min, pid.integral + pid.ki * error * dt_s))
+        elevator = -min(pid.out_max, max(pid.out_min, pe + pid.integral + d))
+        # sideslip and airspeed: derivative of the error
+        rudder = _pid_error_update(self.beta_pid, -beta_rad, dt_s, positive_dt)
         rudder = min(1.0, max(-1.0, rudder + g.yaw_damper_kd * r))
-        throttle = self.speed_pid.update(airspeed_cmd_m_s - airspeed_m_s, dt_s)
+        throttle = _pid_error_update(self.speed_pid, airspeed_cmd_m_s - airspeed_m_s, dt_s, positive_dt)
         return aileron, elevator, rudder, throttle
+
+
+def _pid_error_update(pid: PID, error: float, dt_s: float, positive_dt: bool) -> float:
+    """``pid.update(error, dt_s)`` (no measured rate), inlined: bitwise the same result and state."""
+    prev = pid._prev_error
+    d = pid.kd * (error - prev) / dt_s if prev is not None and positive_dt else 0.0
+    pid._prev_error = error
+    pe = pid.kp * error
+    u = pe + pid.integral + d
+    if not ((u >= pid.out_max and error > 0.0) or (u <= pid.out_min and error < 0.0)) and positive_dt:
+        pid.integral = min(pid.i_max, max(pid.i_min, pid.integral + pid.ki * error * dt_s))
+    return min(pid.out_max, max(pid.out_min, pe + pid.integral + d))
 
 
 @dataclass

@@ -49,6 +49,7 @@ class GeodeticOrigin:
         object.__setattr__(self, "_ned_from_ecef", rot)
         object.__setattr__(self, "_a2", ell.semimajor_axis**2)
         object.__setattr__(self, "_ab", (ell.semimajor_axis, ell.semiminor_axis))
+        object.__setattr__(self, "_b2_a2", (ell.semiminor_axis / ell.semimajor_axis) ** 2)
 
     def geodetic_to_ned(self, lat_deg: ArrayLike, lon_deg: ArrayLike, alt_m: ArrayLike) -> FloatArray:
         """Geodetic points (lat, lon in degrees, ellipsoidal height in m; matching shapes (...))
@@ -69,6 +70,26 @@ class GeodeticOrigin:
             ),
             axis=-1,
         )
+        return np.asarray((ecef - self._ecef0) @ self._ned_from_ecef.T)  # type: ignore[attr-defined]
+
+    def rows_to_ned(self, lla: FloatArray) -> FloatArray:
+        """Rows (N, K >= 3) of (lat_deg, lon_deg, alt_m, ...) to local NED positions (N, 3), metres.
+
+        The same arithmetic as :meth:`geodetic_to_ned`, bitwise, with fewer numpy calls on tiny
+        arrays (lat and lon share one cos and one sin call, the ECEF columns are written in place):
+        a swarm converts its whole fleet with it every physics step.
+        """
+        a, b = self._ab  # type: ignore[attr-defined]
+        ang = np.radians(lla[:, :2])  # (N, 2) lat, lon, rad; contiguous, so the trig takes numpy's fast path
+        c, s = np.cos(ang), np.sin(ang)
+        cl, sl = c[:, 0], s[:, 0]
+        h = lla[:, 2]
+        n_prime = self._a2 / np.hypot(a * cl, b * sl)  # type: ignore[attr-defined]
+        t = (n_prime + h) * cl
+        ecef = np.empty((len(lla), 3))
+        np.multiply(t, c[:, 1], out=ecef[:, 0])
+        np.multiply(t, s[:, 1], out=ecef[:, 1])
+        np.multiply(n_prime * self._b2_a2 + h, sl, out=ecef[:, 2])  # type: ignore[attr-defined]
         return np.asarray((ecef - self._ecef0) @ self._ned_from_ecef.T)  # type: ignore[attr-defined]
 
     def ned_to_geodetic(self, pos_ned_m: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:

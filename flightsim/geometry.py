@@ -11,6 +11,26 @@ from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
 
+# numpy reduces a short last axis (length 3 here) one element group at a time, ~10x slower than
+# three elementwise calls on (P, R, 3) batches; these helpers give the same bits (max and min are
+# exact; numpy sums three elements as (x0 + x1) + x2, which the tests pin).
+
+
+def _max3(x: FloatArray) -> FloatArray:
+    """np.max(x, axis=-1) for a last axis of length 3."""
+    return np.maximum(np.maximum(x[..., 0], x[..., 1]), x[..., 2])
+
+
+def _min3(x: FloatArray) -> FloatArray:
+    """np.min(x, axis=-1) for a last axis of length 3."""
+    return np.minimum(np.minimum(x[..., 0], x[..., 1]), x[..., 2])
+
+
+def _dot3(x: FloatArray, y: FloatArray) -> FloatArray:
+    """np.sum(x * y, axis=-1) for a last axis of length 3 (same summation order)."""
+    p = x * y
+    return np.asarray((p[..., 0] + p[..., 1]) + p[..., 2])
+
 
 def rotation_ned_from_body(roll_rad: float, pitch_rad: float, yaw_rad: float) -> FloatArray:
     """Rotation matrix (3, 3) taking body-frame vectors to NED: R = Rz(yaw) Ry(pitch) Rx(roll).
@@ -70,18 +90,26 @@ def ray_box(
     """
     o = _to_local(origin_m, center_ned_m, rot_ned_body)
     d = np.asarray(np.asarray(dir_unit, dtype=float) @ rot_ned_body)
-    half = 0.5 * np.asarray(size_m, dtype=float)
+    return ray_box_local(o, d, 0.5 * np.asarray(size_m, dtype=float))
+
+
+def ray_box_local(o: FloatArray, d: FloatArray, half: FloatArray) -> FloatArray:
+    """:func:`ray_box` in the box's own frame: origins o and unit directions d (..., 3) already
+    rotated into it (relative to the centre), half = half edge lengths (broadcast to (..., 3))."""
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         inv = 1.0 / d
         t1 = (-half - o) * inv
         t2 = (half - o) * inv
     # a zero direction component: the slab is either always or never crossed
     parallel = d == 0.0
-    inside_slab = np.abs(o) <= half
-    tmin_ax = np.where(parallel, np.where(inside_slab, -np.inf, np.inf), np.minimum(t1, t2))
-    tmax_ax = np.where(parallel, np.where(inside_slab, np.inf, -np.inf), np.maximum(t1, t2))
-    t_near = np.max(tmin_ax, axis=-1)
-    t_far = np.min(tmax_ax, axis=-1)
+    tmin_ax = np.minimum(t1, t2)
+    tmax_ax = np.maximum(t1, t2)
+    if parallel.any():
+        inside_slab = np.abs(o) <= half
+        tmin_ax = np.where(parallel, np.where(inside_slab, -np.inf, np.inf), tmin_ax)
+        tmax_ax = np.where(parallel, np.where(inside_slab, np.inf, -np.inf), tmax_ax)
+    t_near = _max3(tmin_ax)
+    t_far = _min3(tmax_ax)
     hit = (t_near <= t_far) & (t_far >= 0.0)
     return np.where(hit, np.maximum(t_near, 0.0), np.inf)
 
@@ -96,8 +124,8 @@ def ray_sphere(
     """
     oc = np.asarray(origin_m, dtype=float) - np.asarray(center_ned_m, dtype=float)
     d = np.asarray(dir_unit, dtype=float)
-    b = np.sum(oc * d, axis=-1)
-    c = np.sum(oc * oc, axis=-1) - np.asarray(radius_m, dtype=float) ** 2
+    b = _dot3(oc, d)
+    c = _dot3(oc, oc) - np.asarray(radius_m, dtype=float) ** 2
     disc = b * b - c
     sq = np.sqrt(np.maximum(disc, 0.0))
     t0, t1 = -b - sq, -b + sq
@@ -122,30 +150,40 @@ def ray_cylinder(
     radius_m = np.asarray(radius_m, dtype=float)
     o = _to_local(origin_m, center_ned_m, rot_ned_body)
     d = np.asarray(np.asarray(dir_unit, dtype=float) @ rot_ned_body)
-    h = 0.5 * np.asarray(height_m, dtype=float)
-    inf = np.full(o.shape[:-1], np.inf)
+    return ray_cylinder_local(o, d, radius_m**2, 0.5 * np.asarray(height_m, dtype=float))
+
+
+def ray_cylinder_local(o: FloatArray, d: FloatArray, radius_sq: FloatArray, half_height: FloatArray) -> FloatArray:
+    """:func:`ray_cylinder` in the cylinder's own frame (axis = z): origins o and unit directions d
+    (..., 3) already rotated into it (relative to the centre); radius_sq = r^2 and half_height
+    broadcast to (...). Both caps are evaluated in one stacked pass (fewer numpy calls)."""
+    h = half_height
+    o0, o1, o2 = o[..., 0], o[..., 1], o[..., 2]
+    d0, d1, d2 = d[..., 0], d[..., 1], d[..., 2]
     # side surface: |(o + t d)_xy| = r
-    a = d[..., 0] ** 2 + d[..., 1] ** 2
-    b = o[..., 0] * d[..., 0] + o[..., 1] * d[..., 1]
-    c = o[..., 0] ** 2 + o[..., 1] ** 2 - radius_m**2
+    a = d0**2 + d1**2
+    b = o0 * d0 + o1 * d1
+    c = o0**2 + o1**2 - radius_sq
     disc = b * b - a * c
     # a ray parallel to the axis (a = 0) or to the caps (d_z = 0) gives inf / nan here, masked below
+    zc = np.stack(np.broadcast_arrays(-h, h))  # the cap planes z = -h, +h, stacked on a new axis 0
+    zc = zc.reshape((2,) + (1,) * (o2.ndim - zc.ndim + 1) + zc.shape[1:])
     with np.errstate(divide="ignore", invalid="ignore"):
         sq = np.sqrt(np.maximum(disc, 0.0))
         t_side = (-b - sq) / a
-        z_side = o[..., 2] + t_side * d[..., 2]
+        z_side = o2 + t_side * d2
+        t_cap = (zc - o2) / d2  # (2, ...)
+        x = o0 + t_cap * d0
+        y = o1 + t_cap * d1
+        r2 = x * x + y * y
+    abs_z = np.abs(o2)
     side_ok = (a > 0) & (disc >= 0) & (t_side >= 0) & (np.abs(z_side) <= h) & (c > 0)
-    best = np.where(side_ok, t_side, inf)
-    # caps: z = ±h
-    for zc in (-h, h):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_cap = (zc - o[..., 2]) / d[..., 2]
-            x = o[..., 0] + t_cap * d[..., 0]
-            y = o[..., 1] + t_cap * d[..., 1]
-            r2 = x * x + y * y
-        cap_ok = (d[..., 2] != 0) & (t_cap >= 0) & (r2 <= radius_m**2) & (np.abs(o[..., 2]) > h)
-        best = np.where(cap_ok & (t_cap < best), t_cap, best)
-    inside = (c <= 0) & (np.abs(o[..., 2]) <= h)
+    best = np.where(side_ok, t_side, np.inf)
+    cap_ok = (t_cap >= 0) & (r2 <= radius_sq) & ((d2 != 0) & (abs_z > h))
+    # caps: z = -h, then z = +h (a cap replaces the hit so far only if strictly nearer)
+    best = np.where(cap_ok[0] & (t_cap[0] < best), t_cap[0], best)
+    best = np.where(cap_ok[1] & (t_cap[1] < best), t_cap[1], best)
+    inside = (c <= 0) & (abs_z <= h)
     return np.where(inside, 0.0, best)
 
 

@@ -9,6 +9,13 @@ tree, and the obstacles that touch it are the candidates. Exact distances then c
 analytic ray-box, ray-cylinder and ray-sphere functions of :mod:`flightsim.geometry`, evaluated
 for all candidate pairs and all rays at once with numpy. The ground (a plane) and other UAVs
 (oriented boxes, pre-filtered by centre distance) are analytic too.
+
+By default the FCL query is cached per UAV (``cache_margin_m``): FCL finds the obstacles touching
+a cube of half-side range + margin around the ray origin, which holds every fan the UAV can cast
+until its origin has moved more than the margin (max-norm), whatever its attitude; each cast then
+keeps the cached obstacles whose bounding boxes overlap the current fan's box. That is a superset
+of the uncached candidates with the same exact distances, so the hits are the same; ties between
+obstacles at exactly the same distance go to the lowest obstacle index on both paths.
 """
 
 from __future__ import annotations
@@ -39,6 +46,10 @@ HIT_UAV = 3
 
 # the candidate boxes are padded by this much so that rays grazing their faces stay candidates
 _PAD_M = 1e-3
+DEFAULT_CACHE_MARGIN_M = 30.0
+"""Default max-norm travel of a UAV's ray origin, metres, before its cached candidates are re-queried."""
+# the cached query cube is this much larger again, so every fan box it must hold is strictly inside it
+_CUBE_SLACK_M = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,9 +130,18 @@ _SHAPE_CODES = {"box": 0, "cylinder": 1, "sphere": 2}
 class RaySensor:
     """Casts a :class:`RayLayout` into a :class:`World` for a fleet of N UAVs at once."""
 
-    def __init__(self, world: World, layout: RayLayout) -> None:
+    def __init__(self, world: World, layout: RayLayout, cache_margin_m: float | None = DEFAULT_CACHE_MARGIN_M) -> None:
+        """cache_margin_m: max-norm travel (metres) of a ray origin before its cached obstacle
+        candidates are queried again from FCL; None queries FCL for every cast (the reference path)."""
         self.world = world
         self.layout = layout
+        if cache_margin_m is not None and not (cache_margin_m >= 0.0 and np.isfinite(cache_margin_m)):
+            raise ValueError(f"cache_margin_m must be finite and >= 0 (or None), got {cache_margin_m!r}")
+        self.cache_margin_m = None if cache_margin_m is None else float(cache_margin_m)
+        if self.cache_margin_m is not None:
+            side = 2.0 * (layout.range_m + _PAD_M + self.cache_margin_m + _CUBE_SLACK_M)
+            # axis-aligned (identity rotation): FCL keeps the cube's own AABB
+            self._cube = fcl.CollisionObject(fcl.Box(side, side, side), fcl.Transform())
         obs = world.obstacles
         m = len(obs)
         # obstacle parameters as arrays, gathered per candidate pair
@@ -133,7 +153,12 @@ class RaySensor:
         )
         self._radius = np.array([o.radius_m for o in obs], dtype=float)
         self._height = np.array([o.height_m for o in obs], dtype=float)
+        # what the analytic functions derive from those, once (the same operations, so the same bits)
+        self._half = 0.5 * self._size
+        self._radius_sq = self._radius**2
+        self._half_height = 0.5 * self._height
         self._fan_body = layout.fan_vertices_body_m()
+        self._fan_body_t = np.ascontiguousarray(self._fan_body.T)  # (3, R + 1)
         self._n = -1
         self._alloc(0)
 
@@ -149,6 +174,11 @@ class RaySensor:
             self._query_manager.registerObjects(self._query_objs)
         self._query_manager.setup()
         self._n = n
+        # per-UAV cache: the origin the cube was centred on (NaN: none yet) and its obstacles (ascending)
+        self._cache_ref = np.full((n, 3), np.nan)
+        self._cache_lists: list[NDArray[np.intp]] = [np.zeros(0, dtype=np.intp)] * n
+        self._cache_q = np.zeros(0, dtype=np.intp)
+        self._cache_k = np.zeros(0, dtype=np.intp)
 
     def cast(
         self,
@@ -179,11 +209,13 @@ class RaySensor:
         index = np.full((n, r), -1, dtype=np.int32)
 
         if self.world.obstacles and n:
-            q, k = self._candidates(origin, rot)
+            if self.cache_margin_m is None:
+                q, k = self._candidates(origin, rot)
+            else:
+                q, k = self._candidates_cached(origin, rot)
             if len(q):
                 dist = self._obstacle_distances(origin[q], dirs[q], k)  # (P, R)
-                rows, cols = np.repeat(q, r), np.tile(np.arange(r), len(q))
-                _scatter_min(best, kind, index, rows, cols, dist.reshape(-1), HIT_OBSTACLE, np.repeat(k, r))
+                _fold_obstacles(best, kind, index, q, k, dist)
 
         ground_down = self.world.ground_down_m
         if ground_down is not None and n:
@@ -221,14 +253,19 @@ class RaySensor:
         rot = np.asarray(rot_ned_body, dtype=float).reshape(-1, 3, 3)
         return self.cast(self.world.airframe.nose_ned_m(pos, rot), rot, pos, rot)
 
+    def _fan_boxes(self, origin: FloatArray, rot: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(N, 3) lower and upper corners of the padded axis-aligned box around each UAV's fan, NED m."""
+        # the fan's vertices in NED; their bounding box holds every ray segment
+        # (N, 3, V); matmul is ~5x faster than einsum here, and the 1 mm pad dwarfs any rounding
+        verts = origin[:, :, None] + rot @ self._fan_body_t
+        return verts.min(axis=2) - _PAD_M, verts.max(axis=2) + _PAD_M
+
     def _candidates(self, origin: FloatArray, rot: FloatArray) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-        """Pairs (UAV, obstacle) whose FCL objects touch the axis-aligned box around the UAV's fan."""
+        """Pairs (UAV, obstacle) whose FCL objects touch the axis-aligned box around the UAV's fan,
+        sorted by UAV, then obstacle. FCL is queried for every UAV (the uncached reference path)."""
         n = len(origin)
         self._alloc(n)
-        # the fan's vertices in NED; their bounding box holds every ray segment
-        verts = origin[:, None, :] + np.einsum("nij,vj->nvi", rot, self._fan_body)
-        lo = verts.min(axis=1) - _PAD_M
-        hi = verts.max(axis=1) + _PAD_M
+        lo, hi = self._fan_boxes(origin, rot)
         sides, centres = hi - lo, 0.5 * (hi + lo)
         for i in range(n):
             geom = self._query_geoms[i]
@@ -237,26 +274,64 @@ class RaySensor:
             # identity rotation: FCL then keeps the box's own AABB (a rotated one gets a loose cube)
             self._query_objs[i].setTranslation(centres[i])
         self._query_manager.update()
-        return self.world.obstacle_pairs(self._query_manager, self._query_index)
+        q, k = self.world.obstacle_pairs(self._query_manager, self._query_index)
+        order = np.lexsort((k, q))
+        return q[order], k[order]
+
+    def _candidates_cached(self, origin: FloatArray, rot: FloatArray) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """:meth:`_candidates`' superset from the per-UAV cache (see the module docstring), sorted alike.
+
+        Every pair of the uncached path is here: its obstacle touches the fan box, which lies inside
+        the UAV's cached cube, and so its bounding box overlaps the fan box.
+        """
+        n = len(origin)
+        self._alloc(n)
+        assert self.cache_margin_m is not None
+        lo, hi = self._fan_boxes(origin, rot)
+        # NaN references (no cache yet) compare False, so they are stale too
+        fresh = np.abs(origin - self._cache_ref).max(axis=1) <= self.cache_margin_m
+        if not fresh.all():
+            for i in np.flatnonzero(~fresh).tolist():
+                self._cube.setTranslation(origin[i])
+                self._cache_lists[i] = self.world.obstacles_touching(self._cube)
+                self._cache_ref[i] = origin[i]
+            counts = [len(c) for c in self._cache_lists]
+            self._cache_q = np.repeat(np.arange(n), counts)
+            self._cache_k = np.concatenate(self._cache_lists)
+        q, k = self._cache_q, self._cache_k
+        w = self.world
+        sep = (lo[q] <= w._obstacle_hi[k]) & (hi[q] >= w._obstacle_lo[k])  # (P, 3) overlap per axis
+        keep = sep[:, 0] & sep[:, 1] & sep[:, 2]
+        return q[keep], k[keep]
 
     def _obstacle_distances(self, origin: FloatArray, dirs: FloatArray, k: NDArray[np.intp]) -> FloatArray:
         """Distances (P, R) along rays dirs (P, R, 3) from origins (P, 3) to obstacles k (P,)."""
-        out = np.full(dirs.shape[:2], np.inf)
+        # bitwise geometry.ray_box / ray_cylinder / ray_sphere per pair; boxes and cylinders share one
+        # rotation into their frames (a batched matmul: each pair's product is computed on its own)
+        out = np.empty(dirs.shape[:2])  # every pair is one of the three shapes
         o = np.broadcast_to(origin[:, None, :], dirs.shape)
-        for code in (0, 1, 2):
-            sel = np.nonzero(self._shape[k] == code)[0]
-            if not len(sel):
-                continue
+        shape = self._shape[k]
+        sphere = shape == 2
+        sel = np.flatnonzero(sphere)
+        if len(sel):
             ks = k[sel]
-            c = self._center[ks][:, None, :]
-            if code == 0:
-                out[sel] = geometry.ray_box(o[sel], dirs[sel], c, self._size[ks][:, None, :], self._rot[ks])
-            elif code == 1:
-                out[sel] = geometry.ray_cylinder(
-                    o[sel], dirs[sel], c, self._radius[ks][:, None], self._height[ks][:, None], self._rot[ks]
+            out[sel] = geometry.ray_sphere(o[sel], dirs[sel], self._center[ks][:, None, :], self._radius[ks][:, None])
+        sel = np.flatnonzero(~sphere)
+        if len(sel):
+            ks = k[sel]
+            rot = self._rot[ks]
+            ol = np.asarray((o[sel] - self._center[ks][:, None, :]) @ rot)  # R^T (p - c), as _to_local
+            dl = np.asarray(dirs[sel] @ rot)
+            is_box = shape[sel] == 0
+            b = np.flatnonzero(is_box)
+            if len(b):
+                out[sel[b]] = geometry.ray_box_local(ol[b], dl[b], self._half[ks[b]][:, None, :])
+            cyl = np.flatnonzero(~is_box)
+            if len(cyl):
+                kc = ks[cyl]
+                out[sel[cyl]] = geometry.ray_cylinder_local(
+                    ol[cyl], dl[cyl], self._radius_sq[kc][:, None], self._half_height[kc][:, None]
                 )
-            else:
-                out[sel] = geometry.ray_sphere(o[sel], dirs[sel], c, self._radius[ks][:, None])
         return out
 
     def _cast_uavs(
@@ -277,7 +352,8 @@ class RaySensor:
         radius = self.world.airframe.bounding_radius_m
         reach = self.layout.range_m + radius
         offset = upos[None, :, :] - origin[:, None, :]  # (N, N, 3) origin i -> target j
-        centre = np.linalg.norm(offset, axis=-1)
+        sq = offset * offset  # np.linalg.norm(offset, axis=-1), bitwise, without its slow short-axis reduction
+        centre = np.sqrt((sq[..., 0] + sq[..., 1]) + sq[..., 2])
         np.fill_diagonal(centre, np.inf)  # a UAV's rays never hit itself
         i, j = np.nonzero(centre <= reach)
         if not len(i):
@@ -295,6 +371,34 @@ class RaySensor:
             origin[rows][:, None, :], dirs[rows, ray][:, None, :], upos[targets][:, None, :], size, urot[targets]
         )[:, 0]
         _scatter_min(best, kind, index, rows, ray, dist, HIT_UAV, targets)
+
+
+def _fold_obstacles(
+    best: FloatArray,
+    kind: NDArray[np.int8],
+    index: NDArray[np.int32],
+    q: NDArray[np.intp],
+    k: NDArray[np.intp],
+    dist: FloatArray,
+) -> None:
+    """Fold obstacle distances dist (P, R) of pairs (UAV q, obstacle k), sorted by (q, k), into
+    best / kind / index (N, R) (all still empty): the nearest hit of each ray; ties go to the
+    lowest obstacle index (the first of the pairs), whatever the order a broadphase found them in.
+    """
+    n, r = best.shape
+    counts = np.bincount(q, minlength=n)
+    kmax = int(counts.max())
+    # the pairs into a dense (N, kmax, R) block, padded with misses; slot = rank within the UAV's pairs
+    slot = np.arange(len(q)) - (np.cumsum(counts) - counts)[q]
+    dense = np.full((n, kmax, r), np.inf)
+    dense[q, slot] = dist
+    first = dense.argmin(axis=1)  # (N, R): the first minimum
+    best[:] = np.take_along_axis(dense, first[:, None, :], axis=1)[:, 0, :]
+    obst = np.full((n, kmax), -1, dtype=np.int32)
+    obst[q, slot] = k
+    hit = best < np.inf
+    kind[hit] = HIT_OBSTACLE
+    index[hit] = np.take_along_axis(obst, first, axis=1)[hit]
 
 
 def _scatter_min(

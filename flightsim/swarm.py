@@ -10,6 +10,7 @@ that touches anything is marked crashed and frozen where it hit. Deterministic f
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
@@ -17,7 +18,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from flightsim.aircraft import Aircraft, AircraftError, AircraftState
+from flightsim.aircraft import KG_PER_SLUG, M_PER_FT, N_PER_LBF, Aircraft, AircraftError, AircraftState
 from flightsim.geodesy import GeodeticOrigin
 from flightsim.geometry import rotations_ned_from_body
 from flightsim.rays import RayHits, RayLayout, RaySensor
@@ -32,6 +33,8 @@ Controls = FloatArray
 """(N, 4) normalised commands per UAV: aileron, elevator, rudder in [-1, 1], throttle in [0, 1]."""
 Controller = Callable[["Swarm"], Controls]
 """Called before every physics step with the swarm; returns (N, 4) controls (an inner loop)."""
+
+_HUGE = 1e300  # |sum of a UAV's four commands| below this: all four are finite (the common, fast case)
 
 
 @dataclass(frozen=True)
@@ -110,8 +113,11 @@ class Swarm:
         self.world = World.from_scenario(scenario)
         self.rays = RaySensor(self.world, RayLayout.from_scenario(scenario))
         w = scenario.world
-        self._bounds_lo = np.array([w.north_m[0], w.east_m[0]])
-        self._bounds_hi = np.array([w.north_m[1], w.east_m[1]])
+        # the same bounds on (north, east, down): above the ceiling <=> down < -ceiling
+        ceiling = -w.ceiling_m if w.ceiling_m is not None else -np.inf
+        self._bounds_lo3 = np.array([w.north_m[0], w.east_m[0], ceiling])
+        self._bounds_hi3 = np.array([w.north_m[1], w.east_m[1], np.inf])
+        self._bound: list[Aircraft] = []
         self.reset()
 
     # --- lifecycle ----------------------------------------------------------------------------
@@ -148,23 +154,75 @@ class Swarm:
         self._out = np.zeros(self.count, dtype=bool)
         self.controls = np.zeros((self.count, 4))
         self.controls[:, 3] = 0.5
+        self._alive_idx = np.arange(self.count)
         self._read_poses()
         self._states: list[AircraftState] | None = None
         return self._finish_step([], [])
 
     # --- state access -------------------------------------------------------------------------
 
+    def _bind(self) -> None:
+        """Bind every aircraft's property readers and command writers (again when one was replaced)."""
+        self._bound = list(self.aircraft)
+        self._pose_getters = [g for ac in self._bound for g in ac.pose_getters()]
+        self._kinematics_getters = [g for ac in self._bound for g in ac.kinematics_getters()]
+        self._control_setters = [ac.control_setters() for ac in self._bound]
+        self._pose_getters_per = [ac.pose_getters() for ac in self._bound]
+        self._kinematics_getters_per = [ac.kinematics_getters() for ac in self._bound]
+        self._kin: FloatArray | None = None  # (N, 11) kinematics read at physics step _kin_step, for truth()
+        self._kin_step = -1
+
     def _read_poses(self) -> None:
         """Read every aircraft's position and attitude; a non-finite pose raises, naming the UAV."""
-        raw = np.array([ac.pose_raw() for ac in self.aircraft])
-        if not np.isfinite(raw).all():
+        if self._bound != self.aircraft:  # identity per element: cheap, and catches replaced aircraft
+            self._bind()
+        n = len(self._bound)
+        # one flat pass over bound readers: (N, 6) of lat, lon, alt (ft, scaled below), roll, pitch, yaw
+        raw = np.fromiter(map(operator.call, self._pose_getters), dtype=float, count=6 * n).reshape(n, 6)
+        self._kin = None  # called from outside too (after aircraft were replaced): truth() reads afresh
+        self._set_poses(raw)
+
+    def _advance_and_read(self, flying: list[bool], kinematics: bool) -> FloatArray:
+        """Advance the flying aircraft one physics step and read every aircraft's raw pose (N, 6).
+
+        Each aircraft is read right after its own step, while its JSBSim state is still in the CPU
+        cache (a large fleet's FDMs do not fit: reading them all afterwards misses on every read).
+        With kinematics, the readers of :meth:`truth` are read too and kept for it.
+        """
+        call = operator.call
+        poses: list[float] = []
+        kin: list[float] = []
+        read_pose, read_kin = poses.extend, kin.extend
+        for ac, fly, pose_getters, kin_getters in zip(
+            self._bound, flying, self._pose_getters_per, self._kinematics_getters_per, strict=True
+        ):
+            if fly:
+                ac.advance()
+            read_pose(map(call, pose_getters))
+            if kinematics:
+                read_kin(map(call, kin_getters))
+        n = len(self._bound)
+        self._kin = np.array(kin).reshape(n, 11) if kinematics else None
+        return np.array(poses).reshape(n, 6)
+
+    def _set_poses(self, raw: FloatArray) -> None:
+        """Take raw poses (N, 6) (lat, lon deg, alt ft, roll, pitch, yaw rad): checks and converts them."""
+        raw[:, 2] *= M_PER_FT
+        if not math.isfinite(float(raw.sum())):  # any NaN or inf (or a harmless overflow) -> look closer
             for i in np.flatnonzero(~np.isfinite(raw).all(axis=1)):
                 self.aircraft[i].check_finite()
                 raise AircraftError(
                     f"UAV {self.aircraft[i].name!r}: non-finite position or attitude at t = {self.time_s:.4f} s"
                 )
-        self._pos = self.origin.geodetic_to_ned(raw[:, 0], raw[:, 1], raw[:, 2])
+        self._pos = self.origin.rows_to_ned(raw)
         self._euler = raw[:, 3:]
+        self._rot: FloatArray | None = None
+
+    def _rotations(self) -> FloatArray:
+        """(N, 3, 3) body-to-NED rotations of the current poses, computed at most once per physics step."""
+        if self._rot is None:
+            self._rot = rotations_ned_from_body(self._euler)
+        return self._rot
 
     @property
     def pos_ned_m(self) -> FloatArray:
@@ -197,37 +255,64 @@ class Swarm:
             self.set_controls(controls)  # type: ignore[arg-type]
         contacts: list[Contact] = []
         events: list[SwarmEvent] = []
-        flying = [self.aircraft[i] for i in np.flatnonzero(self.alive)]
+        if self._bound != self.aircraft:
+            self._bind()
+        # alive may have been changed from outside since the last step (parked / launched aircraft)
+        self._alive_idx = np.flatnonzero(self.alive)
+        flying_idx = self._alive_idx.tolist()
+        flying = [self.aircraft[i] for i in flying_idx]
+        flying_mask = self.alive.tolist()
         for sub in range(self.substeps):
             if controller is not None:
                 self.set_controls(controller(self))
             if controller is not None or sub == 0:
                 # JSBSim holds a command until it is changed: held controls are sent once per period
-                c = self.controls
-                for i in np.flatnonzero(self.alive):
-                    self.aircraft[i].set_controls(c[i, 0], c[i, 1], c[i, 2], c[i, 3])
-            for ac in flying:
-                ac.advance()
+                self._send_controls(flying_idx)
+            # crashed aircraft are no longer stepped, so they read back where they hit
+            raw = self._advance_and_read(flying_mask, kinematics=sub == self.substeps - 1)
             self.steps += 1
             self.time_s = self.steps / self.physics_hz
+            self._kin_step = self.steps
             self._states = None
-            # crashed aircraft are no longer stepped, so they read back where they hit
             prev = self._pos
-            self._read_poses()
+            self._set_poses(raw)
             self._check(prev, contacts, events)
-            if len(flying) != int(self.alive.sum()):
-                flying = [self.aircraft[i] for i in np.flatnonzero(self.alive)]
+            if len(flying) != np.count_nonzero(self.alive):
+                self._alive_idx = np.flatnonzero(self.alive)
+                flying_idx = self._alive_idx.tolist()
+                flying = [self.aircraft[i] for i in flying_idx]
+                flying_mask = self.alive.tolist()
         # the cheap per-step test sees poses only; the full watch once per control period
         for ac in flying:
             ac.check_finite()
         return self._finish_step(contacts, events)
 
+    def _send_controls(self, idx: list[int]) -> None:
+        """Send the held controls of UAVs idx to JSBSim, clipped as :meth:`Aircraft.set_controls` clips."""
+        if self._bound != self.aircraft:
+            self._bind()
+        rows = self.controls.tolist()
+        setters = self._control_setters
+        for i in idx:
+            a, e, r, t = rows[i]
+            if -_HUGE < a + e + r + t < _HUGE:
+                sa, se, sr, st = setters[i]
+                sa(min(1.0, max(-1.0, a)))
+                se(min(1.0, max(-1.0, e)))
+                sr(min(1.0, max(-1.0, r)))
+                st(min(1.0, max(0.0, t)))
+            else:  # a non-finite command (or huge ones): the checked path raises, naming the UAV
+                self.aircraft[i].set_controls(a, e, r, t)
+
     def _check(self, prev: FloatArray, contacts: list[Contact], events: list[SwarmEvent]) -> None:
-        idx = np.flatnonzero(self.alive)
+        idx = self._alive_idx
         if len(idx) == 0:
             return
-        rot = rotations_ned_from_body(self._euler[idx])
-        found = self.world.check(self._pos[idx], rot, prev[idx])
+        if len(idx) == self.count:
+            # rotations are computed only if the broadphase finds something near
+            found = self.world.check(self._pos, self._rotations, prev)
+        else:
+            found = self.world.check(self._pos[idx], lambda: self._rotations()[idx], prev[idx])
         for c in found:
             # World indexes the UAVs it was given; map back to fleet indices
             other = int(idx[c.other]) if c.kind == "uav" else c.other
@@ -242,13 +327,14 @@ class Swarm:
                 else:
                     what = "ground"
                 events.append(SwarmEvent(self.time_s, fc.uav, "collision", what, fc))
-        alt = -self._pos[:, 2]
-        ceiling = self.scenario.world.ceiling_m
-        out = np.any((self._pos[:, :2] < self._bounds_lo) | (self._pos[:, :2] > self._bounds_hi), axis=1)
-        if ceiling is not None:
-            out |= alt > ceiling
-        for i in np.flatnonzero(out & ~self._out):
-            events.append(SwarmEvent(self.time_s, int(i), "out_of_bounds", f"at {np.round(self._pos[i], 1).tolist()}"))
+        if found:
+            self._alive_idx = np.flatnonzero(self.alive)
+        pos = self._pos
+        beyond = (pos < self._bounds_lo3) | (pos > self._bounds_hi3)
+        out = beyond[:, 0] | beyond[:, 1] | beyond[:, 2]
+        if out.any():
+            for i in np.flatnonzero(out & ~self._out):
+                events.append(SwarmEvent(self.time_s, int(i), "out_of_bounds", f"at {np.round(pos[i], 1).tolist()}"))
         self._out = out
 
     def _finish_step(self, contacts: list[Contact], events: list[SwarmEvent]) -> SwarmStep:
@@ -266,8 +352,17 @@ class Swarm:
 
     def truth(self) -> SwarmTruth:
         """True state of every UAV now."""
-        k = np.array([ac.kinematics_raw() for ac in self.aircraft])
-        vel, rates, force, airspeed = k[:, 0:3], k[:, 3:6], k[:, 6:9], k[:, 9]
+        if self._bound != self.aircraft:
+            self._bind()
+        n = len(self._bound)
+        # Aircraft.kinematics_raw for the fleet, the same arithmetic: read at the control step's last
+        # physics step (right after each aircraft's step), or now in one flat pass over bound readers
+        k = self._kin if self._kin is not None and self._kin_step == self.steps else None
+        if k is None:
+            k = np.fromiter(map(operator.call, self._kinematics_getters), dtype=float, count=11 * n).reshape(n, 11)
+        f_per_m = N_PER_LBF / (k[:, 10] * KG_PER_SLUG)
+        vel, rates = k[:, 0:3] * M_PER_FT, k[:, 3:6].copy()
+        force, airspeed = k[:, 6:9] * f_per_m[:, None], k[:, 9] * M_PER_FT
         dead = ~self.alive
         vel[dead] = 0.0
         rates[dead] = 0.0
@@ -278,7 +373,7 @@ class Swarm:
             pos_ned_m=self._pos.copy(),
             vel_ned_m_s=vel,
             euler_rad=self._euler.copy(),
-            rot_ned_body=rotations_ned_from_body(self._euler),
+            rot_ned_body=self._rotations().copy(),
             body_rates_rad_s=rates,
             specific_force_body_m_s2=force,
             airspeed_m_s=airspeed,

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -47,6 +47,11 @@ ContactKind = Literal["obstacle", "ground", "uav"]
 _MIN_SWEEP_M = 1e-9
 # bisection steps for the time of first contact: 2^-30 of a step (4 nm for a 4 m step)
 _TOI_ITERATIONS = 30
+# a swept hull is built only if the gap at the start of the step is within the step plus this much
+# (a conservative filter: the hull's exact FCL test runs on everything that could touch)
+_SWEEP_GAP_SLACK_M = 1e-6
+# |v|_2 <= sqrt(3) |v|_inf; rounded up so the cheap max-norm pre-tests stay conservative after rounding
+_SQRT3_UP = 1.7320600
 
 
 @dataclass(frozen=True)
@@ -352,6 +357,7 @@ class World:
         self._ob_ref_dist = np.full(n, -np.inf)
         self._uav_ref_pos: FloatArray | None = None
         self._uav_ref_sep = 0.0
+        self._ob_ref_min = -math.inf  # min(_ob_ref_dist): the fleet's smallest margin, for the pre-test
 
     def _place_box(self, i: int, pos: FloatArray, rot: FloatArray) -> fcl.CollisionObject:
         tf = self._box_tfs[i]
@@ -399,18 +405,42 @@ class World:
         self.obstacle_manager.collide(query_manager, None, callback)
         return np.asarray(q_out, dtype=np.intp), np.asarray(k_out, dtype=np.intp)
 
+    def obstacles_touching(self, query: fcl.CollisionObject) -> IntArray:
+        """Indices (ascending) of the obstacles whose FCL objects intersect one query object.
+
+        The obstacle tree prunes by AABB, then the exact FCL test (boolean) runs on the survivors.
+        """
+        if not self.obstacle_objects:
+            return np.zeros(0, dtype=np.intp)
+        obstacle_index = self._obstacle_index
+        req = self._req_test
+        out: list[int] = []
+
+        def callback(o1: fcl.CollisionObject, o2: fcl.CollisionObject, _: Any) -> bool:
+            res = fcl.CollisionResult()
+            if fcl.collide(o1, o2, req, res) and res.contacts:
+                c = res.contacts[0]
+                g1 = id(c.o1)
+                out.append(obstacle_index[g1] if g1 in obstacle_index else obstacle_index[id(c.o2)])
+            return False
+
+        self.obstacle_manager.collide(query, None, callback)
+        return np.asarray(sorted(out), dtype=np.intp)
+
     # --- the per-step check ------------------------------------------------------------------------
 
     def check(
         self,
         pos_ned_m: ArrayLike,
-        rot_ned_body: ArrayLike,
+        rot_ned_body: ArrayLike | Callable[[], ArrayLike],
         prev_pos_ned_m: ArrayLike | None = None,
     ) -> list[Contact]:
         """Every contact of N UAVs at their current poses, and along the last step if prev is given.
 
         pos_ned_m: (N, 3) UAV positions (airframe box centres), NED metres.
-        rot_ned_body: (N, 3, 3) body-to-NED rotations.
+        rot_ned_body: (N, 3, 3) body-to-NED rotations, or a function of no arguments returning them:
+            it is called only when the broadphase finds that some contact is possible, which saves
+            computing the rotations on the (usual) steps where every UAV is clear of everything.
         prev_pos_ned_m: (N, 3) positions at the previous step, or None for a discrete check.
 
         Returns obstacle contacts (sorted by UAV, then obstacle), then ground contacts, then UAV-UAV
@@ -421,10 +451,10 @@ class World:
         UAV-UAV sweeps use the relative motion of the pair, both moving linearly.
         """
         pos = np.asarray(pos_ned_m, dtype=float).reshape(-1, 3)
-        rot = np.asarray(rot_ned_body, dtype=float).reshape(-1, 3, 3)
         n = len(pos)
-        if rot.shape[0] != n:
-            raise ValueError(f"expected {n} rotations, got {rot.shape[0]}")
+        rot: FloatArray | None = None
+        if not callable(rot_ned_body):
+            rot = self._rotations(rot_ned_body, n)
         if prev_pos_ned_m is None:
             step = np.zeros_like(pos)
         else:
@@ -434,14 +464,33 @@ class World:
             step = pos - prev
         start = pos - step
         self._alloc_uavs(n)
+        if not n:
+            return []
+        obstacles = bool(self.obstacle_objects) and self._obstacles_possible(pos, start)
+        # the lowest point of a box is at most its bounding radius below the centre (rows of R are unit)
+        ground = self.ground_alt_m is not None and (
+            float(pos[:, 2].max()) + self.airframe.bounding_radius_m + 1e-6 >= -self.ground_alt_m
+        )
+        uavs = n > 1 and self._uavs_possible(pos, start, step)
+        if not (obstacles or ground or uavs):
+            return []
+        if rot is None:
+            rot = self._rotations(rot_ned_body() if callable(rot_ned_body) else rot_ned_body, n)
         contacts: list[Contact] = []
-        if self.obstacle_objects and n and self._obstacles_possible(pos, start):
+        if obstacles:
             contacts += self._obstacle_contacts(pos, rot, step)
-        if self.ground_alt_m is not None and n:
+        if ground:
             contacts += self._ground_contacts(pos, rot)
-        if n > 1 and self._uavs_possible(pos, start, step):
+        if uavs:
             contacts += self._uav_contacts(pos, rot, start, step)
         return contacts
+
+    @staticmethod
+    def _rotations(rot_ned_body: ArrayLike, n: int) -> FloatArray:
+        rot = np.asarray(rot_ned_body, dtype=float).reshape(-1, 3, 3)
+        if rot.shape[0] != n:
+            raise ValueError(f"expected {n} rotations, got {rot.shape[0]}")
+        return rot
 
     # Conservative advancement as the broadphase of the per-step check: at a reference position
     # each UAV's distance to the nearest obstacle bounding box (and the fleet's smallest
@@ -452,9 +501,14 @@ class World:
     def _obstacles_possible(self, pos: FloatArray, start: FloatArray) -> bool:
         """True if some UAV's swept bounding sphere may touch an obstacle's bounding box."""
         reach = self.airframe.bounding_radius_m * (1.0 + 1e-9) + 1e-9
-        moved = np.maximum(
-            np.linalg.norm(pos - self._ob_ref_pos, axis=1), np.linalg.norm(start - self._ob_ref_pos, axis=1)
-        )
+        ref = self._ob_ref_pos
+        # cheap pre-test on the fleet's smallest margin and largest max-norm move: when it passes,
+        # the per-UAV test below would find no UAV out of margin (and refresh nothing) either
+        if self._ob_ref_min > reach:
+            moved_inf = max(float(np.abs(pos - ref).max()), float(np.abs(start - ref).max()))
+            if self._ob_ref_min - _SQRT3_UP * moved_inf > reach:
+                return False
+        moved = np.maximum(_norm3(pos - self._ob_ref_pos), _norm3(start - self._ob_ref_pos))
         low = self._ob_ref_dist - moved
         need = low <= reach
         if not need.any():
@@ -462,28 +516,31 @@ class World:
         # refresh the references of the UAVs that used up their margin, at their current position
         self._ob_ref_pos[need] = pos[need]
         self._ob_ref_dist[need] = self._aabb_distance(pos[need])
-        low[need] = self._ob_ref_dist[need] - np.linalg.norm(pos[need] - start[need], axis=1)
+        self._ob_ref_min = float(self._ob_ref_dist.min())
+        low[need] = self._ob_ref_dist[need] - _norm3(pos[need] - start[need])
         return bool((low <= reach).any())
 
     def _aabb_distance(self, points: FloatArray) -> FloatArray:
         """(K,) distance from points (K, 3) to the nearest obstacle bounding box, metres (0 inside)."""
         gap = np.maximum(self._obstacle_lo[None] - points[:, None, :], points[:, None, :] - self._obstacle_hi[None])
-        return np.asarray(np.linalg.norm(np.maximum(gap, 0.0), axis=2).min(axis=1))
+        return np.asarray(_norm3(np.maximum(gap, 0.0)).min(axis=1))
 
     def _uavs_possible(self, pos: FloatArray, start: FloatArray, step: FloatArray) -> bool:
         """True if two UAVs' swept bounding spheres may touch."""
         reach = 2.0 * self.airframe.bounding_radius_m * (1.0 + 1e-9) + 1e-9
         ref = self._uav_ref_pos
         if ref is not None:
-            moved = max(
-                float(np.linalg.norm(pos - ref, axis=1).max()), float(np.linalg.norm(start - ref, axis=1).max())
-            )
+            # max-norm pre-test first: it implies the Euclidean test below, without the norms
+            moved_inf = max(float(np.abs(pos - ref).max()), float(np.abs(start - ref).max()))
+            if self._uav_ref_sep - 2.0 * _SQRT3_UP * moved_inf > reach:
+                return False
+            moved = max(float(_norm3(pos - ref).max()), float(_norm3(start - ref).max()))
             if self._uav_ref_sep - 2.0 * moved > reach:
                 return False
         self._uav_ref_pos = pos.copy()
-        d = np.linalg.norm(pos[self._pairs_iu] - pos[self._pairs_ju], axis=1)
+        d = _norm3(pos[self._pairs_iu] - pos[self._pairs_ju])
         self._uav_ref_sep = float(d.min())
-        return self._uav_ref_sep - 2.0 * float(np.linalg.norm(step, axis=1).max()) <= reach
+        return self._uav_ref_sep - 2.0 * float(_norm3(step).max()) <= reach
 
     def _obstacle_contacts(self, pos: FloatArray, rot: FloatArray, step: FloatArray) -> list[Contact]:
         half = self.airframe.half_extents_body_m
@@ -519,6 +576,10 @@ class World:
             if hit0:
                 t, point = 0.0, point0
             else:
+                # a box translated by s cannot touch what is farther than |s| away: skip the hull
+                gap0 = self._obstacle_gap(j, start, rot[i])
+                if gap0 is not None and gap0 > float(np.linalg.norm(step[i])) + _SWEEP_GAP_SLACK_M:
+                    continue
                 swept = _SweptBox(self.airframe.corners_ned_m(start, rot[i]), step[i])
                 found = _first_touch(swept, other, self._req_contact)
                 if found is None:
@@ -526,6 +587,19 @@ class World:
                 t, point = found
             contacts.append(Contact("obstacle", i, j, _frozen(point), 0.0, swept=True, time_frac=t))
         return contacts
+
+    def _obstacle_gap(self, j: int, pos: FloatArray, rot: FloatArray) -> float | None:
+        """Distance between the airframe box at (pos (3,), rot (3, 3)) and obstacle j, metres, when it
+        has a closed form (boxes, spheres; the box must not overlap it); None for cylinders."""
+        ob = self.obstacles[j]
+        half = self.airframe.half_extents_body_m
+        if ob.shape == "box":
+            assert ob.size_m is not None
+            return float(box_box_gap(pos, rot, half, ob.center_ned_m, ob.rot_ned_body, 0.5 * np.asarray(ob.size_m)))
+        if ob.shape == "sphere":
+            q = rot.T @ (np.asarray(ob.center_ned_m, dtype=float) - pos)  # the centre in the body frame
+            return float(np.linalg.norm(q - np.clip(q, -half, half))) - float(ob.radius_m)
+        return None
 
     def _ground_contacts(self, pos: FloatArray, rot: FloatArray) -> list[Contact]:
         assert self.ground_alt_m is not None
@@ -553,7 +627,7 @@ class World:
         with np.errstate(divide="ignore", invalid="ignore"):
             t = np.where(vv > 0.0, -np.einsum("pk,pk->p", rel0, relv) / vv, 0.0)
         t = np.clip(t, 0.0, 1.0)
-        closest = np.linalg.norm(rel0 + t[:, None] * relv, axis=1)
+        closest = _norm3(rel0 + t[:, None] * relv)
         near = np.nonzero(closest <= 2.0 * self.airframe.bounding_radius_m * (1.0 + 1e-9))[0]
         contacts: list[Contact] = []
         for p in near.tolist():
@@ -575,6 +649,11 @@ class World:
             if hit0:
                 frac, point_rel = 0.0, point0
             else:
+                # the relative sweep cannot reach the other box if their gap exceeds the relative step
+                half = self.airframe.half_extents_body_m
+                gap0 = float(box_box_gap(start[i], rot[i], half, start[j], rot[j], half))
+                if gap0 > float(np.linalg.norm(relv[p])) + _SWEEP_GAP_SLACK_M:
+                    continue
                 swept = _SweptBox(self.airframe.corners_ned_m(start[i], rot[i]), relv[p])
                 found = _first_touch(swept, other, self._req_contact)
                 if found is None:
@@ -732,6 +811,13 @@ def _segment_distance(p1: FloatArray, q1: FloatArray, p2: FloatArray, q2: FloatA
     t = np.clip(t, 0.0, 1.0)
     diff = (p1 + s[..., None] * d1) - (p2 + t[..., None] * d2)
     return np.asarray(np.linalg.norm(diff, axis=-1))
+
+
+def _norm3(v: FloatArray) -> FloatArray:
+    """np.linalg.norm(v, axis=-1) for a last axis of length 3, bitwise (numpy sums three squares as
+    (x0 + x1) + x2), without numpy's slow reduction over a short last axis."""
+    sq = v * v
+    return np.asarray(np.sqrt((sq[..., 0] + sq[..., 1]) + sq[..., 2]))
 
 
 def _frozen(v: ArrayLike) -> FloatArray:

@@ -34,3 +34,32 @@ def test_vectorised_rotations_match_the_scalar_form_and_are_orthonormal() -> Non
     np.testing.assert_allclose(
         rotation_ned_from_body(0.0, 0.0, np.pi / 2) @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], atol=1e-15
     )
+
+
+def test_rows_to_ned_is_bitwise_geodetic_to_ned() -> None:
+    """Swarm's per-physics-step conversion: the same bits as the general one, for any fleet size."""
+    o = GeodeticOrigin(47.4, 8.5, 400.0)
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 3, 5, 8, 20, 33, 100):
+        rows = np.column_stack(
+            [
+                o.lat_deg + rng.normal(0.0, 0.05, n),
+                o.lon_deg + rng.normal(0.0, 0.05, n),
+                o.alt_m + rng.uniform(-50.0, 900.0, n),
+                rng.normal(size=(n, 3)),  # attitude columns are ignored
+            ]
+        )
+        np.testing.assert_array_equal(o.rows_to_ned(rows), o.geodetic_to_ned(rows[:, 0], rows[:, 1], rows[:, 2]))
+
+
+def test_short_axis_helpers_are_bitwise_numpy_reductions() -> None:
+    from flightsim.geometry import _dot3, _max3, _min3
+    from flightsim.world import _norm3
+
+    rng = np.random.default_rng(4)
+    for shape in [(3,), (1, 3), (7, 3), (40, 15, 3), (2, 200, 3)]:
+        x, y = rng.normal(size=shape) * 50.0, rng.normal(size=shape)
+        np.testing.assert_array_equal(_max3(x), np.max(x, axis=-1))
+        np.testing.assert_array_equal(_min3(x), np.min(x, axis=-1))
+        np.testing.assert_array_equal(_dot3(x, y), np.sum(x * y, axis=-1))
+        np.testing.assert_array_equal(_norm3(x), np.linalg.norm(x, axis=-1))

@@ -400,3 +400,104 @@ def test_sensor_on_course3d(monkeypatch: pytest.MonkeyPatch) -> None:
     # the outer rays of the down plane reach the ground (the centre one meets the tower first)
     np.testing.assert_allclose(hits.distance_m[0, [10, 14]], 100.0 / np.sin(np.radians(30.0)), atol=TOL_M)
     assert hits.hit_kind[0, 12] == HIT_OBSTACLE
+
+
+# --- the cached broadphase -----------------------------------------------------------------------
+
+
+def _random_world(rng: np.random.Generator, n_obstacles: int, extent_m: float) -> World:
+    obs = []
+    for k in range(n_obstacles):
+        c = rng.uniform(-extent_m, extent_m, 3)
+        c[2] = rng.uniform(-120.0, -5.0)
+        obs.append(random_obstacle(("box", "cylinder", "sphere")[k % 3], rng, c))
+    return World(obs, ground_alt_m=0.0)
+
+
+def _assert_same_hits(a: object, b: object) -> None:
+    for name in ("distance_m", "hit_vec_ned_m", "hit_kind", "hit_index"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_cached_candidates_agree_exactly_with_fcl_per_cast_over_random_walks_with_jumps() -> None:
+    """The per-UAV candidate cache gives bitwise the hits of querying FCL for every cast."""
+    rng = np.random.default_rng(2024)
+    world = _random_world(rng, 90, 400.0)
+    layout = RayLayout.make(range_m=120.0)
+    cached = RaySensor(world, layout, cache_margin_m=15.0)
+    uncached = RaySensor(world, layout, cache_margin_m=None)
+    n = 7
+    pos = rng.uniform([-400, -400, -110], [400, 400, -20], (n, 3))
+    euler = rng.uniform(-np.pi, np.pi, (n, 3))
+    hit_steps = 0
+    for k in range(400):
+        if k % 53 == 52:  # a jump (a reset or a teleport) for some UAVs
+            jump = rng.random(n) < 0.5
+            pos[jump] = rng.uniform([-400, -400, -110], [400, 400, -20], (int(jump.sum()), 3))
+        else:
+            pos = pos + rng.normal(0.0, 4.0, (n, 3))
+        euler = euler + rng.normal(0.0, 0.3, (n, 3))
+        rot = np.array([rotation_ned_from_body(*e) for e in euler])
+        a = cached.cast_from_uavs(pos, rot)
+        b = uncached.cast_from_uavs(pos, rot)
+        _assert_same_hits(a, b)
+        hit_steps += bool((a.hit_kind == HIT_OBSTACLE).any())
+    assert hit_steps > 100  # the walk really saw obstacles
+
+
+def test_cached_candidates_follow_a_changing_fleet_size() -> None:
+    rng = np.random.default_rng(5)
+    world = _random_world(rng, 40, 200.0)
+    layout = RayLayout.make(range_m=100.0)
+    cached, uncached = RaySensor(world, layout), RaySensor(world, layout, cache_margin_m=None)
+    for n in (3, 5, 1, 5):
+        pos = rng.uniform([-200, -200, -100], [200, 200, -30], (n, 3))
+        rot = np.array([random_rotation(rng) for _ in range(n)])
+        _assert_same_hits(cached.cast_from_uavs(pos, rot), uncached.cast_from_uavs(pos, rot))
+
+
+def test_equal_distance_obstacles_go_to_the_lowest_index_on_both_paths() -> None:
+    # two identical walls: every ray hits both at the same distance
+    wall = ResolvedObstacle("box", np.array([60.0, 0.0, -50.0]), I3, size_m=np.array([10.0, 400.0, 400.0]))
+    world = World([wall, wall, wall], ground_alt_m=None)
+    layout = RayLayout.make(range_m=120.0)
+    pos, rot = np.array([[0.0, 0.0, -50.0]]), I3[None]
+    for margin in (None, 30.0):
+        hits = RaySensor(world, layout, cache_margin_m=margin).cast(pos, rot)
+        hit = hits.hit_kind[0] == HIT_OBSTACLE
+        assert hit.sum() >= 9  # all but the outer rays (60 m / cos 70 deg is beyond range)
+        np.testing.assert_array_equal(hits.hit_index[0][hit], 0)
+
+
+def test_cache_margin_must_be_non_negative() -> None:
+    with pytest.raises(ValueError, match="cache_margin_m"):
+        RaySensor(World([], ground_alt_m=None), RayLayout.make(), cache_margin_m=-1.0)
+
+
+def test_batched_obstacle_distances_are_bitwise_the_public_functions() -> None:
+    """The sensor's shared-rotation narrowphase gives the bits of geometry.ray_box/cylinder/sphere."""
+    from flightsim import geometry
+
+    rng = np.random.default_rng(77)
+    world = _random_world(rng, 30, 60.0)
+    sensor = RaySensor(world, RayLayout.make(range_m=150.0))
+    p = 40
+    k = rng.integers(0, len(world.obstacles), p)
+    origin = np.array([world.obstacles[j].center_ned_m for j in k]) + rng.normal(0.0, 12.0, (p, 3))
+    dirs = np.stack([random_rotation(rng) @ sensor.layout.dirs_body.T for _ in range(p)]).transpose(0, 2, 1)
+    got = sensor._obstacle_distances(origin, np.ascontiguousarray(dirs), k)
+    for i in range(p):
+        ob = world.obstacles[k[i]]
+        o = np.broadcast_to(origin[i], dirs[i].shape)[None]
+        if ob.shape == "box":
+            c, size = ob.center_ned_m[None, None], ob.size_m[None, None]
+            want = geometry.ray_box(o, dirs[i][None], c, size, ob.rot_ned_body[None])
+        elif ob.shape == "cylinder":
+            want = geometry.ray_cylinder(
+                o, dirs[i][None], ob.center_ned_m[None, None], np.array([[ob.radius_m]]), np.array([[ob.height_m]]),
+                ob.rot_ned_body[None],
+            )  # fmt: skip
+        else:
+            want = geometry.ray_sphere(o, dirs[i][None], ob.center_ned_m[None, None], np.array([[ob.radius_m]]))
+        np.testing.assert_array_equal(got[i], want[0], err_msg=f"pair {i} ({ob.shape})")
+    assert np.isfinite(got).sum() > 50  # many rays really hit

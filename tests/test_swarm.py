@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from flightsim.aircraft import Aircraft, AircraftError
 from flightsim.pilot import CheckpointPilot
 from flightsim.rays import HIT_OBSTACLE
 from flightsim.scenario import Scenario, parse_scenario
@@ -192,3 +193,50 @@ def test_truth_matches_the_full_aircraft_states() -> None:
         np.testing.assert_allclose(st.truth.specific_force_body_m_s2[i], s.specific_force_body_m_s2, rtol=1e-12)
         assert st.truth.airspeed_m_s[i] == pytest.approx(s.airspeed_m_s, rel=1e-12)
         np.testing.assert_allclose(st.truth.euler_rad[i], s.euler_rad, atol=0)
+
+
+def test_non_finite_controls_raise_naming_the_uav() -> None:
+    sw = Swarm(_scenario())
+    c = np.zeros((2, 4))
+    c[1, 0] = np.nan
+    with pytest.raises(AircraftError, match="uav1.*non-finite control"):
+        sw.step(c)
+    # huge but finite commands take the checked path and are clipped, as Aircraft.set_controls does
+    sw = Swarm(_scenario())
+    c = np.full((2, 4), 1e305)
+    sw.step(c)
+    assert all(np.isfinite(s.throttle) for s in sw.states())
+
+
+def test_replaced_aircraft_are_picked_up(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The autopilot parks and launches UAVs by replacing Swarm.aircraft[i] and setting alive."""
+    sw = Swarm(_scenario())
+    sw.step()
+    old = sw.aircraft[1]
+    sw.aircraft[1] = Aircraft(
+        name="uav1", origin=sw.origin, pos_ned_m=[0.0, 200.0, -120.0], heading_rad=0.0,
+        airspeed_m_s=23.0, physics_hz=sw.physics_hz,
+    )  # fmt: skip
+    sw._read_poses()
+    np.testing.assert_allclose(sw.pos_ned_m[1], [0.0, 200.0, -120.0], atol=1e-6)
+    t_old = old.time_s
+    st = sw.step()
+    assert old.time_s == t_old  # the replaced aircraft is no longer stepped
+    assert sw.aircraft[1].time_s == pytest.approx(0.1)
+    assert st.truth.pos_ned_m[1, 0] > 1.0  # the new one flies north from its start
+    sw.alive[1] = False  # parked: frozen where it is, not stepped
+    frozen = sw.pos_ned_m[1].copy()
+    st = sw.step()
+    np.testing.assert_array_equal(st.truth.pos_ned_m[1], frozen)
+
+
+def test_truth_is_bitwise_kinematics_raw() -> None:
+    sw = Swarm(_scenario(wind={"mean_ned_m_s": [3.0, 1.0, 0.0], "turbulence_severity": 2}))
+    pilot = _level(sw)
+    for _ in range(5):
+        st = sw.step(pilot)
+    k = np.array([ac.kinematics_raw() for ac in sw.aircraft])
+    np.testing.assert_array_equal(st.truth.vel_ned_m_s, k[:, 0:3])
+    np.testing.assert_array_equal(st.truth.body_rates_rad_s, k[:, 3:6])
+    np.testing.assert_array_equal(st.truth.specific_force_body_m_s2, k[:, 6:9])
+    np.testing.assert_array_equal(st.truth.airspeed_m_s, k[:, 9])

@@ -4,6 +4,7 @@ continuous (swept) checks against tunnelling, clearance and separation against h
 
 from __future__ import annotations
 
+import math
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -510,3 +511,65 @@ def test_stateful_broadphase_agrees_with_a_fresh_world_on_random_walks() -> None
         assert got == want, k
         touched += bool(want)
     assert touched > 20  # the walk really met obstacles and other UAVs
+
+
+def _contact_tuples(contacts: list[Contact]) -> list[tuple[Any, ...]]:
+    return [(c.kind, c.uav, c.other, c.point_ned_m.tobytes(), c.depth_m, c.swept, c.time_frac) for c in contacts]
+
+
+def test_rotations_may_be_a_function_called_only_when_something_is_near() -> None:
+    world = World([box([50.0, 0.0, -100.0], [4.0, 4.0, 4.0])], ground_alt_m=0.0)
+    rng = np.random.default_rng(8)
+    calls = []
+
+    def lazy(rot: np.ndarray) -> Any:
+        def f() -> np.ndarray:
+            calls.append(1)
+            return rot
+
+        return f
+
+    # far from everything: the rotations are never needed
+    pos, rot = np.array([[-300.0, 0.0, -100.0], [-300.0, 40.0, -100.0]]), np.stack([LEVEL, EAST])
+    assert world.check(pos, lazy(rot), pos - 0.3) == [] and not calls
+    # random poses around the box, the ground and each other: the same contacts either way
+    for _ in range(300):
+        pos = rng.uniform([40.0, -8.0, -110.0], [60.0, 8.0, -90.0], (3, 3))
+        if rng.random() < 0.2:
+            pos[:, 2] = rng.uniform(-1.5, 0.5, 3)  # near the ground
+        rot = np.array([random_rotation(rng) for _ in range(3)])
+        prev = pos - rng.normal(0.0, 1.0, (3, 3))
+        want = World(world.obstacles, ground_alt_m=0.0).check(pos, rot, prev)
+        got = World(world.obstacles, ground_alt_m=0.0).check(pos, lazy(rot), prev)
+        assert _contact_tuples(got) == _contact_tuples(want)
+    with pytest.raises(ValueError, match="rotations"):
+        world.check(np.zeros((2, 3)) + [50.0, 0.0, -100.0], lambda: np.stack([I3]))
+
+
+def test_the_start_gap_filter_never_drops_a_swept_contact(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Sweeps skipped because the start gap exceeds the step give the contacts of the full hull test."""
+    import flightsim.world as world_mod
+
+    rng = np.random.default_rng(11)
+    obs = [
+        box([0.0, 0.0, -50.0], [6.0, 3.0, 4.0], random_rotation(rng)),
+        sphere([12.0, 0.0, -50.0], 2.5),
+        cylinder([-12.0, 0.0, -50.0], 2.0, 6.0, random_rotation(rng)),
+    ]
+
+    def run() -> list[list[tuple[Any, ...]]]:
+        r = np.random.default_rng(12)
+        out = []
+        for _ in range(250):
+            centre = np.array([obs[r.integers(3)].center_ned_m])[0]
+            pos = centre + r.uniform(-6.0, 6.0, (3, 3))
+            rot = np.array([random_rotation(r) for _ in range(3)])
+            prev = pos - r.normal(0.0, 1.5, (3, 3))
+            out.append(_contact_tuples(World(obs, ground_alt_m=None).check(pos, rot, prev)))
+        return out
+
+    filtered = run()
+    monkeypatch.setattr(world_mod, "_SWEEP_GAP_SLACK_M", math.inf)  # never skip: always build the hull
+    full = run()
+    assert filtered == full
+    assert sum(any(c[5] for c in step) for step in full) > 10  # swept contacts were really exercised

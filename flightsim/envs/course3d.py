@@ -330,11 +330,16 @@ class Course3DCore:
         dt = self.physics_dt_s
         getters, holds = self._getters, self.holds
         roll_sp, pitch_sp, speed_sp = self._roll_sp, self._pitch_sp, self._speed_sp
+        rows = []
         for i in self._flying:
             roll, pitch, p, q, r, beta, vt_fps = [read() for read in getters[i]]
-            out[i] = holds[i].update_values(
-                roll, pitch, p, q, r, beta, vt_fps * M_PER_FT, roll_sp[i], pitch_sp[i], speed_sp[i], dt
+            rows.append(
+                holds[i].update_values(
+                    roll, pitch, p, q, r, beta, vt_fps * M_PER_FT, roll_sp[i], pitch_sp[i], speed_sp[i], dt
+                )
             )
+        if rows:
+            out[self._flying] = rows  # one assignment for the fleet, not one per UAV
         return out
 
     def step(
