@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: setup test lint typecheck unit demo bench clean
+.PHONY: setup test lint typecheck unit demo simulate bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,7 +26,14 @@ unit: setup
 
 test: lint typecheck unit
 
+# the swarm flies the 3D course over MAVLink: SITL + one policy autopilot per UAV + the ground station.
+# Until a trained Course3D policy ships, the pilots fly the scripted (not learned) guidance policy.
+DEMO_POLICY ?= scripted
 demo: setup
+	$(BIN)/swarm fly scenarios/course3d.toml --policy $(DEMO_POLICY) --speedup 6
+
+# the same course in-process (no MAVLink), with the scripted checkpoint pilot
+simulate: setup
 	$(BIN)/swarm simulate scenarios/course3d.toml
 
 bench: setup

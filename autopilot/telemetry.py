@@ -75,10 +75,10 @@ def ray_quaternions(dirs_body: FloatArray) -> FloatArray:
     for k, d in enumerate(dirs_body):
         yaw = math.atan2(d[1], d[0])
         pitch = math.atan2(-d[2], math.hypot(d[0], d[1]))  # positive = up
-        # body x -> direction: yaw about z, then pitch about the new y (nose up is negative rotation
-        # about y in z-down axes)
+        # body x -> direction: yaw about z, then pitch about the new y (in z-down axes a positive
+        # rotation about y lifts the nose: R_y(pitch) x = (cos, 0, -sin))
         cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-        cp, sp = math.cos(-pitch / 2), math.sin(-pitch / 2)
+        cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
         out[k] = (cy * cp, -sy * sp, cy * sp, sy * cp)
     return out
 

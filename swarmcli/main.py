@@ -22,6 +22,7 @@ SUBCOMMANDS: dict[str, str] = {
     "export": "swarmcli.export_cmd",
     "evaluate": "swarmcli.evaluate_cmd",
     "compare": "swarmcli.compare_cmd",
+    "fly": "swarmcli.fly_cmd",
 }
 
 

@@ -1,0 +1,122 @@
+"""The ground station's MAVLink link to a whole swarm: one UDP socket on the GCS port (14550 + K).
+
+Every vehicle's GCS link sends to this port from its own address (18570 + i + K), so the socket
+keeps one parser per peer address (frames of several vehicles never mix in one parser) and sends
+to a vehicle at the address its messages came from (a vehicle link "answers whoever last sent to
+it"). Every frame received or sent goes to the tlog, when one is attached. Identity: sysid 255,
+compid MAV_COMP_ID_MISSIONPLANNER (190), heartbeats of type GCS (the vehicles' GCS-loss failsafe
+counts them).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+from dataclasses import dataclass
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as M  # noqa: E402
+
+from ground_station.tlog import TlogWriter  # noqa: E402
+
+GCS_BASE_PORT = 14550
+GCS_SYSID = 255
+GCS_COMPID = int(M.MAV_COMP_ID_MISSIONPLANNER)
+
+
+@dataclass(frozen=True)
+class Received:
+    """One message from a vehicle."""
+
+    sysid: int
+    msg: Any
+
+
+class GcsLink:
+    """UDP endpoint of the GCS; :meth:`receive` never blocks."""
+
+    def __init__(self, port_offset: int = 0, host: str = "127.0.0.1", tlog: TlogWriter | None = None) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)  # a swarm's bursts at a speed-up
+        self.sock.bind((host, GCS_BASE_PORT + port_offset))
+        self.sock.setblocking(False)
+        self.tlog = tlog
+        self._parsers: dict[tuple[str, int], Any] = {}
+        self.addr_of: dict[int, tuple[str, int]] = {}
+        """Vehicle sysid -> the address its GCS link sends from."""
+        self._out = M.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
+        self._out.robust_parsing = True
+        self.received = 0
+        self.bad_frames = 0
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def receive(self) -> list[Received]:
+        """Every message waiting on the socket, in arrival order."""
+        out: list[Received] = []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            p = self._parsers.get(addr)
+            if p is None:
+                p = self._parsers[addr] = M.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
+                p.robust_parsing = True
+            try:
+                msgs = p.parse_buffer(data) or []
+            except M.MAVError:
+                self.bad_frames += 1
+                continue
+            for m in msgs:
+                if m.get_type() == "BAD_DATA":
+                    self.bad_frames += 1
+                    continue
+                sysid = m.get_srcSystem()
+                self.addr_of[sysid] = addr
+                if self.tlog is not None:
+                    self.tlog.write(m.get_msgbuf())
+                out.append(Received(sysid, m))
+        self.received += len(out)
+        return out
+
+    def send(self, sysid: int, msg: Any) -> bool:
+        """Send msg to vehicle sysid (False when it has not been heard yet)."""
+        addr = self.addr_of.get(sysid)
+        if addr is None:
+            return False
+        buf = msg.pack(self._out)
+        self._out.seq = (self._out.seq + 1) % 256
+        if self.tlog is not None:
+            self.tlog.write(buf)
+        with contextlib.suppress(OSError):
+            self.sock.sendto(buf, addr)
+        return True
+
+    def broadcast(self, msg: Any) -> None:
+        for sysid in list(self.addr_of):
+            self.send(sysid, msg)
+
+    # --- helpers ---
+
+    def command(self, sysid: int, cmd: int, *params: float) -> bool:
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        return self.send(sysid, M.MAVLink_command_long_message(sysid, 1, cmd, 0, *p))
+
+    def set_mode(self, sysid: int, main_mode: int, sub_mode: int) -> bool:
+        return self.command(sysid, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main_mode, sub_mode)
+
+    def set_interval(self, sysid: int, msg_id: int, rate_hz: float) -> bool:
+        return self.command(sysid, M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz)
+
+    def heartbeat(self) -> None:
+        hb = M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3)
+        self.broadcast(hb)
+
+    def close(self) -> None:
+        self.sock.close()

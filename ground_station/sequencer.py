@@ -1,0 +1,354 @@
+"""The ground station's flight logic: upload the course, launch the fleet, sequence checkpoints, record.
+
+:class:`GroundStation` drives a swarm over one :class:`~ground_station.link.GcsLink`:
+
+1. **Upload.** Each UAV's checkpoint sequence (the course's checkpoints, then its goal) becomes a
+   mission of NAV_WAYPOINTs (MAV_FRAME_GLOBAL_INT, AMSL altitude; param2 = the checkpoint radius).
+2. **Launch.** Arm and NAV_TAKEOFF to the UAV's scenario start altitude. The UAV's autopilot
+   (any: the policy pilot switches to OFFBOARD itself) flies from there.
+3. **Sequence.** A UAV's episode starts when its heartbeat first shows OFFBOARD. Then every
+   position sample (LOCAL_POSITION_NED, asked at ``position_hz``) goes through
+   :class:`flightsim.course.CourseProgress` (reached = the flown segment passes within the radius;
+   a checkpoint not reached within the scenario's checkpoint_timeout_s times out), the same code
+   Course3D and swarm evaluate use; a reach sends MISSION_SET_CURRENT with the next item.
+4. **End.** Per UAV, as Course3D: goal reached -> 'done'; a collision or leaving the world
+   (STATUSTEXT "Collision with ...", "Geofence: left the world", or disarmed in the air) ->
+   'crashed'; checkpoint timeout -> 'stuck'; the episode limit -> 'timeout'. A UAV that ended (and
+   did not crash) is put in AUTO.LOITER, which also releases it from its offboard pilot.
+5. **Record.** Per UAV a :class:`~ground_station.metrics.Trajectory` (positions at the position
+   samples; ray distances at the latest DISTANCE_SENSOR readings, asked at ``ray_hz``).
+
+Times are the vehicles' simulated time (time_boot_ms), so a speed-up changes nothing but the pace.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flightsim.course import CourseProgress
+from flightsim.scenario import Scenario, goals, start_poses, to3
+from ground_station.link import GcsLink, M
+from ground_station.metrics import Outcome, Trajectory
+
+FloatArray = NDArray[np.float64]
+
+MAIN_AUTO, SUB_LOITER, MAIN_OFFBOARD = 4, 3, 6
+_MODE_NAMES = {(1, 0): "MANUAL", (7, 0): "STABILIZED", (4, 2): "TAKEOFF", (4, 4): "MISSION", (4, 3): "LOITER",
+               (4, 5): "RTL", (4, 6): "LAND", (6, 0): "OFFBOARD"}  # fmt: skip
+
+
+def mode_name(custom_mode: int) -> str:
+    """PX4 custom_mode -> a short mode name ('?' when unknown)."""
+    return _MODE_NAMES.get(((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF), "?")
+
+
+def lla_of_ned(origin: Any, pos_ned_m: FloatArray) -> tuple[float, float, float]:
+    """(lat_deg, lon_deg, alt_amsl_m) of a NED point about the scenario origin (the SITL's conversion)."""
+    from autopilot.geo import LocalGeodetic
+
+    return LocalGeodetic(origin).ned_to_lla(pos_ned_m)
+
+
+@dataclass
+class UavState:
+    """What the ground station knows of one UAV."""
+
+    index: int
+    items: list[Any]
+    """The mission (MISSION_ITEM_INT messages) for this UAV."""
+    takeoff_amsl_m: float
+    heard: bool = False
+    mode: str = "?"
+    armed: bool = False
+    time_s: float = 0.0
+    pos_ned_m: FloatArray | None = None
+    speed_m_s: float = 0.0
+    alt_m: float = 0.0
+    """Altitude above the origin, m."""
+    rays_m: FloatArray | None = None
+    mission_seq: int = -1
+    uploaded: bool = False
+    upload_wall_s: float = -math.inf
+    launched: bool = False
+    launch_wall_s: float = -math.inf
+    start_s: float | None = None
+    """Simulated time the episode started (first OFFBOARD heartbeat)."""
+    ended: bool = False
+    outcome: Outcome = "running"
+    crashed: bool = False
+    collisions: int = 0
+    samples_t: list[float] = field(default_factory=list)
+    samples_pos: list[FloatArray] = field(default_factory=list)
+    samples_seg: list[int] = field(default_factory=list)
+    samples_rays: list[FloatArray] = field(default_factory=list)
+    texts: list[str] = field(default_factory=list)
+    set_current_wall_s: float = -math.inf
+
+
+@dataclass
+class GroundStationConfig:
+    speedup: float = 1.0
+    """The SITL's real-time factor (wall-clock retry timers are divided by it)."""
+    position_hz: float = 10.0
+    """LOCAL_POSITION_NED rate asked on the GCS link, Hz (simulated): Course3D's control rate."""
+    ray_hz: float = 2.0
+    """DISTANCE_SENSOR rate asked on the GCS link, Hz (15 messages a tick per UAV: kept low)."""
+    episode_limit_s: float | None = None
+    """Per-UAV episode limit, simulated s (default the scenario's)."""
+    launch: bool = True
+    """Arm and take off after the upload (False: the UAVs are flown by someone else)."""
+
+
+class GroundStation:
+    """See the module docstring; call :meth:`poll` from the main loop until :attr:`done`."""
+
+    def __init__(self, scenario: Scenario, count: int, link: GcsLink, config: GroundStationConfig | None = None):
+        self.scn = scenario
+        self.n = count
+        self.link = link
+        self.cfg = config if config is not None else GroundStationConfig()
+        self.course = CourseProgress(scenario, count)
+        self.course.reset(0.0)
+        self.limit_s = scenario.timing.episode_limit_s if self.cfg.episode_limit_s is None else self.cfg.episode_limit_s
+        rays = scenario.sensors.rays
+        self.n_rays = len(rays.planes_deg) * rays.per_plane
+        self.uavs = [UavState(i, self._mission(i), self._takeoff_alt(i)) for i in range(count)]
+        self.time_s = 0.0
+        self._hb_wall_s = -math.inf
+        self.events: list[str] = []
+        """Readable events (reaches, ends), for the live view and the report."""
+
+    # --- set-up ---
+
+    def _mission(self, i: int) -> list[Any]:
+        pts = [(to3(c.pos_ned_m), c.radius_m) for c in self.scn.course.checkpoints]
+        g = goals(self.scn)[i]
+        pts.append((to3(g.pos_ned_m), g.radius_m))
+        items = []
+        for seq, (p, r) in enumerate(pts):
+            lat, lon, alt = lla_of_ned(self.scn.origin, p)
+            items.append(
+                M.MAVLink_mission_item_int_message(
+                    i + 1, 1, seq, M.MAV_FRAME_GLOBAL_INT, M.MAV_CMD_NAV_WAYPOINT, 1 if seq == 0 else 0, 1,
+                    0.0, float(r), 0.0, math.nan, int(round(lat * 1e7)), int(round(lon * 1e7)), float(alt),
+                    M.MAV_MISSION_TYPE_MISSION,
+                )  # fmt: skip
+            )
+        return items
+
+    def _takeoff_alt(self, i: int) -> float:
+        p = to3(start_poses(self.scn)[i].pos_ned_m)
+        return float(self.scn.origin.alt_m - p[2])
+
+    def _wall(self, sim_s: float) -> float:
+        return max(sim_s / max(self.cfg.speedup, 1e-6), 0.05)
+
+    # --- the loop ---
+
+    @property
+    def done(self) -> bool:
+        return all(u.ended for u in self.uavs)
+
+    def poll(self, wall_s: float | None = None) -> None:
+        now = time.monotonic() if wall_s is None else wall_s
+        for r in self.link.receive():
+            i = r.sysid - 1
+            if 0 <= i < self.n:
+                self._on_message(self.uavs[i], r.msg, now)
+        if now - self._hb_wall_s > self._wall(1.0):
+            self.link.heartbeat()
+            self._hb_wall_s = now
+        for u in self.uavs:
+            self._drive(u, now)
+        self._sequence()
+
+    def _on_message(self, u: UavState, msg: Any, now: float) -> None:
+        t = msg.get_type()
+        sysid = u.index + 1
+        if t == "HEARTBEAT":
+            if not u.heard:
+                u.heard = True
+                self.link.set_interval(sysid, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self.cfg.position_hz)
+                self.link.set_interval(sysid, M.MAVLINK_MSG_ID_DISTANCE_SENSOR, self.cfg.ray_hz)
+                self.link.set_interval(sysid, M.MAVLINK_MSG_ID_MISSION_CURRENT, 2.0)
+            was_armed = u.armed
+            u.mode = mode_name(int(msg.custom_mode))
+            u.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+            if u.mode == "OFFBOARD" and u.start_s is None and not u.ended:
+                self._start(u)
+            if was_armed and not u.armed and u.start_s is not None and not u.ended:
+                self._end(u, "crashed")  # disarmed in flight: only a crash does that in the SITL
+        elif t == "LOCAL_POSITION_NED":
+            u.time_s = msg.time_boot_ms / 1000.0
+            self.time_s = max(self.time_s, u.time_s)
+            u.pos_ned_m = np.array([msg.x, msg.y, msg.z], dtype=float)
+            u.speed_m_s = float(math.sqrt(msg.vx**2 + msg.vy**2 + msg.vz**2))
+            u.alt_m = float(-msg.z)
+            if u.start_s is not None and not u.ended:
+                self._sample(u)
+        elif t == "DISTANCE_SENSOR":
+            if u.rays_m is None:
+                u.rays_m = np.full(self.n_rays, msg.max_distance / 100.0)
+            if 0 <= msg.id < len(u.rays_m):
+                u.rays_m[msg.id] = msg.current_distance / 100.0
+        elif t == "MISSION_CURRENT":
+            u.mission_seq = int(msg.seq)
+        elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            if 0 <= msg.seq < len(u.items):
+                self.link.send(sysid, u.items[msg.seq])
+        elif t == "MISSION_ACK":
+            if msg.type == M.MAV_MISSION_ACCEPTED and not u.uploaded:
+                u.uploaded = True
+                self.events.append(f"UAV {u.index + 1}: mission of {len(u.items)} items accepted")
+        elif t == "COMMAND_ACK":
+            pass
+        elif t == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("ascii", "replace")
+            text = text.rstrip("\x00")
+            u.texts.append(text)
+            if text.startswith("Collision with") or text.startswith("Geofence: left the world"):
+                u.collisions += text.startswith("Collision with")
+                if u.start_s is not None and not u.ended:
+                    self._end(u, "crashed")
+                elif not u.ended:
+                    u.crashed = True
+
+    def _drive(self, u: UavState, now: float) -> None:
+        """Upload and launch, retried on a simulated-second timer until acknowledged by the state seen."""
+        if not u.heard or u.ended:
+            return
+        sysid = u.index + 1
+        if not u.uploaded:
+            if now - u.upload_wall_s > self._wall(2.0):
+                count = M.MAVLink_mission_count_message(sysid, 1, len(u.items), M.MAV_MISSION_TYPE_MISSION)
+                self.link.send(sysid, count)
+                u.upload_wall_s = now
+            return
+        if self.cfg.launch and not u.launched:
+            if u.mode in ("TAKEOFF", "OFFBOARD") or (u.armed and u.pos_ned_m is not None and u.alt_m > 5.0):
+                u.launched = True
+            elif now - u.launch_wall_s > self._wall(1.0):
+                if not u.armed:
+                    self.link.command(sysid, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+                self.link.command(sysid, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, u.takeoff_amsl_m)
+                u.launch_wall_s = now
+        # keep the vehicle's current item in step with the course (a lost MISSION_SET_CURRENT is resent)
+        if u.start_s is not None and not u.ended:
+            want = min(int(self.course.next_index[u.index]), len(u.items) - 1)
+            if u.mission_seq != want and now - u.set_current_wall_s > self._wall(0.5):
+                self.link.send(sysid, M.MAVLink_mission_set_current_message(sysid, 1, want))
+                u.set_current_wall_s = now
+
+    def _start(self, u: UavState) -> None:
+        u.start_s = u.time_s
+        self.course.last_reach_s[u.index] = u.time_s
+        self.events.append(f"UAV {u.index + 1}: OFFBOARD at t={u.time_s:.1f} s: episode starts")
+        if u.pos_ned_m is not None:
+            self._sample(u)
+
+    def _sample(self, u: UavState) -> None:
+        assert u.pos_ned_m is not None
+        u.samples_t.append(u.time_s)
+        u.samples_pos.append(u.pos_ned_m.copy())
+        u.samples_seg.append(int(self.course.next_index[u.index]))
+        rng = self.scn.sensors.rays.range_m
+        u.samples_rays.append(u.rays_m.copy() if u.rays_m is not None else np.full(self.n_rays, rng))
+
+    def _sequence(self) -> None:
+        """CourseProgress over the latest positions of the UAVs in their episode."""
+        active = np.array([u.start_s is not None and not u.ended and u.pos_ned_m is not None for u in self.uavs])
+        if not active.any():
+            return
+        pos = np.stack([u.pos_ned_m if u.pos_ned_m is not None else np.zeros(3) for u in self.uavs])
+        prev = self.course._prev
+        if prev is not None:
+            # UAVs not in their episode keep a zero-length segment (no reach before their start)
+            pos = np.where(active[:, None], pos, prev)
+        for ev in self.course.update(self.time_s, pos, active=active):
+            u = self.uavs[ev.uav]
+            label = "goal" if ev.is_goal else f"checkpoint {ev.index + 1}"
+            self.events.append(f"UAV {ev.uav + 1}: {label} at t={ev.time_s - (u.start_s or 0.0):.1f} s")
+            if u.samples_seg:
+                u.samples_seg[-1] = int(self.course.next_index[ev.uav])
+            if not ev.is_goal:
+                self.link.send(ev.uav + 1, M.MAVLink_mission_set_current_message(ev.uav + 1, 1, ev.index + 1))
+                u.set_current_wall_s = time.monotonic()
+        for u in self.uavs:
+            i = u.index
+            if u.ended or u.start_s is None:
+                continue
+            if self.course.done[i]:
+                self._end(u, "done")
+            elif self.course.timed_out[i]:
+                self._end(u, "stuck")
+            elif u.time_s - u.start_s >= self.limit_s:
+                self._end(u, "timeout")
+
+    def _end(self, u: UavState, outcome: Outcome) -> None:
+        u.ended = True
+        u.outcome = outcome
+        if outcome == "crashed":
+            u.crashed = True
+        else:
+            self.link.set_mode(u.index + 1, MAIN_AUTO, SUB_LOITER)  # hold: also releases its offboard pilot
+        self.events.append(f"UAV {u.index + 1}: {outcome}")
+
+    def end_all(self, outcome: Outcome = "timeout") -> None:
+        """End every UAV still running (wall-clock limit, interruption)."""
+        for u in self.uavs:
+            if not u.ended:
+                self._end(u, outcome if u.start_s is not None else "running")
+
+    # --- results ---
+
+    def trajectories(self) -> list[Trajectory]:
+        """One :class:`Trajectory` per UAV (a UAV that never started has its last position only)."""
+        out = []
+        targets = self.course.targets_ned_m
+        for u in self.uavs:
+            if u.samples_t:
+                t = np.asarray(u.samples_t)
+                pos = np.stack(u.samples_pos)
+                seg = np.asarray(u.samples_seg, dtype=np.int64)
+                rays = np.stack(u.samples_rays)
+            else:
+                p = u.pos_ned_m if u.pos_ned_m is not None else np.zeros(3)
+                t, pos, seg = np.array([u.time_s]), p[None].copy(), np.zeros(1, dtype=np.int64)
+                rays = np.full((1, self.n_rays), self.scn.sensors.rays.range_m)
+            out.append(
+                Trajectory(
+                    time_s=t,
+                    pos_m=pos,
+                    goal_m=targets[u.index, -1].copy(),
+                    segment=seg,
+                    outcome=u.outcome,
+                    ray_dist_m=rays,
+                    reached_time_s=tuple(self.course.reached_s[u.index]),
+                    collisions=u.collisions,
+                )
+            )
+        return out
+
+    def rows(self) -> list[dict[str, Any]]:
+        """Per UAV: what the live view shows."""
+        k = self.course.n_checkpoints + 1
+        out = []
+        for u in self.uavs:
+            out.append(
+                {
+                    "uav": u.index + 1,
+                    "progress": f"{min(int(self.course.next_index[u.index]), k)}/{k}",
+                    "mode": u.mode if u.heard else "-",
+                    "alt_m": u.alt_m,
+                    "speed_m_s": u.speed_m_s,
+                    "t_s": (u.time_s - u.start_s) if u.start_s is not None else 0.0,
+                    "state": u.outcome if u.ended else ("flying" if u.start_s is not None else "launching"),
+                }
+            )
+        return out

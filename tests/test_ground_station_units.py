@@ -1,0 +1,150 @@
+"""Ground station and policy autopilot pieces without a SITL: tlog, live view, the MAVLink observation,
+mission geodesy, and `swarm fly`'s one-line refusals of bad input."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import common as M  # noqa: E402
+
+from autopilot.policy_pilot import (  # noqa: E402
+    GuidancePolicy,
+    Telemetry,
+    course3d_spec,
+    guidance_weights,
+    observation_from_telemetry,
+)
+from ground_station.live import LiveView, render_table  # noqa: E402
+from ground_station.tlog import TlogWriter  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def write_tiny_policy(path: Path, obs_dim: int = 54, spec: dict | None = None) -> Path:
+    """A Course3D actor as ONNX: tanh(obs @ W + b) with the linear guidance weights, plus its sidecar."""
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
+    w, b = guidance_weights() if obs_dim == 54 else (np.zeros((obs_dim, 2)), np.zeros(2))
+    graph = helper.make_graph(
+        [helper.make_node("MatMul", ["obs", "W"], ["xw"]), helper.make_node("Add", ["xw", "b"], ["z"]),
+         helper.make_node("Tanh", ["z"], ["action"])],
+        "actor",
+        [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["batch", obs_dim])],
+        [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", 2])],
+        [numpy_helper.from_array(w.astype(np.float32), "W"), numpy_helper.from_array(b.astype(np.float32), "b")],
+    )  # fmt: skip
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    blob = model.SerializeToString()
+    onnx.checker.check_model(model)
+    path.write_bytes(blob)
+    meta = {
+        "format": "swarm-policy/1", "env": "course3d", "algo": "guidance", "spec": spec or course3d_spec(),
+        "onnx_sha256": hashlib.sha256(blob).hexdigest(),
+    }  # fmt: skip
+    path.with_name(path.name + ".json").write_text(json.dumps(meta))
+    return path
+
+
+def test_tlog_is_read_by_pymavlink(tmp_path: Path) -> None:
+    mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    with TlogWriter(tmp_path / "f.tlog") as t:
+        t.write(M.MAVLink_heartbeat_message(1, 12, 0, 0, 4, 3).pack(mav), 1_700_000_000_000_000)
+        t.write(M.MAVLink_local_position_ned_message(100, 1.0, 2.0, -3.0, 0, 0, 0).pack(mav), 1_700_000_000_100_000)
+    conn = mavutil.mavlink_connection(str(tmp_path / "f.tlog"))
+    a, b = conn.recv_match(), conn.recv_match()
+    assert a.get_type() == "HEARTBEAT" and b.get_type() == "LOCAL_POSITION_NED" and b.z == -3.0
+    assert abs(b._timestamp - 1_700_000_000.1) < 1e-3  # the 8-byte big-endian microsecond stamp
+
+
+def test_live_view_renders_in_place_and_as_lines() -> None:
+    rows = [{"uav": 1, "progress": "3/15", "mode": "OFFBOARD", "alt_m": 120.0, "speed_m_s": 23.1, "t_s": 40.0,
+             "state": "flying"}]  # fmt: skip
+    assert "3/15" in render_table(rows, 12.0) and "OFFBOARD" in render_table(rows, 12.0)
+    tty = io.StringIO()
+    v = LiveView(tty, tty=True)
+    v.update(rows, 1.0, force=True)
+    v.update(rows, 2.0, force=True)
+    assert "\x1b[3F\x1b[J" in tty.getvalue()  # redraws over the previous 3 lines
+    plain = io.StringIO()
+    LiveView(plain, tty=False).update(rows, 1.0, force=True)
+    assert "\x1b" not in plain.getvalue() and plain.getvalue().count("\n") == 1
+
+
+def test_observation_from_mavlink_equals_the_training_builder() -> None:
+    """Truth state of a Course3D core -> the SITL's telemetry encodings -> pilot telemetry -> observation."""
+    from autopilot.geo import LocalGeodetic
+    from autopilot.telemetry import ray_quaternions
+    from flightsim.envs.course3d import Course3DCore
+    from ground_station.sequencer import lla_of_ned
+
+    core = Course3DCore(count=2, seed=3)
+    for _ in range(15):  # fly a little: a bank and a climb rate, rays off the nose
+        core.step(np.array([[0.6, 0.3], [-0.4, -0.2]]))
+    st = core.last_step
+    quats = ray_quaternions(core.dirs_body)
+    enc, dec = M.MAVLink(None, 1, 1), M.MAVLink(None, 255, 190)
+    target, _ = core.course.target()
+    for i in range(2):
+        t = st.truth
+        msgs = [
+            M.MAVLink_local_position_ned_message(1000, *t.pos_ned_m[i], *t.vel_ned_m_s[i]),
+            M.MAVLink_attitude_message(1000, *t.euler_rad[i], 0.0, 0.0, 0.0),
+        ]
+        for k, d in enumerate(st.rays.distance_m[i]):
+            msgs.append(M.MAVLink_distance_sensor_message(
+                1000, 1, 25000, int(d * 100), M.MAV_DISTANCE_SENSOR_LASER, k, M.MAV_SENSOR_ROTATION_CUSTOM, 255,
+                0.0, 0.0, [float(x) for x in quats[k]], 100))  # fmt: skip
+        tel = Telemetry(15)
+        for m in msgs:
+            tel.update(dec.parse_buffer(m.pack(enc))[0], 0.0)  # through the wire: float32 and cm
+        # the checkpoint as the ground station uploads it and the pilot reads it back
+        lat, lon, alt = lla_of_ned(core.scenario.origin, target[i])
+        cp = LocalGeodetic(core.scenario.origin).lla_to_ned(round(lat * 1e7) * 1e-7, round(lon * 1e7) * 1e-7, alt)
+        assert np.allclose(cp, target[i], atol=0.02)
+        obs = observation_from_telemetry(tel, cp, core.preset.observation)
+        # tolerance: 1 cm ray quantisation / 250 m, float32 positions and angles, 2 cm mission lat/lon
+        np.testing.assert_allclose(obs, core.obs[i], atol=2e-4)
+
+
+def test_guidance_policy_onnx_matches_numpy(tmp_path: Path) -> None:
+    from autopilot.policy_pilot import load_onnx_policy
+
+    pol = load_onnx_policy(write_tiny_policy(tmp_path / "p.onnx"), course3d_spec())
+    x = np.random.default_rng(0).uniform(-1, 1, (5, 54)).astype(np.float32)
+    np.testing.assert_allclose(pol(x), GuidancePolicy()(x), atol=1e-5)
+
+
+def _fly(*args: str) -> subprocess.CompletedProcess[str]:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run([sys.executable, "-m", "swarmcli", "fly", *args], capture_output=True, text=True,
+                          cwd=ROOT, env=env, timeout=60)  # fmt: skip
+
+
+@pytest.mark.parametrize("case", ["missing", "mismatch", "count", "speedup"])
+def test_fly_bad_input_is_one_line_exit_2(tmp_path: Path, case: str) -> None:
+    scn = str(ROOT / "scenarios" / "course3d.toml")
+    good = str(write_tiny_policy(tmp_path / "p.onnx"))
+    bad = str(write_tiny_policy(tmp_path / "q.onnx", 10, {**course3d_spec(), "obs_dim": 10}))
+    args = {
+        "missing": [scn, "--policy", str(tmp_path / "nope.onnx")],
+        "mismatch": [scn, "--policy", bad],
+        "count": [scn, "--policy", good, "--count", "99"],
+        "speedup": [scn, "--policy", good, "--speedup", "-1"],
+    }[case]
+    r = _fly(*args, "--out", str(tmp_path / "out"))
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and r.stderr.startswith("swarm: error:"), r.stderr
+    assert not (tmp_path / "out").exists()
