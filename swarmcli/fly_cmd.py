@@ -282,7 +282,7 @@ def write_outputs(
     top, side = course3d_comparison(scn, per, out / "top.png", out / "side.png", title=f"{scn.name}: {ev.policy_name}")
     m = ev.episodes[0].metrics
     lines = [
-        f"# {scn.name}: {ev.policy_name} over MAVLink",
+        f"# {scn.name}: {ev.policy_name}",
         "",
         f"Policy `{args.policy}`; {ev.n_uavs} UAVs; seed {info['seed']}; SITL at {info['speedup']:g}x "
         f"({'connected' if info['connect'] else 'started by swarm fly'}); "
