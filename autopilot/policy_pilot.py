@@ -45,7 +45,6 @@ import enum
 import math
 import os
 import time
-import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -72,6 +71,7 @@ from flightsim.policy_io import (  # noqa: E402
     observation_names,
     ray_hits_body_m,
 )
+from flightsim.presets import COURSE3D_PRESET, load_sections  # noqa: E402
 
 FloatArray = NDArray[np.float64]
 Policy = Callable[[NDArray[np.float32]], NDArray[Any]]
@@ -80,8 +80,8 @@ COMPANION_COMPID = int(M.MAV_COMP_ID_ONBOARD_COMPUTER)
 """The pilot's component id (191), as a PX4 companion computer."""
 API_BASE_PORT = 14540
 """The pilot's local port for vehicle i: API_BASE_PORT + i + port offset (PX4 SITL layout)."""
-DEFAULT_PRESET = Path(__file__).resolve().parents[1] / "flightsim" / "envs" / "presets" / "course3d.toml"
-"""Course3D's preset, read here without importing the environment (it loads gymnasium)."""
+DEFAULT_PRESET = COURSE3D_PRESET
+"""Course3D's preset (a data file: reading it imports no RL code)."""
 
 # rates the pilot asks for on its own link, Hz of simulated time (set to the decision rate at run time)
 _STREAMS = (
@@ -118,22 +118,15 @@ def course3d_spec(n_rays: int = 15, discrete: bool = False) -> dict[str, Any]:
 def load_preset_configs(
     path: str | Path = DEFAULT_PRESET, ray_range_m: float | None = None
 ) -> tuple[CommandConfig, ObservationConfig]:
-    """The [command] and [observation] sections of a Course3D preset file (unknown keys -> ValueError).
+    """The [command] and [observation] sections of a Course3D preset file, read as training reads them.
 
     ray_range_m replaces the observation's ray divisor (Course3D takes it from the scenario).
+    Raises flightsim.presets.PresetError on an unknown key or a wrong type.
     """
-    data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-
-    def section(cls: type[Any], name: str) -> Any:
-        table = dict(data.get(name, {}))
-        known = {f.name for f in dataclasses.fields(cls)}
-        bad = sorted(set(table) - known)
-        if bad:
-            raise ValueError(f"{path}: {name}.{bad[0]}: unknown key")
-        return cls(**table)
-
-    cmd: CommandConfig = section(CommandConfig, "command")
-    obs: ObservationConfig = section(ObservationConfig, "observation")
+    parts = load_sections(path, {"command": CommandConfig, "observation": ObservationConfig},
+                          ignore=("reward", "episode"))
+    cmd: CommandConfig = parts["command"]
+    obs: ObservationConfig = parts["observation"]
     if ray_range_m is not None:
         obs = dataclasses.replace(obs, ray_range_m=float(ray_range_m))
     return cmd, obs

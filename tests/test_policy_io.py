@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -220,3 +221,19 @@ def test_bad_configs_raise() -> None:
         CommandConfig(pitch_limit_deg=10.0, pitch_trim_deg=20.0)
     with pytest.raises(ValueError, match="frame"):
         ObservationConfig(frame="ned")  # type: ignore[arg-type]
+
+
+def test_policy_autopilot_reads_the_preset_as_training_does(tmp_path: Path) -> None:
+    from autopilot.policy_pilot import load_preset_configs
+    from flightsim.envs.course3d import load_preset
+    from flightsim.presets import PresetError
+
+    cmd, obs = load_preset_configs()
+    trained = load_preset()
+    assert cmd == trained.command and obs == trained.observation
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[command]\nbank_limt_deg = 30.0\n")
+    with pytest.raises(
+        PresetError, match=r"bad.toml: command.bank_limt_deg: unknown key \(did you mean 'bank_limit_deg'"
+    ):
+        load_preset_configs(bad)

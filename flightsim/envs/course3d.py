@@ -31,9 +31,7 @@ with arrays as :mod:`flightsim.envs.api` specifies. Both drive the same :class:`
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -59,6 +57,7 @@ from flightsim.policy_io import (
     observation_names,
     ray_hits_body_m,
 )
+from flightsim.presets import COURSE3D_PRESET, PresetError, load_sections
 from flightsim.rays import HIT_NONE
 from flightsim.scenario import Scenario, load_scenario
 from flightsim.swarm import Controls, Swarm, SwarmStep
@@ -68,7 +67,7 @@ ObsSource = Literal["truth", "sensors"]
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "course3d.toml"
 """The shipped Course3D scenario (in the source tree)."""
-DEFAULT_PRESET = Path(__file__).resolve().parent / "presets" / "course3d.toml"
+DEFAULT_PRESET = COURSE3D_PRESET
 """The shipped preset of rewards, command mapping and observation normalisation."""
 
 OUTCOME_NAMES = ("flying", "goal", "collision", "timeout", "out_of_bounds", "episode_limit")
@@ -131,55 +130,11 @@ class Course3DPreset:
     """Observation frame and normalisation (ray_range_m is replaced by the scenario's ray range)."""
 
 
-class PresetError(ValueError):
-    """A preset file problem: ``FILE: SECTION.KEY: what was expected``."""
-
-
-def _section(cls: type[Any], table: Any, file: str, name: str) -> Any:
-    if not isinstance(table, dict):
-        raise PresetError(f"{file}: {name}: expected a table, got {table!r}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    values: dict[str, Any] = {}
-    for key, value in table.items():
-        if key not in fields:
-            close = difflib.get_close_matches(key, list(fields), n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else ""
-            raise PresetError(f"{file}: {name}.{key}: unknown key{hint}; expected one of: {', '.join(fields)}")
-        default = getattr(cls(), key)
-        if isinstance(default, bool):
-            ok = isinstance(value, bool)
-        elif isinstance(default, float):
-            ok = isinstance(value, int | float) and not isinstance(value, bool)
-            value = float(value) if ok else value
-        else:
-            ok = isinstance(value, type(default))
-        if not ok:
-            raise PresetError(f"{file}: {name}.{key}: expected {type(default).__name__}, got {value!r}")
-        values[key] = value
-    try:
-        return cls(**values)
-    except ValueError as exc:
-        raise PresetError(f"{file}: {name}: {exc}") from None
-
-
 def load_preset(path: str | Path = DEFAULT_PRESET) -> Course3DPreset:
     """Read a preset TOML file ([reward], [episode], [command], [observation]; each optional)."""
-    p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise PresetError(f"{p}: cannot read: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise PresetError(f"{p}: not valid TOML: {exc}") from None
-    sections = {"reward": RewardConfig, "episode": EpisodeConfig, "command": CommandConfig}
-    sections_obs = {"observation": ObservationConfig}
-    unknown = set(data) - set(sections) - set(sections_obs)
-    if unknown:
-        raise PresetError(f"{p}: {sorted(unknown)[0]}: unknown section; expected reward, episode, command, observation")
-    parts = {
-        name: _section(cls, data.get(name, {}), str(p), name) for name, cls in {**sections, **sections_obs}.items()
-    }
-    return Course3DPreset(**parts)
+    sections = {"reward": RewardConfig, "episode": EpisodeConfig, "command": CommandConfig,
+                "observation": ObservationConfig}
+    return Course3DPreset(**load_sections(path, sections))
 
 
 # --- the core ------------------------------------------------------------------------------------
