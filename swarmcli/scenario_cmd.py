@@ -66,8 +66,11 @@ def _check(args: argparse.Namespace) -> int:
             print(f"error: {exc}", file=sys.stderr)
             failed += 1
             continue
+        obstacles = f"{len(scn.obstacles)} obstacles"
+        if scn.world.grid is not None:
+            obstacles += f" + {int(scn.world.grid.occupancy().sum())} occupied grid cells"
         print(
-            f"ok: {f} ({scn.name}: {scn.dim}D, {scn.fleet.count} UAVs, {len(scn.obstacles)} obstacles, "
+            f"ok: {f} ({scn.name}: {scn.dim}D, {scn.fleet.count} UAVs, {obstacles}, "
             f"{len(scn.course.checkpoints)} checkpoints)"
         )
     return 2 if failed else 0
