@@ -234,3 +234,51 @@ def test_mode_changes_takeoff_and_flight(sitl: Any) -> None:
     ack = recv(sitl, "COMMAND_ACK", 1.5, cond=lambda m: m.command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
     assert ack is None
     assert _mode(sitl) == "LOITER"
+
+
+def test_mission_with_change_speed_and_rtl_items_is_flown(sitl: Any) -> None:
+    """Vehicle 2 flies WP -> DO_CHANGE_SPEED 18 m/s -> WP -> RTL item: the speed changes, then it returns."""
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14541 + OFFSET}", source_system=246)
+    try:
+        assert conn.wait_heartbeat(timeout=20) is not None
+        pos = recv(conn, "GLOBAL_POSITION_INT", cond=lambda m: m.get_srcSystem() == 2)
+        lat0, lon0 = pos.lat * 1e-7, pos.lon * 1e-7
+
+        def wp(seq: int, dn: float) -> Any:
+            return M.MAVLink_mission_item_int_message(
+                2, 1, seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 25.0, 0, 0,
+                int((lat0 + dn * 9e-6) * 1e7), int(lon0 * 1e7), 60.0, 0)  # fmt: skip
+
+        def cmd(seq: int, command: int, p1: float = 0.0, p2: float = 0.0) -> Any:
+            return M.MAVLink_mission_item_int_message(
+                2, 1, seq, M.MAV_FRAME_MISSION, command, 0, 1, p1, p2, 0, 0, 0, 0, 0.0, 0)  # fmt: skip
+
+        items = [wp(0, 250.0), cmd(1, M.MAV_CMD_DO_CHANGE_SPEED, 0.0, 18.0), wp(2, 700.0),
+                 cmd(3, M.MAV_CMD_NAV_RETURN_TO_LAUNCH)]  # fmt: skip
+        conn.mav.mission_count_send(2, 1, len(items), 0)
+        while True:
+            m = recv(conn, ["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"])
+            assert m is not None, "mission upload stalled"
+            if m.get_type() == "MISSION_ACK":
+                assert m.type == M.MAV_MISSION_ACCEPTED
+                break
+            conn.mav.send(items[m.seq])
+        conn.mav.command_long_send(2, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        assert recv(conn, "COMMAND_ACK", cond=lambda m: m.command == M.MAV_CMD_COMPONENT_ARM_DISARM).result == 0
+        conn.mav.command_long_send(2, 1, M.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0)
+        assert recv(conn, "COMMAND_ACK", cond=lambda m: m.command == M.MAV_CMD_MISSION_START).result == 0
+        # the first waypoint is reached, then the DO_CHANGE_SPEED item is consumed on the way to the second
+        assert recv(conn, "MISSION_ITEM_REACHED", 90, cond=lambda m: m.seq == 0) is not None
+        cur = recv(conn, "MISSION_CURRENT", 10, cond=lambda m: m.get_srcSystem() == 2 and m.seq == 2)
+        assert cur is not None
+        # slows from the 23 m/s trim to the new airspeed (VFR_HUD reports the estimate) and holds it
+        slowed = recv(conn, "VFR_HUD", 60, cond=lambda m: m.get_srcSystem() == 2 and m.airspeed < 19.0)
+        assert slowed is not None, "never slowed towards 18 m/s"
+        hud = [recv(conn, "VFR_HUD", 5, cond=lambda m: m.get_srcSystem() == 2) for _ in range(60)]
+        tail = [round(h.airspeed, 1) for h in hud[-20:]]
+        assert abs(sum(tail) / len(tail) - 18.0) < 1.0, tail
+        # the RTL item switches the vehicle to AUTO.RTL
+        hb = recv(conn, "HEARTBEAT", 90, cond=lambda m: m.get_srcSystem() == 2 and mavutil.mode_string_v10(m) == "RTL")
+        assert hb is not None
+    finally:
+        conn.close()
