@@ -1,6 +1,6 @@
 """Training throughput: ours against Stable-Baselines3 on Pendulum-v1, and agent-transitions/s on P2D.
 
-    /tmp/venv1/bin/python bench/train_throughput.py [--algos sac,ddpg,ppo,trpo] [--off-steps 2000]
+    .venv/bin/python bench/train_throughput.py [--algos sac,ddpg,ppo,trpo] [--off-steps 2000]
 
 Same network sizes, batch sizes and update ratio on both sides (SB3's defaults): SAC 256x256,
 batch 256, one gradient step per env step; DDPG 400x300, batch 256, 1:1; PPO 64x64, 2048-step

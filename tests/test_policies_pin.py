@@ -8,7 +8,7 @@ Refactors and speed-ups of ``policies/`` must leave both hashes unchanged: a cha
 the arithmetic or the order of random draws moved, not just the code.
 
 Regenerate (only for an intended change of the maths) with
-``/tmp/venv1/bin/python tests/test_policies_pin.py``.
+``.venv/bin/python tests/test_policies_pin.py``.
 """
 
 from __future__ import annotations

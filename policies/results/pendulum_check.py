@@ -1,6 +1,6 @@
 """Rerun the known-answer check: each algorithm on Pendulum-v1 at SB3's step budget, 3 seeds.
 
-    /tmp/venv1/bin/python -m policies.results.pendulum_check [--algos sac,ddpg,ppo,trpo] [--seeds 0,1,2]
+    .venv/bin/python -m policies.results.pendulum_check [--algos sac,ddpg,ppo,trpo] [--seeds 0,1,2]
 
 Trains with the gym.toml presets (one torch thread each, one run at a time), evaluates the final
 policy deterministically over 10 episodes, and writes policies/results/pendulum.json with the
