@@ -108,20 +108,27 @@ class SwarmSensors:
         GPS fixes are delivered ``latency_s`` after they were measured.
         """
         cfg = self.config
-        gyro = body_rates_rad_s + self.gyro_bias_rad_s + self._draw((3,)) * cfg.imu.gyro_noise_rad_s
-        accel = specific_force_body_m_s2 + self.accel_bias_m_s2 + self._draw((3,)) * cfg.imu.accel_noise_m_s2
-        if self._baro_clock.due(time_s):
-            alt = -pos_ned_m[:, 2]
-            self._baro_alt_m = alt + self.baro_bias_m + self._draw(()) * cfg.baro.noise_m
-        if self._airspeed_clock.due(time_s):
-            self._airspeed_m_s = np.maximum(airspeed_m_s + self._draw(()) * cfg.airspeed.noise_m_s, 0.0)
+        baro_due = self._baro_clock.due(time_s)
+        airspeed_due = self._airspeed_clock.due(time_s)
+        gps_due = self._gps_clock.due(time_s)
+        # one generator call per UAV per sample for every draw it needs (columns in a fixed order)
+        z = self._draw((6 + baro_due + airspeed_due + 6 * gps_due,))
+        gyro = body_rates_rad_s + self.gyro_bias_rad_s + z[:, 0:3] * cfg.imu.gyro_noise_rad_s
+        accel = specific_force_body_m_s2 + self.accel_bias_m_s2 + z[:, 3:6] * cfg.imu.accel_noise_m_s2
+        k = 6
+        if baro_due:
+            self._baro_alt_m = -pos_ned_m[:, 2] + self.baro_bias_m + z[:, k] * cfg.baro.noise_m
+            k += 1
+        if airspeed_due:
+            self._airspeed_m_s = np.maximum(airspeed_m_s + z[:, k] * cfg.airspeed.noise_m_s, 0.0)
+            k += 1
         g = cfg.gps
-        if self._gps_clock.due(time_s):
-            noise = self._draw((3,)) * np.array([g.pos_noise_h_m, g.pos_noise_h_m, g.pos_noise_v_m])
+        if gps_due:
+            sd_pos = np.array([g.pos_noise_h_m, g.pos_noise_h_m, g.pos_noise_v_m])
             fix = GpsFix(
                 time_s=time_s,
-                pos_ned_m=pos_ned_m + noise,
-                vel_ned_m_s=vel_ned_m_s + self._draw((3,)) * g.vel_noise_m_s,
+                pos_ned_m=pos_ned_m + z[:, k : k + 3] * sd_pos,
+                vel_ned_m_s=vel_ned_m_s + z[:, k + 3 : k + 6] * g.vel_noise_m_s,
             )
             self._gps_queue.append(fix)
         new = False
