@@ -54,9 +54,12 @@ def export_onnx(module: nn.Module, obs_dim: int, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def export_run(run_dir: Path, out: Path) -> dict[str, Any]:
-    """Write ``out`` (ONNX) and ``out.json`` (sidecar) from the run's checkpoint; returns the sidecar."""
-    agent, meta = agent_from_run(Path(run_dir))
+def export_run(run_dir: Path, out: Path, checkpoint: str = "last") -> dict[str, Any]:
+    """Write ``out`` (ONNX) and ``out.json`` (sidecar) from the run's checkpoint; returns the sidecar.
+
+    checkpoint: "last" (the end of training) or "best" (the run's best periodic evaluation).
+    """
+    agent, meta = agent_from_run(Path(run_dir), checkpoint)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     export_onnx(agent.export_module(), int(meta["spec"]["obs_dim"]), out)
@@ -71,6 +74,8 @@ def export_run(run_dir: Path, out: Path) -> dict[str, Any]:
         "seed": meta["seed"],
         "num_agents": meta["num_agents"],
         "checkpoint_step": meta["checkpoint_step"],
+        "checkpoint": meta["checkpoint"],
+        "checkpoint_eval": meta.get("checkpoint_eval"),
         "config": meta["config"],
         "input": {"name": "obs", "shape": ["batch", spec["obs_dim"]], "dtype": "float32"},
         "output": {

@@ -5,7 +5,10 @@
 * ``config.toml`` -- the resolved algorithm config and a ``[run]`` table (env, algo, seed, ...);
 * ``run.json`` -- the same plus the env's SpaceSpec (what ``swarm export`` reads);
 * ``metrics.csv`` and ``tb/`` -- logs (train/..., eval/..., loss/...);
-* ``checkpoint.pt`` -- everything needed to resume, rewritten atomically (temp file + os.replace).
+* ``checkpoint.pt`` -- everything needed to resume, rewritten atomically (temp file + os.replace);
+* ``best.pt`` -- the weights of the best periodic evaluation so far (highest eval/success_rate, then
+  eval/return; for swarm envs success is the share of agents that reached their goal), as
+  Stable-Baselines3's EvalCallback keeps ``best_model``; ``swarm export --checkpoint best`` takes it.
 
 Determinism: the same seed on CPU gives the same weights (one torch thread; every random draw
 comes from generators seeded from ``seed`` and saved in checkpoints). Resume is exact when the
@@ -34,6 +37,7 @@ from policies.buffers import copies_reset, true_next_obs
 from policies.config import load_config, to_toml
 
 CHECKPOINT = "checkpoint.pt"
+BEST = "best.pt"
 CHECKPOINT_FORMAT = "swarm-checkpoint/1"
 SWARM_ENVS = ("p2d", "course3d")
 
@@ -118,8 +122,16 @@ def _spec_dict(spec: SpaceSpec) -> dict[str, Any]:
     return d
 
 
+# outcome codes shared by P2D and Course3D (info["outcome"] of copies that reset)
+OUTCOME_GOAL, OUTCOME_COLLISION = 1, 2
+
+
 def evaluate(agent: Any, env: Any, episodes: int, seed: int) -> dict[str, float]:
-    """Deterministic actions for ``episodes`` episodes (copies that reset); mean return per agent."""
+    """Deterministic actions for ``episodes`` episodes (copies that reset); mean return per agent.
+
+    Swarm envs also give eval/success_rate and eval/collision_rate: the share of agents whose
+    episode ended at their goal or in a collision.
+    """
     actor = agent.export_module()
     spec: SpaceSpec = agent.spec
     obs = env.reset(seed=seed)
@@ -128,6 +140,8 @@ def evaluate(agent: Any, env: Any, episodes: int, seed: int) -> dict[str, float]
     length = np.zeros(b)
     returns: list[float] = []
     lengths: list[float] = []
+    goals: list[float] = []
+    hits: list[float] = []
     from policies.base import to_env_actions
 
     with torch.no_grad():
@@ -139,14 +153,26 @@ def evaluate(agent: Any, env: Any, episodes: int, seed: int) -> dict[str, float]
             for i in np.flatnonzero(copies_reset(st.terminated, st.truncated, st.active)):
                 returns.append(float(ret[i].mean()))
                 lengths.append(float(length[i]))
+                if "outcome" in st.info:
+                    goals.append(float(np.mean(st.info["outcome"][i] == OUTCOME_GOAL)))
+                    hits.append(float(np.mean(st.info["outcome"][i] == OUTCOME_COLLISION)))
                 ret[i] = 0.0
                 length[i] = 0
             obs = st.obs
-    return {
+    out = {
         "eval/return": float(np.mean(returns)),
         "eval/return_std": float(np.std(returns)),
         "eval/length": float(np.mean(lengths)),
     }
+    if goals:
+        out["eval/success_rate"] = float(np.mean(goals))
+        out["eval/collision_rate"] = float(np.mean(hits))
+    return out
+
+
+def eval_score(row: dict[str, float]) -> tuple[float, float]:
+    """What makes an evaluation better: success rate first (when the env has one), then return."""
+    return (row.get("eval/success_rate", 0.0), row["eval/return"])
 
 
 def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
@@ -178,8 +204,13 @@ def build_agent(algo: str, spec: SpaceSpec, num_envs: int, num_agents: int, cfg:
         raise TrainError(str(exc)) from None
 
 
-def agent_from_run(run_dir: Path) -> tuple[Any, dict[str, Any]]:
-    """(agent with the checkpoint's weights, run.json metadata) of a run folder (for export/eval)."""
+def agent_from_run(run_dir: Path, which: str = "last") -> tuple[Any, dict[str, Any]]:
+    """(agent with the checkpoint's weights, run.json metadata) of a run folder (for export/eval).
+
+    which: "last" (checkpoint.pt, the end of training) or "best" (best.pt, the best evaluation).
+    """
+    if which not in ("last", "best"):
+        raise TrainError(f"checkpoint must be 'last' or 'best', got {which!r}")
     from policies.config import build_config
 
     meta_path = run_dir / "run.json"
@@ -197,13 +228,22 @@ def agent_from_run(run_dir: Path) -> tuple[Any, dict[str, Any]]:
         cfg = build_config(algo_module(meta["algo"]).Config, meta["config"], f"{meta_path}: config")
     except (ValueError, KeyError, TypeError) as exc:
         raise TrainError(f"{meta_path}: unreadable run metadata ({exc})") from None
-    ck = load_checkpoint(run_dir / CHECKPOINT)
+    path = run_dir / (CHECKPOINT if which == "last" else BEST)
+    if which == "best" and not path.is_file():
+        raise TrainError(f"{run_dir}: no best.pt (it is written at the run's periodic evaluations)")
+    ck = load_checkpoint(path)
     agent = build_agent(meta["algo"], spec, meta["num_envs"], meta["num_agents"], cfg, meta["seed"])
     try:
-        agent.load_state_dict(ck["agent"])
+        if which == "last":
+            agent.load_state_dict(ck["agent"])
+        else:
+            agent.export_module().load_state_dict(ck["actor"])
     except (KeyError, RuntimeError, ValueError, TypeError) as exc:
-        raise TrainError(f"{run_dir / CHECKPOINT}: does not fit the run's config ({str(exc)[:160]})") from None
+        raise TrainError(f"{path}: does not fit the run's config ({str(exc)[:160]})") from None
     meta["checkpoint_step"] = ck["step"]
+    meta["checkpoint"] = which
+    if "eval" in ck:
+        meta["checkpoint_eval"] = ck["eval"]
     return agent, meta
 
 
@@ -275,12 +315,14 @@ def train(job: TrainSpec) -> dict[str, Any]:
     ep_ret = np.zeros((b, n))
     ep_len = np.zeros(b)
     recent: deque[float] = deque(maxlen=20)
+    recent_goal: deque[float] = deque(maxlen=20)  # share of agents at their goal, swarm envs
     elapsed = 0.0
     if ck is not None:
         agent.load_state_dict(ck["agent"])
         step, elapsed = int(ck["step"]), float(ck["elapsed"])
         loop = ck["loop"]
         ep_ret, ep_len, recent = loop["ep_ret"], loop["ep_len"], deque(loop["recent"], maxlen=20)
+        recent_goal = deque(loop.get("recent_goal", []), maxlen=20)
         torch.set_rng_state(ck["torch_rng"])
         if ck.get("env") is not None:
             env.close()
@@ -312,7 +354,8 @@ def train(job: TrainSpec) -> dict[str, Any]:
                 "agent": agent.state_dict(),
                 "torch_rng": torch.get_rng_state(),
                 "env": env_blob,
-                "loop": {"obs": obs, "ep_ret": ep_ret, "ep_len": ep_len, "recent": list(recent)},
+                "loop": {"obs": obs, "ep_ret": ep_ret, "ep_len": ep_len, "recent": list(recent),
+                         "recent_goal": list(recent_goal)},
             },
         )
 
@@ -328,6 +371,7 @@ def train(job: TrainSpec) -> dict[str, Any]:
     next_ckpt = (step // ckpt_every + 1) * ckpt_every
     next_log = (step // job.log_every + 1) * job.log_every
     last_eval: dict[str, float] = {}
+    best_eval: dict[str, float] | None = load_checkpoint(out / BEST).get("eval") if (out / BEST).is_file() else None
     try:
         while step < job.steps:
             actions = agent.act(obs, np.ones((b, n), bool))
@@ -340,6 +384,8 @@ def train(job: TrainSpec) -> dict[str, Any]:
             ep_len += 1
             for i in np.flatnonzero(reset):
                 recent.append(float(ep_ret[i].mean()))
+                if "outcome" in st.info:
+                    recent_goal.append(float(np.mean(st.info["outcome"][i] == OUTCOME_GOAL)))
                 ep_ret[i] = 0.0
                 ep_len[i] = 0
             obs = st.obs
@@ -352,16 +398,30 @@ def train(job: TrainSpec) -> dict[str, Any]:
                 row = {"train/steps_per_s": rate, "train/agent_transitions_per_s": rate * n}
                 if recent:
                     row["train/episode_return"] = float(np.mean(recent))
+                if recent_goal:
+                    row["train/success_rate"] = float(np.mean(recent_goal))
                 row.update({k: float(np.mean(v)) for k, v in losses.items()})
                 logger.log(step, elapsed + now - t0, row)
                 losses.clear()
                 last_log_t, last_log_step = now, step
                 next_log += job.log_every
                 if bar is not None and recent:
-                    bar.set_postfix(ret=f"{np.mean(recent):.1f}", refresh=False)
+                    post = {"ret": f"{np.mean(recent):.2f}"}
+                    if recent_goal:
+                        post["goal"] = f"{np.mean(recent_goal):.0%}"
+                    bar.set_postfix(post, refresh=False)
             if step >= next_eval or step >= job.steps:
                 last_eval = evaluate(agent, eval_env, job.eval_episodes, seed=job.seed + 1_000_003)
                 logger.log(step, elapsed + time.perf_counter() - t0, last_eval)
+                if best_eval is None or eval_score(last_eval) > eval_score(best_eval):
+                    best_eval = last_eval
+                    save_checkpoint(
+                        out / BEST,
+                        {"format": CHECKPOINT_FORMAT, "algo": job.algo, "env_name": job.env, "spec": _spec_dict(spec),
+                         "step": step, "eval": last_eval,
+                         # the actor only: what export and evaluation use (no replay buffer, no optimiser)
+                         "actor": {k: v.detach().clone() for k, v in agent.export_module().state_dict().items()}},
+                    )
                 next_eval += eval_every
             if step >= next_ckpt or step >= job.steps:
                 checkpoint()
@@ -376,6 +436,7 @@ def train(job: TrainSpec) -> dict[str, Any]:
         "run_dir": str(out),
         "step": step,
         "eval_return": last_eval.get("eval/return"),
+        "best_eval": best_eval,
         "train_return": float(np.mean(recent)) if recent else None,
         "elapsed_s": elapsed + time.perf_counter() - t0,
     }

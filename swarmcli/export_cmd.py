@@ -19,6 +19,10 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument("run_dir", metavar="RUN_DIR", type=Path, help="a run folder written by 'swarm train'")
     p.add_argument("--out", metavar="FILE", type=Path, default=None, help="ONNX file (default RUN_DIR/policy.onnx)")
+    p.add_argument(
+        "--checkpoint", choices=("last", "best"), default="last",
+        help="'last': the end of training (default); 'best': the run's best periodic evaluation (best.pt)",
+    )
     p.set_defaults(func=run)
 
 
@@ -30,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     from policies.train import TrainError
 
     try:
-        meta = export_run(args.run_dir, out)
+        meta = export_run(args.run_dir, out, args.checkpoint)
     except TrainError as exc:
         raise UserError(str(exc)) from None
     s = meta["spec"]

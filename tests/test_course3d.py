@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,8 @@ from flightsim.scenario import Scenario, parse_scenario
 
 G = 9.80665
 TP = Course3DPreset().reward.time_penalty
+# the paper's reward terms only (no progress shaping): the known answers below are per term
+PAPER = dataclasses.replace(Course3DPreset(), reward=dataclasses.replace(Course3DPreset().reward, progress_per_m=0.0))
 
 
 def corridor(
@@ -143,7 +146,7 @@ def test_batched_copy_matches_the_parallel_env() -> None:
 
 
 def test_batched_copies_reset_by_themselves_at_the_episode_limit() -> None:
-    batched = Course3DBatched(num_envs=2, count=2, seed=0, episode_limit_s=0.5)
+    batched = Course3DBatched(num_envs=2, count=2, seed=0, episode_limit_s=0.5, preset=PAPER)
     first = batched.reset()
     zero = np.zeros((2, 2, 2), dtype=np.float32)
     for k in range(5):
@@ -172,7 +175,7 @@ def test_batched_discrete_actions_shape() -> None:
 
 
 def test_reaching_a_checkpoint_gives_its_reward_in_that_step_and_the_goal_ends_the_uav() -> None:
-    env = Course3DParallelEnv(corridor(checkpoints=[60.0, 120.0]))  # a checkpoint, then the goal
+    env = Course3DParallelEnv(corridor(checkpoints=[60.0, 120.0]), preset=PAPER)  # a checkpoint, then the goal
     env.reset()
     rewards, infos = [], []
     for _ in range(80):
@@ -193,7 +196,7 @@ def test_reaching_a_checkpoint_gives_its_reward_in_that_step_and_the_goal_ends_t
 
 def test_hitting_an_obstacle_gives_minus_one_and_ends_the_uav_with_near_misses_before() -> None:
     wall = {"shape": "box", "center_ned_m": [80.0, 0.0, -100.0], "size_m": [10.0, 60.0, 60.0]}
-    env = Course3DParallelEnv(corridor([wall]))
+    env = Course3DParallelEnv(corridor([wall]), preset=PAPER)
     env.reset()
     rew = env.core.preset.reward
     rewards, expected = [], []
@@ -215,7 +218,7 @@ def test_hitting_an_obstacle_gives_minus_one_and_ends_the_uav_with_near_misses_b
 def test_checkpoint_timeout_gives_minus_half_and_truncates() -> None:
     scn = corridor(checkpoints=[1900.0])
     scn = scn.model_copy(update={"course": scn.course.model_copy(update={"checkpoint_timeout_s": 1.0})})
-    env = Course3DParallelEnv(scn)
+    env = Course3DParallelEnv(scn, preset=PAPER)
     env.reset()
     for _ in range(15):
         _, r, te, tr, info = env.step({"uav0": np.zeros(2)})
@@ -223,6 +226,34 @@ def test_checkpoint_timeout_gives_minus_half_and_truncates() -> None:
             break
     assert tr["uav0"] and not te["uav0"] and info["uav0"]["outcome"] == "timeout"
     assert r["uav0"] == pytest.approx(-0.5 - TP)
+
+
+def test_progress_reward_is_k_times_the_distance_gained_and_restarts_at_each_checkpoint() -> None:
+    k = 0.01
+    only = dataclasses.replace(
+        PAPER, reward=dataclasses.replace(PAPER.reward, progress_per_m=k, checkpoint=0.0, time_penalty=0.0)
+    )
+    env = Course3DParallelEnv(corridor(checkpoints=[200.0, 400.0], east_m=(5.0,)), preset=only)
+    env.reset()
+    core = env.core
+    pos0 = core.last_step.truth.pos_ned_m[0].copy()
+    total, k_cp = 0.0, None
+    for i in range(150):
+        _, r, te, tr, info = env.step({"uav0": np.zeros(2)})
+        total += r["uav0"]
+        if k_cp is None and info["uav0"]["next_checkpoint"] == 1:
+            k_cp, pos_cp = i, core.last_step.truth.pos_ned_m[0].copy()
+        if te["uav0"] or tr["uav0"]:
+            break
+    assert k_cp is not None and not (te["uav0"] or tr["uav0"])
+    # telescoping: k (d0 - d(at reach)) to the first checkpoint, then k (d(at reach) - d_now) to the second
+    cp1, cp2 = np.array([200.0, 0.0, -100.0]), np.array([400.0, 0.0, -100.0])
+    pos = core.last_step.truth.pos_ned_m[0]
+    expected = k * (np.linalg.norm(cp1 - pos0) - np.linalg.norm(cp1 - pos_cp)) + k * (
+        np.linalg.norm(cp2 - pos_cp) - np.linalg.norm(cp2 - pos)
+    )
+    assert total == pytest.approx(expected, rel=1e-9)
+    assert total > k * 250.0  # flew ~345 m straight down the course
 
 
 # --- flight --------------------------------------------------------------------------------------

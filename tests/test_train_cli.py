@@ -149,3 +149,28 @@ def test_trains_and_exports_on_p2d(tmp_path: Path, algo: str, extra: list[str]) 
     env = envs.make_batched("p2d", scenario=str(P2D_N6), num_envs=1, **opts)
     policy = load_policy(tmp_path / "p.onnx", env.spec)  # the spec it was trained on fits
     assert policy(env.reset(seed=0)[0]).shape[0] == env.num_agents
+
+
+@pytest.mark.skipif(not P2D_N6.exists(), reason="P2D scenarios not in this checkout")
+def test_best_checkpoint_is_the_best_evaluation_and_exports(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run"
+    argv = ["train", "--env", "p2d", "--algo", "ppo", "--scenario", str(P2D_N6), "--steps", "96", "--out", str(out)]
+    argv += ["--env-opt", "max_steps=30", "--set", "num_envs=2"]
+    argv += ["--set", "rollout_size=24", "--set", "minibatch_size=12"]
+    argv += ["--eval-every", "16", "--eval-episodes", "1", "--quiet", "--no-tensorboard"]
+    assert main(argv) == 0
+    m = read_metrics(out)
+    succ, ret, hit = dict(m["eval/success_rate"]), dict(m["eval/return"]), dict(m["eval/collision_rate"])
+    assert len(succ) == 6 and all(0.0 <= v <= 1.0 for v in [*succ.values(), *hit.values()])
+    # the first evaluation with the highest (success rate, return)
+    best_step = max(sorted(ret), key=lambda s: (succ[s], ret[s]))
+    best = torch.load(out / "best.pt", weights_only=False)
+    assert best["step"] == best_step and best["eval"]["eval/return"] == pytest.approx(ret[best_step])
+    assert main(["export", str(out), "--checkpoint", "best", "--out", str(tmp_path / "b.onnx")]) == 0
+    side = json.loads((tmp_path / "b.onnx.json").read_text())
+    assert side["checkpoint"] == "best" and side["checkpoint_step"] == best_step
+    (out / "best.pt").unlink()
+    capsys.readouterr()
+    assert main(["export", str(out), "--checkpoint", "best", "--out", str(tmp_path / "c.onnx")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "no best.pt" in err and len(err.splitlines()) == 1

@@ -8,7 +8,9 @@ observation is :func:`~flightsim.policy_io.build_observations` (54 values for 15
 
 Rewards (values in ``presets/course3d.toml``, see :class:`RewardConfig`): + per checkpoint and
 for the goal, -1 on a collision, a 1/d near-miss penalty from the closest ray hit, a time penalty
-every step, -0.5 on a checkpoint timeout.
+every step, -0.5 on a checkpoint timeout, and an optional potential-based progress term per metre
+gained towards the next checkpoint (the paper's sparse terms alone leave a random policy without a
+gradient over the 300-400 m between checkpoints).
 
 An agent ends when it reaches its goal, crashes or leaves the world (``terminated``), or when its
 next checkpoint times out or the episode limit is reached (``truncated``: both are time limits the
@@ -100,12 +102,15 @@ class RewardConfig:
     """k of the near-miss penalty k * (1/d - 1/near_miss_distance_m): inverse-distance shaped, 0 at the threshold, m."""
     near_miss_min_distance_m: float = 1.0
     """d is floored at this in the near-miss penalty (bounds it), m."""
+    progress_per_m: float = 0.005
+    """Reward per metre the distance to the next checkpoint shrinks (potential-based shaping; the
+    potential restarts at each new checkpoint), per m. 0 gives the paper's terms only."""
 
     def __post_init__(self) -> None:
         if not 0.0 < self.near_miss_min_distance_m <= self.near_miss_distance_m:
             raise ValueError("expected 0 < near_miss_min_distance_m <= near_miss_distance_m")
-        if self.near_miss_scale_m < 0.0 or self.time_penalty < 0.0:
-            raise ValueError("near_miss_scale_m and time_penalty must be >= 0")
+        if self.near_miss_scale_m < 0.0 or self.time_penalty < 0.0 or self.progress_per_m < 0.0:
+            raise ValueError("near_miss_scale_m, time_penalty and progress_per_m must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -255,6 +260,7 @@ class Course3DCore:
         self.course.reset(step.truth.time_s)
         self.course.update(step.truth.time_s, step.truth.pos_ned_m)  # the first segment starts at the start
         self.commander.reset(yaw_rad=step.truth.euler_rad[:, 2])
+        self._target_dist_m = self._target_distance(step.truth.pos_ned_m)
         self.steps = 0
         self.ended = np.zeros(self.n, dtype=bool)
         self.outcome = np.zeros(self.n, dtype=np.int8)
@@ -322,8 +328,14 @@ class Course3DCore:
         r[active] -= rew.time_penalty
 
         t = step.truth
+        if rew.progress_per_m > 0.0:
+            # progress towards the checkpoint that was the target during this step (before the update
+            # below may move it on), then the potential restarts from the new target
+            gained = self._target_dist_m - self._target_distance(t.pos_ned_m)
+            r[active] += rew.progress_per_m * gained[active]
         for ev in self.course.update(t.time_s, t.pos_ned_m, active=active):
             r[ev.uav] += rew.goal if ev.is_goal else rew.checkpoint
+        self._target_dist_m = self._target_distance(t.pos_ned_m)
         collided = np.zeros(self.n, dtype=bool)
         out = np.zeros(self.n, dtype=bool)
         for e in step.events:
@@ -361,6 +373,11 @@ class Course3DCore:
         self.episode_return += r
         self.episode_length += active
         return obs.copy(), r, terminated, truncated, active
+
+    def _target_distance(self, pos_ned_m: FloatArray) -> FloatArray:
+        """(N,) distance from each UAV to its next checkpoint, m."""
+        target, _ = self.course.target()
+        return np.asarray(np.linalg.norm(target - pos_ned_m, axis=1))
 
     @property
     def done(self) -> bool:
