@@ -1,0 +1,169 @@
+"""Ship a trained run as the repo's policy for its environment and algorithm, with its training record.
+
+    python scripts/ship_policy.py RUN_DIR [--checkpoint best|last] [--episodes 20]
+
+Runs the project's own commands on the run folder that ``swarm train`` wrote: ``swarm export``
+(to policies/shipped/<env>/<algo>.onnx and its .onnx.json sidecar), then ``swarm evaluate`` on the
+run's scenario over the given episodes (seeds 0..K-1), and writes beside the policy:
+
+* ``<algo>.record.json`` -- the training command, seed, steps, resolved config, the checkpoint
+  shipped and its training evaluation, and the final evaluation summary (UAVs completed, crashed,
+  collision rate, return, the paper's metrics with 95% intervals);
+* ``<algo>.curves.csv`` -- the run's learning curves (eval/*, train/episode_return,
+  train/success_rate rows of metrics.csv: step, wall time, key, value).
+
+and rewrites ``policies/shipped/README.md``: one table of every shipped policy's record.
+``swarm compare --reuse`` and ``make demo`` read these files; nothing needs training.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shlex
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # run from a checkout without installing
+SHIPPED = ROOT / "policies" / "shipped"
+CURVE_KEYS = ("eval/", "train/episode_return", "train/success_rate")
+
+
+def swarm(*argv: str) -> None:
+    """Run one ``swarm`` command (as ``python -m swarmcli``); exit with its status when it fails."""
+    cmd = [sys.executable, "-m", "swarmcli", *argv]
+    print("$ swarm " + " ".join(shlex.quote(a) for a in argv), flush=True)
+    rc = subprocess.run(cmd, cwd=ROOT).returncode
+    if rc != 0:
+        sys.exit(rc)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="ship_policy.py", description=__doc__.split("\n\n")[0])
+    p.add_argument("run_dir", type=Path, nargs="?", help="a run folder written by 'swarm train'")
+    p.add_argument("--table", action="store_true", help="only rewrite the README table from the records")
+    p.add_argument("--checkpoint", choices=("best", "last"), default="best", help="which weights (default best)")
+    p.add_argument("--episodes", type=int, default=20, help="evaluation episodes (default 20)")
+    p.add_argument("--dest", type=Path, default=SHIPPED, help="shipped-policy folder (default policies/shipped)")
+    args = p.parse_args(argv)
+    if args.table:
+        write_table(args.dest)
+        return 0
+    if args.run_dir is None:
+        p.error("RUN_DIR is required (or --table)")
+    meta_path = args.run_dir / "run.json"
+    if not meta_path.is_file():
+        print(f"ship_policy.py: {args.run_dir}: not a training run folder (no run.json)", file=sys.stderr)
+        return 2
+    if args.episodes < 1:
+        print(f"ship_policy.py: --episodes: expected >= 1, got {args.episodes}", file=sys.stderr)
+        return 2
+    meta = json.loads(meta_path.read_text())
+    env, algo, scenario = meta["env"], meta["algo"], meta["scenario"]
+    dest = args.dest / env
+    dest.mkdir(parents=True, exist_ok=True)
+    onnx = dest / f"{algo}.onnx"
+    swarm("export", str(args.run_dir), "--checkpoint", args.checkpoint, "--out", str(onnx))
+    with tempfile.TemporaryDirectory() as tmp:
+        ev_dir = Path(tmp) / "eval"
+        swarm("evaluate", "--policy", str(onnx), "--scenario", scenario, "--episodes", str(args.episodes),
+              "--seed", "0", "--out", str(ev_dir), "--quiet")
+        ev = json.loads((ev_dir / "metrics.json").read_text())
+    sidecar = json.loads((dest / f"{algo}.onnx.json").read_text())
+    # the sidecar names the run folder on the machine that trained it: keep it relative to the repo when it can be
+    rel = Path(sidecar["run_dir"])
+    sidecar["run_dir"] = str(rel.relative_to(ROOT)) if rel.is_relative_to(ROOT) else rel.name
+    (dest / f"{algo}.onnx.json").write_text(json.dumps(sidecar, indent=2) + "\n")
+    summary = {k: v for k, v in ev["summary"].items() if isinstance(v, dict)}
+    record = {
+        "env": env,
+        "algo": algo,
+        "scenario": scenario,
+        "seed": meta["seed"],
+        "steps": meta["steps"],
+        "num_envs": meta["num_envs"],
+        "num_agents": meta["num_agents"],
+        "train_command": (
+            f"swarm train --env {env} --algo {algo} --scenario {scenario} --steps {meta['steps']} --seed {meta['seed']}"
+            + "".join(f" --set {k}={json.dumps(v)}" for k, v in sorted(_overrides(meta).items()))
+        ),
+        "config": meta["config"],
+        "config_source": meta.get("config_source", ""),
+        "checkpoint": sidecar["checkpoint"],
+        "checkpoint_step": sidecar["checkpoint_step"],
+        "checkpoint_eval": sidecar.get("checkpoint_eval"),
+        "evaluation": {
+            "command": f"swarm evaluate --policy {onnx.relative_to(ROOT) if onnx.is_relative_to(ROOT) else onnx} "
+            f"--scenario {scenario} --episodes {args.episodes} --seed 0",
+            "episodes": args.episodes,
+            "summary": summary,
+        },
+    }
+    (dest / f"{algo}.record.json").write_text(json.dumps(record, indent=2) + "\n")
+    curves = dest / f"{algo}.curves.csv"
+    with (args.run_dir / "metrics.csv").open(newline="") as src, curves.open("w", newline="") as f:
+        w = csv.writer(f)
+        for row in csv.reader(src):
+            if row[:1] == ["step"] or (len(row) > 2 and row[2].startswith(CURVE_KEYS)):
+                w.writerow(row)
+    for extra in ("config.toml",):
+        if (args.run_dir / extra).is_file():
+            shutil.copyfile(args.run_dir / extra, dest / f"{algo}.{extra}")
+    write_table(args.dest)
+    c, x = summary.get("completed", {}), summary.get("collision_rate", {})
+    print(f"shipped {onnx}: {c.get('mean', float('nan')):.2f} UAVs completed per episode, "
+          f"collision rate {x.get('mean', float('nan')):.1%} over {args.episodes} episodes")
+    return 0
+
+
+def write_table(dest: Path) -> None:
+    """policies/shipped/README.md: what is shipped, how it was trained and how it flies."""
+    rows = []
+    for rec_path in sorted(dest.glob("*/*.record.json")):
+        r = json.loads(rec_path.read_text())
+        s = r["evaluation"]["summary"]
+
+        def m(key: str, fmt: str, s: dict = s) -> str:
+            v = s.get(key, {}).get("mean")
+            return "–" if v is None else format(v, fmt)
+
+        cells = [
+            r["env"], r["algo"], f"{r['steps']:,}", str(r["seed"]), f"{r['checkpoint']} @ {r['checkpoint_step']:,}",
+            str(r["evaluation"]["episodes"]), f"{m('completed', '.2f')} / {r['num_agents']}",
+            m("collision_rate", ".1%"), m("return", ".2f"),
+        ]
+        rows.append("| " + " | ".join(cells) + " |")
+    text = (
+        "# Shipped policies\n\n"
+        "Exported by `scripts/ship_policy.py RUN_DIR` from runs of `swarm train` (the command, config and seed\n"
+        "of each are in `<algo>.record.json`, the learning curves in `<algo>.curves.csv`), and evaluated there\n"
+        "with `swarm evaluate` over the episodes listed (seeds 0..K-1). `swarm compare --reuse` and `make demo`\n"
+        "fly these.\n\n"
+        "| env | algo | train steps | seed | weights | episodes | UAVs completed | collision rate | return per UAV |\n"
+        "|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
+    )
+    (dest / "README.md").write_text(text)
+
+
+def _overrides(meta: dict) -> dict:
+    """Config fields that differ from the preset the run started from (what --set changed)."""
+    from policies.base import algo_module
+    from policies.config import load_config
+
+    base, _ = load_config(algo_module(meta["algo"]).Config, meta["env"], meta["algo"], [])
+    out = {}
+    for k, v in meta["config"].items():
+        b = getattr(base, k, None)
+        b = list(b) if isinstance(b, tuple) else b
+        if k != "total_steps" and b != v:
+            out[k] = v
+    return out
+
+
+if __name__ == "__main__":
+    sys.exit(main())
