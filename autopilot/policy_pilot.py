@@ -33,6 +33,13 @@ AUTO.LOITER; after the vehicle's own "offboard lost" failsafe it goes back to WA
 re-engages) or STALE (telemetry older than ``stale_s`` of simulated time: it commands AUTO.LOITER
 and stops streaming; the vehicle's own offboard-loss failsafe would do the same 0.5 s later).
 
+Clock: the life cycle's timers (stream and mission retries, the wall-clock side of staleness,
+OFFBOARD requests) use the clock passed to :meth:`PolicyPilot.poll` (default time.monotonic(),
+divided by ``speedup`` where a simulated interval is meant). swarm fly's lockstep loop passes the
+simulated time with speedup 1, so the pilot then behaves the same however fast the machine is;
+:meth:`~PolicyPilot.prefetch` / :meth:`~PolicyPilot.receive` / :meth:`~PolicyPilot.advance` split
+poll so the loop can decode while the SITL steps and act only between steps.
+
 No torch, gymnasium or training code here (tests/test_layering.py): the policy is any callable
 obs (M, obs_dim) float32 -> actions (M, 2); :func:`load_onnx_policy` imports
 ``policies.onnx_policy`` (onnxruntime + numpy only) when called.
@@ -291,7 +298,8 @@ class PilotConfig:
     decision_hz: float = 10.0
     """Policy rate, Hz of simulated time (Course3D's control_hz: one decision per 0.1 s)."""
     speedup: float = 1.0
-    """The SITL's real-time factor (wall-clock timers are divided by it)."""
+    """The SITL's real-time factor (wall-clock timers are divided by it; 1 when the clock given to
+    :meth:`PolicyPilot.poll` is the simulated time, as in swarm fly's lockstep loop)."""
     stale_s: float = 0.5
     """Observations older than this (simulated s) make the pilot loiter (= COM_OF_LOSS_T)."""
     origin: GeodeticOrigin | None = None
@@ -327,6 +335,8 @@ class PolicyPilot:
         self._next_decision_s = -math.inf
         self._last_cmd_wall_s = -math.inf
         self._streams_wall_s = -math.inf
+        self._pending: list[Any] = []
+        """Decoded by :meth:`prefetch`, not handled yet."""
         self.last_obs: NDArray[np.float32] | None = None
         self.last_action: FloatArray | None = None
         self.decisions = 0
@@ -354,16 +364,56 @@ class PolicyPilot:
         self._command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
 
     def poll(self, wall_s: float | None = None) -> None:
-        """Read everything waiting, then advance the life cycle (and decide when a step is due)."""
+        """Read everything waiting, then advance the life cycle (and decide when a step is due).
+
+        wall_s: the clock of the pilot's timers (retries, staleness), s; default time.monotonic().
+        swarm fly's lockstep loop passes the simulated time (and a speedup of 1): then every timer
+        is a simulated-time timer and the pilot's behaviour does not depend on the machine's speed.
+        """
         now = time.monotonic() if wall_s is None else wall_s
-        while True:
-            msg = self.conn.recv_match(blocking=False)
-            if msg is None:
-                break
+        self.receive(now)
+        self.advance(now)
+
+    def prefetch(self) -> int:
+        """Read and decode every datagram waiting (never blocks); the messages wait, in arrival order,
+        for :meth:`receive`. swarm fly decodes while the SITL steps and acts only after its DONE.
+
+        The connection's raw datagrams go straight to its parser (mavutil's per-message bookkeeping
+        in recv_match cost more than the decoding, for 20 messages per UAV and decision).
+        """
+        n = 0
+        while data := self.conn.recv():
+            try:
+                msgs = self.conn.mav.parse_buffer(data) or []
+            except Exception:  # noqa: BLE001 - the connection's dialect's MAVError: a bad datagram is dropped
+                continue
+            for m in msgs:
+                if m.get_type() != "BAD_DATA":
+                    self._pending.append(m)
+                    n += 1
+        return n
+
+    def receive(self, wall_s: float | None = None) -> int:
+        """Read every message waiting (never blocks) and fold it in; returns how many were this vehicle's."""
+        now = time.monotonic() if wall_s is None else wall_s
+        self.prefetch()
+        msgs, self._pending = self._pending, []
+        n = 0
+        for msg in msgs:
             if msg.get_srcSystem() != self.sysid or msg.get_srcComponent() != 1:
                 continue
             self._on_message(msg, now)
-        self._advance(now)
+            n += 1
+        return n
+
+    def advance(self, wall_s: float | None = None) -> None:
+        """Advance the life cycle on what was received (decide, and send, when a decision is due)."""
+        self._advance(time.monotonic() if wall_s is None else wall_s)
+
+    @property
+    def streaming(self) -> bool:
+        """True while the pilot streams setpoints (ENGAGING or FLYING): it needs every decision's telemetry."""
+        return self.phase in (Phase.ENGAGING, Phase.FLYING)
 
     def _on_message(self, msg: Any, now: float) -> None:
         t = msg.get_type()
@@ -487,7 +537,7 @@ class PolicyPilot:
         if tel.time_s >= self._next_decision_s - 1e-6:
             self._decide(now)
         elif now - self._last_cmd_wall_s > self._wall_scale(0.2):
-            self._send_setpoint()  # keep the stream alive if telemetry times stall briefly
+            self._send_setpoint(now)  # keep the stream alive if telemetry times stall briefly
 
     def _decide(self, now: float) -> None:
         tel = self.tel
@@ -508,15 +558,15 @@ class PolicyPilot:
         self.decisions += 1
         # the next decision on the simulated-time grid (no drift when telemetry arrives late)
         self._next_decision_s = max(self._next_decision_s + dt, tel.time_s + 0.5 * dt)
-        self._send_setpoint()
+        self._send_setpoint(now)
 
-    def _send_setpoint(self) -> None:
+    def _send_setpoint(self, now: float) -> None:
         q = self._sp.quaternion_wxyz()[0]
         t_ms = int(max(self.tel.time_s, 0.0) * 1000) & 0xFFFFFFFF
         self.conn.mav.set_attitude_target_send(
             t_ms, self.sysid, 1, _ATT_ONLY_MASK, [float(x) for x in q], 0.0, 0.0, 0.0, 0.0
         )
-        self._last_cmd_wall_s = time.monotonic()
+        self._last_cmd_wall_s = now
 
     def stop(self) -> None:
         """Stop cleanly: a flying vehicle is put in AUTO.LOITER, and no more setpoints are sent."""

@@ -9,11 +9,17 @@ One thread runs everything: a :class:`~flightsim.swarm.Swarm` stepped at the con
 Time: in real-time mode step k starts at wall time t0 + k dt / speedup (absolute deadlines: no
 drift; a loop that falls more than 0.5 s behind re-bases instead of bursting). In lockstep mode the
 sim advances only as far as every attached lockstep client allows (protocol below); with no client
-attached it runs as fast as it can.
+attached it runs as fast as it can, except with ``wait_attach`` (``--wait-attach``): then it does not
+step at all before the first client attaches, so that client starts from step 0 (a deterministic
+run: nothing happened before it). Telemetry rates are simulation-time rates in both modes; in
+lockstep mode a stream a client (re)starts with SET_MESSAGE_INTERVAL runs on the multiples of its
+interval (:class:`~autopilot.telemetry.Streams` ``align``), so a client that grants 0.1 s at a time
+from a multiple of 0.1 s finds the 10 Hz readings of exactly the time of each DONE.
 
 Lockstep protocol (UDP, ASCII datagrams, on ``lockstep_port``, default 4560 + port offset):
 
-* ``ATTACH`` -> ``ATTACHED <step> <time_s> <control_hz>``: the client's grant starts at the current step;
+* ``ATTACH`` -> ``ATTACHED <step> <time_s> <control_hz>``: the client's grant starts at the current step
+  (an ATTACH from a client already attached is answered again and leaves its grant as it is);
 * ``STEP <n>`` adds n control steps to the client's grant; when the sim reaches the grant it sends
   ``DONE <step> <time_s>``. The sim never runs past the smallest grant of the attached clients;
 * ``DETACH`` -> ``DETACHED``. A client silent for ``LOCKSTEP_TIMEOUT_S`` of wall time is detached.
@@ -28,6 +34,7 @@ import math
 import select
 import socket
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -71,6 +78,8 @@ class SitlConfig:
     """Overrides the scenario seed."""
     lockstep_port: int | None = None
     """Lockstep UDP port (default LOCKSTEP_BASE_PORT + port_offset)."""
+    wait_attach: bool = False
+    """With lockstep: do not step before the first lockstep client attaches (it starts at step 0)."""
 
 
 @dataclass
@@ -137,6 +146,11 @@ class Sitl:
             raise
         self.lock_clients: dict[tuple[str, int], _LockstepClient] = {}
         self.stats = LoopStats()
+        if cfg.lockstep:
+            for n in self.nodes:
+                for st in n.streams.values():
+                    st.align = True  # requested streams on their interval's grid (module docstring)
+        self._attached_once = False
         self._fds = [fd for n in self.nodes for fd in n.fileno_list()]
         self._node_of_fd = {fd: k for k, n in enumerate(self.nodes) for fd in n.fileno_list()}
         self._last_tick_s = 0.0
@@ -264,7 +278,11 @@ class Sitl:
                 continue
             c = self.lock_clients.get(addr)
             if words[0] == "ATTACH":
-                self.lock_clients[addr] = _LockstepClient(addr, self.stats.steps, now)
+                if c is None:  # a repeated ATTACH (the client retries until it hears us) keeps the grant
+                    self.lock_clients[addr] = _LockstepClient(addr, self.stats.steps, now)
+                else:
+                    c.last_heard_s = now
+                self._attached_once = True
                 self._lock_send(addr, f"ATTACHED {self.stats.steps} {self.swarm.time_s:.6f} {self.config.control_hz:g}")
             elif words[0] == "STEP" and c is not None:
                 try:
@@ -293,7 +311,7 @@ class Sitl:
 
     def _lockstep_allows(self) -> bool:
         if not self.lock_clients:
-            return True
+            return not self.config.wait_attach or self._attached_once
         return self.stats.steps < min(c.grant for c in self.lock_clients.values())
 
     def _lockstep_report(self) -> None:
@@ -368,5 +386,110 @@ class Sitl:
 def describe_mode(cfg: SitlConfig) -> str:
     if cfg.lockstep:
         port = cfg.lockstep_port if cfg.lockstep_port is not None else LOCKSTEP_BASE_PORT + cfg.port_offset
-        return f"lockstep (clients on udp {cfg.host}:{port})"
+        wait = ", waiting for the first client" if cfg.wait_attach else ""
+        return f"lockstep (clients on udp {cfg.host}:{port}{wait})"
     return "real time" if cfg.speedup == 1.0 else f"{cfg.speedup:g}x real time"
+
+
+class LockstepClient:
+    """The client side of the lockstep protocol (module docstring), as ``swarm fly`` uses it.
+
+    :meth:`attach`, then per period :meth:`grant` n steps and :meth:`wait_done`. ``step`` and
+    ``time_s`` are the sim's step and simulated time (s) of the last ATTACHED / DONE heard; a DONE
+    counts only once the sim has reached everything granted so far (a late duplicate is ignored).
+    """
+
+    def __init__(self, port: int, host: str = "127.0.0.1") -> None:
+        self.addr = (host, port)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((host, 0))
+        self.sock.setblocking(False)
+        self.step = -1
+        self.time_s = math.nan
+        self.control_hz = math.nan
+        self.target_step = -1
+        """The step the sim reaches when it has run every step granted so far."""
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def _send(self, text: str) -> None:
+        with contextlib.suppress(OSError):
+            self.sock.sendto(text.encode("ascii"), self.addr)
+
+    def _recv(self, timeout_s: float) -> list[str] | None:
+        """The words of the next datagram; None when nothing came within timeout_s (wall s)."""
+        try:
+            ready, _, _ = select.select([self.sock], [], [], max(timeout_s, 0.0))
+        except InterruptedError:
+            return []
+        if not ready:
+            return None
+        try:
+            data, _ = self.sock.recvfrom(256)
+        except (BlockingIOError, InterruptedError, ConnectionRefusedError):
+            return []
+        return data.decode("ascii", errors="replace").split()
+
+    def attach(self, timeout_s: float, alive: Callable[[], bool] | None = None) -> bool:
+        """ATTACH every 0.2 s (the SITL may still be starting) until ATTACHED: True; False after
+        timeout_s of wall time, or as soon as alive() says the SITL is gone."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if alive is not None and not alive():
+                return False
+            self._send("ATTACH")
+            until = time.monotonic() + 0.2
+            while (left := until - time.monotonic()) > 0:
+                w = self._recv(left)
+                if w is None:
+                    break
+                if len(w) >= 4 and w[0] == "ATTACHED":
+                    self.step, self.time_s, self.control_hz = int(w[1]), float(w[2]), float(w[3])
+                    self.target_step = self.step
+                    return True
+        return False
+
+    def grant(self, steps: int) -> None:
+        """Let the sim run `steps` more control steps."""
+        self.target_step += steps
+        self._send(f"STEP {steps}")
+
+    def wait_done(self, timeout_s: float) -> bool:
+        """Wait up to timeout_s (wall) for the DONE of everything granted; True when it came."""
+        end = time.monotonic() + timeout_s
+        while (left := end - time.monotonic()) > 0:
+            w = self._recv(left)
+            if w is None:
+                return False
+            if self._done(w):
+                return True
+        return False
+
+    def poll_done(self) -> bool:
+        """Read what is waiting (never blocks); True when the DONE of everything granted is among it."""
+        while (w := self._recv(0.0)) is not None:
+            if self._done(w):
+                return True
+        return False
+
+    def _done(self, w: list[str]) -> bool:
+        if len(w) >= 3 and w[0] == "DONE" and int(w[1]) >= self.target_step:
+            self.step, self.time_s = int(w[1]), float(w[2])
+            return True
+        return False
+
+    def detach(self, timeout_s: float = 0.5) -> bool:
+        """DETACH (the sim then runs free); True when DETACHED came within timeout_s."""
+        self._send("DETACH")
+        end = time.monotonic() + timeout_s
+        while (left := end - time.monotonic()) > 0:
+            w = self._recv(left)
+            if w is None:
+                return False
+            if w[:1] == ["DETACHED"]:
+                return True
+        return False
+
+    def close(self) -> None:
+        self.sock.close()

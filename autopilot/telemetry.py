@@ -384,11 +384,15 @@ GCS_DEFAULT_RATES_HZ: dict[int, float] = {
 class Streams:
     """Stream schedule of one link: interval per message id, sent when due (simulation time)."""
 
-    def __init__(self, rates_hz: dict[int, float] | None = None, phase: float = 0.0) -> None:
+    def __init__(self, rates_hz: dict[int, float] | None = None, phase: float = 0.0, align: bool = False) -> None:
         """rates_hz: the link's default rates (SET_MESSAGE_INTERVAL 0 restores them); DEFAULT_RATES_HZ if None.
-        phase: in [0, 1), each stream's first slot is phase x its interval (vehicles of a swarm take turns)."""
+        phase: in [0, 1), each stream's first slot is phase x its interval (vehicles of a swarm take turns).
+        align: a stream that (re)starts (SET_MESSAGE_INTERVAL, or one that fell behind) sends once now,
+        then on the multiples of its interval in simulation time (the SITL's lockstep mode: a client that
+        samples every 0.1 s finds the 10 Hz readings of exactly that time)."""
         self.defaults_hz = dict(rates_hz if rates_hz is not None else DEFAULT_RATES_HZ)
         self.phase = phase % 1.0
+        self.align = align
         self.interval_s: dict[int, float] = {}
         self._next_s: dict[int, float] = {}
         self._soonest_s = 0.0
@@ -434,7 +438,8 @@ class Streams:
                 iv = self.interval_s[mid]
                 nxt += iv
                 if nxt < time_s:  # fell behind (or just started): resume from now
-                    nxt = time_s + iv
+                    # aligned: the next multiple of the interval (the tolerance absorbs float steps)
+                    nxt = (math.floor(time_s / iv + 1e-6) + 1) * iv if self.align else time_s + iv
                 self._next_s[mid] = nxt
             if nxt < soonest:
                 soonest = nxt

@@ -19,6 +19,8 @@
    samples; ray distances at the latest DISTANCE_SENSOR readings, asked at ``ray_hz``).
 
 Times are the vehicles' simulated time (time_boot_ms), so a speed-up changes nothing but the pace.
+The retry and heartbeat timers use the clock passed to :meth:`GroundStation.poll` (wall time by
+default; swarm fly's lockstep loop passes the simulated time, with speedup 1 in the config).
 """
 
 from __future__ import annotations
@@ -94,7 +96,8 @@ class UavState:
 @dataclass
 class GroundStationConfig:
     speedup: float = 1.0
-    """The SITL's real-time factor (wall-clock retry timers are divided by it)."""
+    """The SITL's real-time factor (wall-clock retry timers are divided by it; 1 when the clock given
+    to :meth:`GroundStation.poll` is the simulated time, as in swarm fly's lockstep loop)."""
     position_hz: float = 10.0
     """LOCAL_POSITION_NED rate asked on the GCS link, Hz (simulated): Course3D's control rate."""
     ray_hz: float = 2.0
@@ -121,6 +124,7 @@ class GroundStation:
         self.uavs = [UavState(i, self._mission(i), self._takeoff_alt(i)) for i in range(count)]
         self.time_s = 0.0
         self._hb_wall_s = -math.inf
+        self._pending: list[Any] = []
         self.events: list[str] = []
         """Readable events (reaches, ends), for the live view and the report."""
 
@@ -156,17 +160,43 @@ class GroundStation:
         return all(u.ended for u in self.uavs)
 
     def poll(self, wall_s: float | None = None) -> None:
+        """:meth:`receive`, then :meth:`update`.
+
+        wall_s: the clock of the retry and heartbeat timers, s; default time.monotonic(). swarm fly's
+        lockstep loop passes the simulated time (with a speedup of 1 in the config): every timer is
+        then a simulated-time timer, whatever the machine's speed.
+        """
         now = time.monotonic() if wall_s is None else wall_s
-        for r in self.link.receive():
+        self.receive(now)
+        self.update(now)
+
+    def prefetch(self) -> int:
+        """Read and decode what is waiting on the link (never blocks; it goes to the tlog now); the
+        messages wait, in arrival order, for :meth:`receive`."""
+        got = self.link.receive()
+        self._pending += got
+        return len(got)
+
+    def receive(self, wall_s: float | None = None) -> int:
+        """Handle every message waiting on the link (never blocks); returns how many came."""
+        now = time.monotonic() if wall_s is None else wall_s
+        self.prefetch()
+        got, self._pending = self._pending, []
+        for r in got:
             i = r.sysid - 1
             if 0 <= i < self.n:
                 self._on_message(self.uavs[i], r.msg, now)
+        return len(got)
+
+    def update(self, wall_s: float | None = None) -> None:
+        """Heartbeat, upload / launch / resend when due, and sequence the checkpoints on what was received."""
+        now = time.monotonic() if wall_s is None else wall_s
         if now - self._hb_wall_s > self._wall(1.0):
             self.link.heartbeat()
             self._hb_wall_s = now
         for u in self.uavs:
             self._drive(u, now)
-        self._sequence()
+        self._sequence(now)
 
     def _on_message(self, u: UavState, msg: Any, now: float) -> None:
         t = msg.get_type()
@@ -260,7 +290,7 @@ class GroundStation:
         rng = self.scn.sensors.rays.range_m
         u.samples_rays.append(u.rays_m.copy() if u.rays_m is not None else np.full(self.n_rays, rng))
 
-    def _sequence(self) -> None:
+    def _sequence(self, now: float) -> None:
         """CourseProgress over the latest positions of the UAVs in their episode."""
         active = np.array([u.start_s is not None and not u.ended and u.pos_ned_m is not None for u in self.uavs])
         if not active.any():
@@ -278,7 +308,7 @@ class GroundStation:
                 u.samples_seg[-1] = int(self.course.next_index[ev.uav])
             if not ev.is_goal:
                 self.link.send(ev.uav + 1, M.MAVLink_mission_set_current_message(ev.uav + 1, 1, ev.index + 1))
-                u.set_current_wall_s = time.monotonic()
+                u.set_current_wall_s = now
         for u in self.uavs:
             i = u.index
             if u.ended or u.start_s is None:

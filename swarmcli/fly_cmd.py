@@ -1,13 +1,32 @@
 """``swarm fly``: fly a Course3D policy over MAVLink: SITL, one policy autopilot per UAV, ground station.
 
-Process layout: the SITL runs as a subprocess (``swarm sitl``: it is the CPU-heavy part, paces
-itself against the wall clock and gets its own interpreter and GIL); the policy autopilots and the
-ground station share this process and one thread, each with its own UDP socket and MAVLink
-identity, so the wire traffic is exactly what separate companion computers and a separate GCS
-would exchange, while a ~50 us policy inference per decision does not need a process of its own on
-a small machine. ``--connect`` skips the subprocess and talks to a running ``swarm sitl`` (same
-ports, same --port-offset). Outputs in --out: report.md, metrics.json, flight.tlog,
-trajectories.npz, top.png and side.png (the paper's Figs 8 and 9 layout).
+Process layout: the SITL runs as a subprocess (``swarm sitl``: the CPU-heavy part gets its own
+interpreter and GIL); the policy autopilots and the ground station share this process and one
+thread, each with its own UDP socket and MAVLink identity, so the wire traffic is exactly what
+separate companion computers and a separate GCS would exchange, while a ~50 us policy inference per
+decision does not need a process of its own on a small machine. ``--connect`` skips the subprocess
+and talks to a running ``swarm sitl`` (same ports, same --port-offset). Outputs in --out: report.md,
+metrics.json, flight.tlog, trajectories.npz, top.png and side.png (the paper's Figs 8 and 9 layout).
+
+Time model (default: lockstep). The SITL is started with ``--lockstep --wait-attach``: it does not
+step until this loop attaches as its lockstep client (docs/sitl.md), then only as far as granted.
+Per decision period (1 / the scenario's timing.control_hz, 0.1 s: 4 SITL control steps at 40 Hz)
+the loop grants the period's steps and waits for DONE, decoding the telemetry that arrives
+meanwhile; then it reads every socket until each streaming pilot and each UAV in its episode has
+the pose of the DONE time (the requested 10 Hz streams run on the 0.1 s grid in lockstep), runs
+the ground station (sequencing: a reach's MISSION_SET_CURRENT goes out now) and the pilots
+(decide, send SET_ATTITUDE_TARGET), and grants the next period. The SITL handles what was sent
+before its next step, so the flight does not depend on the machine's speed. The pilots' and the
+ground station's timers (retries, staleness, heartbeats) run on the simulated time too.
+``--speedup X`` is then a cap: the loop sleeps when it is ahead of X times real time (re-based,
+not caught up, when a loaded machine makes it fall behind). A pilot that dies (``--kill-pilot``)
+just stops being run: the grants come from this loop, so the sim goes on and the vehicle's own
+offboard-loss failsafe (COM_OF_LOSS_T, 0.5 s simulated) puts it in AUTO.LOITER.
+
+``--realtime``: the old free-running model, for a SITL started without --lockstep: it paces itself
+at X times real time and this loop serves the sockets as data arrives (a loaded machine then delays
+decisions in simulated time). ``--connect`` without --realtime to a SITL that does not answer on
+its lockstep port (4560 + K) stops with a one-line error that names both remedies.
 """
 
 from __future__ import annotations
@@ -35,23 +54,42 @@ def add_parser(sub: Any) -> None:
         description="Start the SITL (or --connect to one), one policy autopilot per UAV and the ground station; "
         "upload the course as missions, launch, sequence checkpoints, record a tlog and the trajectories, and "
         "write report.md, metrics.json and flight.tlog in --out. '--policy scripted' flies a hand-made linear "
-        "guidance policy (not learned, blind to obstacles) through the same MAVLink path.",
+        "guidance policy (not learned, blind to obstacles) through the same MAVLink path. The SITL runs in "
+        "lockstep with the pilots (one decision period at a time: the flight does not depend on the machine's "
+        "speed) unless --realtime; see docs/fly.md.",
     )
     p.add_argument("scenario", metavar="SCENARIO", help="3D scenario .toml")
     p.add_argument(
         "--policy", metavar="FILE", required=True, help="Course3D policy .onnx (sidecar beside it) or 'scripted'"
     )
     p.add_argument("--count", metavar="N", type=int, default=None, help="fly the first N UAVs (default: the fleet)")
-    p.add_argument("--speedup", metavar="X", type=float, default=4.0, help="SITL real-time factor (default 4)")
+    p.add_argument(
+        "--speedup", metavar="X", type=float, default=4.0,
+        help="at most X times real time (default 4); with --realtime: the SITL's real-time factor",
+    )  # fmt: skip
+    p.add_argument(
+        "--realtime", action="store_true",
+        help="free-running instead of lockstep: the SITL paces itself at X times real time and the pilots "
+        "follow as they can (for --connect to a SITL started without --lockstep)",
+    )  # fmt: skip
     p.add_argument("--seed", metavar="S", type=int, default=None, help="seed (default: the scenario's)")
     p.add_argument("--port-offset", metavar="K", type=int, default=0, help="added to every UDP port (default 0)")
-    p.add_argument("--connect", action="store_true", help="use a running 'swarm sitl' instead of starting one")
+    p.add_argument(
+        "--connect", action="store_true",
+        help="use a running 'swarm sitl' instead of starting one: 'swarm sitl --lockstep' (a SITL without "
+        "--lockstep needs --realtime; without it swarm fly stops with a one-line error)",
+    )  # fmt: skip
     p.add_argument("--compare-inprocess", action="store_true", help="also fly swarm evaluate's in-process path")
     p.add_argument("--max-time", metavar="S", type=float, default=None, help="episode limit per UAV, simulated s")
     p.add_argument(
         "--wall-limit", metavar="S", type=float, default=DEFAULT_WALL_LIMIT_S, help="give up after S wall seconds"
     )
     p.add_argument("--out", metavar="DIR", type=Path, default=None, help="output folder (default runs/...)")
+    p.add_argument(
+        "--kill-pilot", metavar="I:T", default=None,
+        help="fault injection: close UAV I's policy autopilot (1-based) T simulated s into its episode, as if "
+        "its process died (the vehicle's offboard-loss failsafe takes over)",
+    )  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no live view")
     p.set_defaults(func=run)
 
@@ -76,6 +114,20 @@ def _load_policy(arg: str, n_rays: int) -> tuple[Any, str, bool]:
     return pol, str(pol.meta.get("algo", "policy")), discrete
 
 
+def _parse_kill(text: str | None, count: int) -> tuple[int, float] | None:
+    """--kill-pilot I:T -> (UAV index 0-based, episode time s)."""
+    if text is None:
+        return None
+    head, sep, tail = text.partition(":")
+    try:
+        i, t = int(head), float(tail)
+    except ValueError:
+        i, t = 0, math.nan
+    if not sep or not 1 <= i <= count or not (math.isfinite(t) and t >= 0):
+        raise UserError(f"--kill-pilot: expected I:T with I in 1..{count} and T >= 0 simulated s, got {text!r}")
+    return i - 1, t
+
+
 def _validate(args: argparse.Namespace) -> tuple[Any, int, Any, str, bool]:
     from flightsim.scenario import ScenarioError, load_scenario
 
@@ -94,9 +146,210 @@ def _validate(args: argparse.Namespace) -> tuple[Any, int, Any, str, bool]:
     count = scn.fleet.count if args.count is None else args.count
     if not 1 <= count <= scn.fleet.count:
         raise UserError(f"--count: expected 1..{scn.fleet.count} (the scenario's fleet.count), got {args.count}")
+    _parse_kill(args.kill_pilot, count)
     n_rays = len(scn.sensors.rays.planes_deg) * scn.sensors.rays.per_plane
     policy, name, discrete = _load_policy(args.policy, n_rays)
     return scn, count, policy, name, discrete
+
+
+class _WallLimit(Exception):
+    """The --wall-limit passed (the flight ends as 'timeout')."""
+
+
+class _Flight:
+    """What both loops share: the ground station, the pilots still alive, the live view, the checks."""
+
+    def __init__(self, scn: Any, gs: Any, pilots: list[Any], proc: Any, port_offset: int, wall_limit_s: float,
+                 live: bool, kill: tuple[int, float] | None, info: dict[str, Any]) -> None:  # fmt: skip
+        from ground_station.live import LiveView
+
+        self.scn, self.gs, self.pilots, self.proc, self.info = scn, gs, pilots, proc, info
+        self.live = list(pilots)
+        """The pilots still running (a killed one is closed and left out)."""
+        self.port_offset = port_offset
+        self.kill = kill
+        self.view = LiveView() if live else None
+        self.t0 = time.monotonic()
+        self.wall_limit_s = wall_limit_s
+        self.shown_events = 0
+
+    def fds(self) -> list[int]:
+        return [self.gs.link.fileno()] + [p.conn.port.fileno() for p in self.live]
+
+    def prefetch(self) -> None:
+        """Decode what is waiting for the ground station and the pilots; handled later."""
+        self.gs.prefetch()
+        for p in self.live:
+            p.prefetch()
+
+    def check(self) -> None:
+        """Raise when the SITL died, nothing was heard for 30 s, or the wall limit passed."""
+        from autopilot.testing import stop_sitl
+
+        now = time.monotonic()
+        if now - self.t0 > self.wall_limit_s:
+            raise _WallLimit
+        proc = self.proc
+        if proc is not None and proc.poll() is not None:
+            raise RunFailed(f"the SITL exited with code {proc.returncode}: {stop_sitl(proc).strip()[-300:]}")
+        if now - self.t0 > 30.0 and not any(u.heard for u in self.gs.uavs):
+            raise RunFailed(f"no vehicle heard on udp 127.0.0.1:{14550 + self.port_offset} within 30 s")
+
+    def maybe_kill(self) -> None:
+        """--kill-pilot: close that pilot (its socket too, as when its process dies) once due."""
+        if self.kill is None:
+            return
+        i, after_s = self.kill
+        u = self.gs.uavs[i]
+        if u.start_s is None or u.time_s - u.start_s < after_s:
+            return
+        p = self.pilots[i]
+        if p in self.live:
+            self.live.remove(p)
+            p.close()
+        self.info["pilot_killed"] = {"uav": i + 1, "episode_time_s": round(u.time_s - u.start_s, 3)}
+        self.kill = None
+        if self.view is not None:
+            print(f"UAV {i + 1}: pilot killed at t={u.time_s - u.start_s:.1f} s (--kill-pilot)", flush=True)
+
+    def show(self, force: bool = False) -> None:
+        if self.view is None:
+            return
+        self.view.update(self.gs.rows(), self.gs.time_s, self.scn.name, force=force)
+        if not self.view.tty and not force:
+            for e in self.gs.events[self.shown_events :]:
+                print(e, flush=True)
+            self.shown_events = len(self.gs.events)
+
+
+def _has_telemetry(f: _Flight, sim_s: float) -> bool:
+    """Every streaming pilot and every UAV in its episode has a pose of sim_s (the requested 10 Hz
+    streams run on the 0.1 s grid in lockstep; time_boot_ms truncates to whole ms)."""
+    tol_s = 0.0015
+    for p in f.live:
+        if p.streaming and min(p.tel.t_pos_s, p.tel.t_att_s) < sim_s - tol_s:
+            return False
+    return all(u.time_s >= sim_s - tol_s for u in f.gs.uavs if u.start_s is not None and not u.ended)
+
+
+def _fly_lockstep(f: _Flight, client: Any, decision_hz: float, speedup: float, connect: bool) -> None:
+    """The lockstep loop: grant one decision period, wait for DONE, read every socket until each
+    pilot has that time's telemetry, run the ground station then the pilots, pace, grant the next."""
+    port = client.addr[1]
+    alive = None if f.proc is None else (lambda: f.proc.poll() is None)
+    if not client.attach(5.0 if connect else 30.0, alive):
+        f.check()
+        if connect:
+            raise UserError(
+                f"--connect: no lockstep SITL answers on udp 127.0.0.1:{port}; start it with "
+                "'swarm sitl --lockstep' (same --port-offset), or fly with --realtime"
+            )
+        raise RunFailed(f"the SITL did not answer on its lockstep port udp 127.0.0.1:{port} within 30 s")
+    per = client.control_hz / decision_hz
+    spp = int(round(per))
+    if spp < 1 or abs(per - spp) > 1e-6:
+        raise RunFailed(f"the SITL's control rate {client.control_hz:g} Hz is not a multiple of the "
+                        f"scenario's decision rate {decision_hz:g} Hz")  # fmt: skip
+    period_s = spp / client.control_hz
+    stats = {"attach_step": client.step, "steps_per_period": spp, "late_periods": 0, "sitl_wall_s": 0.0,
+             "sleep_wall_s": 0.0}  # fmt: skip
+    f.info["lockstep"] = stats
+
+    def run_granted(steps: int) -> float:
+        """Grant `steps`, wait for their DONE (checking the SITL and the wall limit); the sim time, s.
+
+        Meanwhile the telemetry of these steps is read and decoded (on the other core, while the SITL
+        computes), but nothing is handled or sent: the SITL must see our messages between periods.
+        """
+        client.grant(steps)
+        since = time.monotonic()
+        fds = [client.fileno(), *f.fds()]
+        while True:
+            ready, _, _ = select.select(fds, [], [], 0.5)
+            if client.fileno() in ready and client.poll_done():
+                break
+            if ready:
+                f.prefetch()
+            if time.monotonic() - since > 0.5:  # slow (a loaded machine) or stuck: is the SITL still there?
+                f.check()
+                if time.monotonic() - since > 30.0:
+                    raise RunFailed(f"the SITL stopped answering on its lockstep port udp 127.0.0.1:{port}")
+        stats["sitl_wall_s"] += time.monotonic() - since
+        return float(client.time_s)
+
+    sim_s = float(client.time_s)
+    first = (-client.step) % spp
+    if first:  # a SITL that ran before we attached (--connect): start on the decision grid
+        sim_s = run_granted(first)
+    gs = f.gs
+    pace_s = time.monotonic()
+    while not gs.done:
+        f.check()
+        sim_s = run_granted(spp)
+        # every datagram the SITL sent before DONE is normally readable now; wait (briefly) if not
+        end = time.monotonic() + 1.0
+        while True:
+            gs.receive(sim_s)
+            for p in f.live:
+                p.receive(sim_s)
+            if _has_telemetry(f, sim_s):
+                break
+            if time.monotonic() > end:
+                stats["late_periods"] += 1
+                break
+            select.select(f.fds(), [], [], 0.005)
+        gs.update(sim_s)  # first: a reach's MISSION_SET_CURRENT is in before the SITL's next step
+        for p in f.live:
+            p.advance(sim_s)
+        f.maybe_kill()
+        f.show()
+        # --speedup is a cap: never ahead of X times real time; behind (a loaded machine) it re-bases
+        pace_s += period_s / speedup
+        now = time.monotonic()
+        if now < pace_s:
+            time.sleep(pace_s - now)
+            stats["sleep_wall_s"] += pace_s - now
+        elif now - pace_s > 0.2:
+            pace_s = now
+    f.info["wall_s"] = time.monotonic() - f.t0
+    _record_pilots(f)
+    # release the fleet: pilots stop (loiter); two more periods so the commands are applied and acknowledged
+    for p in f.live:
+        p.stop()
+    try:
+        for _ in range(2):
+            gs.receive(run_granted(spp))
+        client.detach()
+    except (_WallLimit, RunFailed):
+        pass  # best effort: the episode is recorded already
+
+
+def _fly_realtime(f: _Flight) -> None:
+    """The free-running loop: the SITL paces itself; this loop serves the sockets as data arrives."""
+    gs = f.gs
+    while not gs.done:
+        f.check()
+        select.select(f.fds(), [], [], 0.005)  # no busy loop: the SITL needs the CPU
+        for p in f.live:
+            p.poll()
+        gs.poll()
+        f.maybe_kill()
+        f.show()
+    f.info["wall_s"] = time.monotonic() - f.t0
+    _record_pilots(f)
+    # release the fleet: pilots stop (loiter), then a few polls so the commands go out
+    for p in f.live:
+        p.stop()
+    end = time.monotonic() + 0.2
+    while time.monotonic() < end:
+        gs.poll()
+        time.sleep(0.01)
+
+
+def _record_pilots(f: _Flight) -> None:
+    f.info["pilot_decisions"] = [p.decisions for p in f.pilots]
+    f.info["pilot_phases"] = [p.phase.value if p in f.live else "killed" for p in f.pilots]
+    f.info["pilot_reengagements"] = [p.reengagements for p in f.pilots]
 
 
 def fly(
@@ -114,13 +367,19 @@ def fly(
     episode_limit_s: float | None,
     wall_limit_s: float,
     live: bool,
+    lockstep: bool = True,
+    kill: tuple[int, float] | None = None,
 ) -> tuple[Any, dict[str, Any]]:
-    """Fly one episode over MAVLink; returns (GroundStation, run info). Writes out/flight.tlog."""
+    """Fly one episode over MAVLink; returns (GroundStation, run info). Writes out/flight.tlog.
+
+    lockstep: the SITL steps only as this loop grants (module docstring), speedup is a cap; else
+    the SITL free-runs at speedup. kill: (UAV index, episode s): close that pilot then (fault test).
+    """
     from autopilot.policy_pilot import make_pilots
+    from autopilot.sitl import LOCKSTEP_BASE_PORT, LockstepClient
     from autopilot.testing import start_sitl, stop_sitl
     from flightsim.geodesy import GeodeticOrigin
     from ground_station.link import GcsLink
-    from ground_station.live import LiveView
     from ground_station.sequencer import GroundStation, GroundStationConfig
     from ground_station.tlog import TlogWriter
 
@@ -128,64 +387,47 @@ def fly(
     o = scn.origin
     origin = GeodeticOrigin(lat_deg=o.lat_deg, lon_deg=o.lon_deg, alt_m=o.alt_m)
     tlog = TlogWriter(out / "flight.tlog")
-    link = pilots = proc = None
-    info: dict[str, Any] = {"speedup": speedup, "port_offset": port_offset, "seed": seed, "connect": connect}
+    link = pilots = proc = client = None
+    # in lockstep the pilots' and the ground station's timers run on the simulated time (speedup 1)
+    clock_speedup = 1.0 if lockstep else speedup
+    info: dict[str, Any] = {"speedup": speedup, "time_model": "lockstep" if lockstep else "real time",
+                            "port_offset": port_offset, "seed": seed, "connect": connect}  # fmt: skip
     try:
         try:
             link = GcsLink(port_offset, tlog=tlog)
             n_rays = len(scn.sensors.rays.planes_deg) * scn.sensors.rays.per_plane
             pilots = make_pilots(
-                policy, count, port_offset, speedup, origin, scn.sensors.rays.range_m, n_rays, discrete,
+                policy, count, port_offset, clock_speedup, origin, scn.sensors.rays.range_m, n_rays, discrete,
                 decision_hz=scn.timing.control_hz,
             )  # fmt: skip
+            if lockstep:
+                client = LockstepClient(LOCKSTEP_BASE_PORT + port_offset)
         except OSError as exc:
             raise RunFailed(f"cannot bind the MAVLink ports (offset {port_offset}): {exc.strerror}") from None
         if not connect:
-            extra = ["--speedup", f"{speedup:g}", "--seed", str(seed)]
-            proc = start_sitl(scenario_path, count, port_offset, *extra)
-        gs = GroundStation(scn, count, link, GroundStationConfig(speedup=speedup, episode_limit_s=episode_limit_s))
-        view = LiveView() if live else None
-        fds = [link.fileno()] + [p.conn.port.fileno() for p in pilots]
-        t0 = time.monotonic()
-        heard_by = t0 + 30.0
-        shown_events = 0
-        while not gs.done:
-            now = time.monotonic()
-            if now - t0 > wall_limit_s:
-                gs.end_all("timeout")
-                info["wall_limit_hit"] = True
-                break
-            if proc is not None and proc.poll() is not None:
-                raise RunFailed(f"the SITL exited with code {proc.returncode}: {stop_sitl(proc).strip()[-300:]}")
-            if now > heard_by and not any(u.heard for u in gs.uavs):
-                raise RunFailed(f"no vehicle heard on udp 127.0.0.1:{14550 + port_offset} within 30 s")
-            select.select(fds, [], [], 0.005)  # no busy loop: the SITL needs the CPU
-            for p in pilots:
-                p.poll()
-            gs.poll()
-            if view is not None:
-                view.update(gs.rows(), gs.time_s, scn.name)
-                if not view.tty:
-                    for e in gs.events[shown_events:]:
-                        print(e, flush=True)
-                    shown_events = len(gs.events)
-        if view is not None:
-            view.update(gs.rows(), gs.time_s, scn.name, force=True)
-        info["wall_s"] = time.monotonic() - t0
-        info["pilot_decisions"] = [p.decisions for p in pilots]
-        info["pilot_phases"] = [p.phase.value for p in pilots]
-        info["pilot_reengagements"] = [p.reengagements for p in pilots]
-        # release the fleet: pilots stop (loiter), then a few polls so the commands go out
-        for p in pilots:
-            p.stop()
-        end = time.monotonic() + 0.2
-        while time.monotonic() < end:
-            gs.poll()
-            time.sleep(0.01)
+            pace = ["--lockstep", "--wait-attach"] if lockstep else ["--speedup", f"{speedup:g}"]
+            proc = start_sitl(scenario_path, count, port_offset, *pace, "--seed", str(seed))
+        gs = GroundStation(
+            scn, count, link, GroundStationConfig(speedup=clock_speedup, episode_limit_s=episode_limit_s)
+        )
+        f = _Flight(scn, gs, pilots, proc, port_offset, wall_limit_s, live, kill, info)
+        try:
+            if client is not None:
+                _fly_lockstep(f, client, scn.timing.control_hz, speedup, connect)
+            else:
+                _fly_realtime(f)
+        except _WallLimit:
+            gs.end_all("timeout")
+            info["wall_limit_hit"] = True
+            info["wall_s"] = time.monotonic() - f.t0
+            _record_pilots(f)
+        f.show(force=True)
         return gs, info
     finally:
         for p in pilots or []:
             p.close()
+        if client is not None:
+            client.close()
         if link is not None:
             link.close()
         tlog.close()
@@ -200,7 +442,8 @@ def run(args: argparse.Namespace) -> int:
     gs, info = fly(
         scn, count, policy, discrete, out, speedup=args.speedup, port_offset=args.port_offset, seed=seed,
         connect=args.connect, scenario_path=Path(args.scenario), episode_limit_s=args.max_time,
-        wall_limit_s=args.wall_limit, live=not args.quiet,
+        wall_limit_s=args.wall_limit, live=not args.quiet, lockstep=not args.realtime,
+        kill=_parse_kill(args.kill_pilot, count),
     )  # fmt: skip
     import numpy as np
 
@@ -281,10 +524,13 @@ def write_outputs(
         per["in-process"] = episode_paths(trajectory_arrays(inproc, rays=False), 0)[0]
     top, side = course3d_comparison(scn, per, out / "top.png", out / "side.png", title=f"{scn.name}: {ev.policy_name}")
     m = ev.episodes[0].metrics
+    x = info["speedup"]
+    lockstep = info.get("time_model") == "lockstep"
+    pace = f"in lockstep with the pilots, at most {x:g}x real time" if lockstep else f"free-running at {x:g}x"
     lines = [
         f"# {scn.name}: {ev.policy_name}",
         "",
-        f"Policy `{args.policy}`; {ev.n_uavs} UAVs; seed {info['seed']}; SITL at {info['speedup']:g}x "
+        f"Policy `{args.policy}`; {ev.n_uavs} UAVs; seed {info['seed']}; SITL {pace} "
         f"({'connected' if info['connect'] else 'started by swarm fly'}); "
         f"{info.get('wall_s', 0.0):.1f} s of wall time. "
         "Telemetry log: `flight.tlog`; all numbers: `metrics.json`.",

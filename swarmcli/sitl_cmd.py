@@ -28,6 +28,10 @@ def add_parser(sub: Any) -> None:
     pace.add_argument(
         "--lockstep", action="store_true", help="advance only as attached lockstep clients allow (docs/sitl.md)"
     )
+    p.add_argument(
+        "--wait-attach", action="store_true",
+        help="with --lockstep: do not step before the first lockstep client attaches (it starts at step 0)",
+    )  # fmt: skip
     p.add_argument("--port-offset", type=int, default=0, metavar="K", help="add K to every UDP port")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--remote-host", default=None, help="address the links send to (default: --host)")
@@ -69,6 +73,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"{args.scenario}: world.dimension: swarm sitl flies 3D scenarios, got a 2D map")
     if args.count is not None and not 1 <= args.count <= scn.fleet.count:
         raise UserError(f"--count: expected 1..{scn.fleet.count} (the scenario's fleet.count), got {args.count}")
+    if args.wait_attach and not args.lockstep:
+        raise UserError("--wait-attach: only with --lockstep")
     if not (math.isfinite(args.speedup) and args.speedup > 0):
         raise UserError(f"--speedup: expected a positive number, got {args.speedup}")
     if not 0 <= args.port_offset <= 40000:
@@ -86,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = SitlConfig(
         count=args.count, speedup=args.speedup, lockstep=args.lockstep, port_offset=args.port_offset,
         host=args.host, remote_host=args.remote_host, control_hz=args.control_hz, seed=args.seed,
+        wait_attach=args.wait_attach,
     )  # fmt: skip
     try:
         sitl = Sitl(scn, cfg)

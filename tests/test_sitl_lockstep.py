@@ -92,3 +92,47 @@ def test_two_lockstep_clients_and_a_mavlink_client(tmp_path: Path) -> None:
             conn.close()
         out = stop_sitl(proc)
         assert proc.returncode == 0, out
+
+
+WAIT_OFFSET = 6510
+
+
+def test_wait_attach_holds_at_step_0_and_requested_streams_follow_the_grant(tmp_path: Path) -> None:
+    """--wait-attach: no step before the first ATTACH (heartbeats only come from steps), a repeated
+    ATTACH keeps the grant, and a 10 Hz stream asked with SET_MESSAGE_INTERVAL carries the time of
+    every DONE when 0.1 s is granted at a time (what swarm fly's lockstep loop relies on)."""
+    from autopilot.sitl import LockstepClient
+
+    proc = start_sitl(open_scenario(tmp_path / "open.toml"), 1, WAIT_OFFSET, "--lockstep", "--wait-attach")
+    client = LockstepClient(4560 + WAIT_OFFSET)
+    conn = None
+    try:
+        conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14540 + WAIT_OFFSET}", source_system=245)
+        assert conn.wait_heartbeat(timeout=3) is None, "the SITL stepped before any client attached"
+        assert client.attach(30.0, lambda: proc.poll() is None)
+        assert (client.step, client.time_s, client.control_hz) == (0, 0.0, 40.0)
+        assert client.attach(5.0) and client.step == 0  # answered again, nothing granted meanwhile
+        client.grant(4)
+        assert client.wait_done(10.0) and client.step == 4 and client.time_s == pytest.approx(0.1)
+        assert conn.wait_heartbeat(timeout=5) is not None  # the vehicle's link came up with the steps
+        conn.mav.command_long_send(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_ATTITUDE,
+                                   100_000, 0, 0, 0, 0, 0)  # fmt: skip
+        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=10)
+        assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+        done_ms, att_ms = [], set()
+        for _ in range(12):
+            client.grant(4)
+            assert client.wait_done(10.0)
+            done_ms.append(round(client.time_s * 1000))
+            while (m := conn.recv_match(type="ATTITUDE", blocking=False)) is not None:
+                att_ms.add(m.time_boot_ms)
+        # time_boot_ms truncates to whole ms: a reading at t is t or t - 1 ms
+        missing = [t for t in done_ms if t not in att_ms and t - 1 not in att_ms]
+        assert not missing, (missing, sorted(att_ms))
+        assert client.detach()
+    finally:
+        client.close()
+        if conn is not None:
+            conn.close()
+        out = stop_sitl(proc)
+        assert proc.returncode == 0, out
