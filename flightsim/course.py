@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from flightsim.scenario import Scenario, goals, to3
+from flightsim.scenario import Scenario, aim_points_ned_m, goals, to3
 
 FloatArray = NDArray[np.float64]
 
@@ -49,7 +49,10 @@ class CourseProgress:
         # targets[i, k]: the k-th target of UAV i (checkpoints shared, goals per UAV)
         self.n_checkpoints = len(cps)
         self.targets_ned_m = np.array([[*cps, to3(gi.pos_ned_m)] for gi in g]).reshape(n, len(cps) + 1, 3)
+        """(N, K + 1, 3) centre of each UAV's checkpoints and goal: reaching is judged against these."""
         self.radii_m = np.array([[*rad, gi.radius_m] for gi in g]).reshape(n, len(cps) + 1)
+        self.aims_ned_m = aim_points_ned_m(scenario)[:n]
+        """(N, K + 1, 3) where each UAV aims: the centres shifted by its altitude layer (course.layer_spacing_m)."""
         self.timeout_s = scenario.course.checkpoint_timeout_s
         self.reset()
 
@@ -68,10 +71,18 @@ class CourseProgress:
         return np.asarray(self.next_index > self.n_checkpoints)
 
     def target(self) -> tuple[FloatArray, FloatArray]:
-        """(N, 3) position and (N,) radius of each UAV's current target (the goal once done)."""
+        """(N, 3) aim point and (N,) radius of each UAV's current target (the goal once done).
+
+        The aim point is what a pilot flies to (the centre, or its altitude layer of it).
+        """
         k = np.minimum(self.next_index, self.n_checkpoints)
         rows = np.arange(self.count)
-        return self.targets_ned_m[rows, k], self.radii_m[rows, k]
+        return self.aims_ned_m[rows, k], self.radii_m[rows, k]
+
+    def center(self) -> FloatArray:
+        """(N, 3) centre of each UAV's current target, against which reaching is judged."""
+        k = np.minimum(self.next_index, self.n_checkpoints)
+        return self.targets_ned_m[np.arange(self.count), k]
 
     def update(self, time_s: float, pos_ned_m: FloatArray, active: NDArray[np.bool_] | None = None) -> list[Reached]:
         """Advance with positions (N, 3) at time_s; returns what was reached since the last update.
@@ -89,8 +100,8 @@ class CourseProgress:
             live = act & ~self.done & ~self.timed_out
             if not live.any():
                 break
-            tgt, rad = self.target()
-            hit = live & (segment_point_distance(prev, pos, tgt) <= rad)
+            _, rad = self.target()
+            hit = live & (segment_point_distance(prev, pos, self.center()) <= rad)
             if not hit.any():
                 break
             for i in np.flatnonzero(hit):

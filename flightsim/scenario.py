@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
+from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from flightsim import geometry
@@ -203,6 +204,11 @@ class Course(_Model):
     """Per-UAV final goals, one per UAV, as the 2D maps use (or give 'goal')."""
     checkpoint_timeout_s: float = Field(default=120.0, gt=0.0)
     """A UAV that takes longer than this between checkpoints times out, seconds."""
+    layer_spacing_m: float = Field(default=0.0, ge=0.0)
+    """3D only: altitude layers. UAV i of the fleet aims at each checkpoint's and goal's centre raised
+    by ((fleet.count - 1) / 2 - i) * this, metres, so UAVs flying one policy do not all converge on one
+    point (rays barely see a 3 m airframe); a target still counts when the UAV passes within its radius
+    of the centre, so the layers must fit inside the smallest radius. 0: every UAV aims at the centre."""
 
 
 # --- sensors, wind, timing -------------------------------------------------------------------
@@ -447,6 +453,25 @@ def start_poses(scn: Scenario) -> list[StartPose]:
         p[:2] += off
         poses.append(StartPose(pos_ned_m=[float(x) for x in p], heading_deg=spawn.heading_deg))
     return poses
+
+
+def layer_offsets_m(scn: Scenario) -> NDArray[np.float64]:
+    """(fleet.count,) NED down-offset of each UAV's aim points (course.layer_spacing_m), metres."""
+    n = scn.fleet.count
+    return np.asarray((np.arange(n) - (n - 1) / 2.0) * scn.course.layer_spacing_m, dtype=np.float64)
+
+
+def aim_points_ned_m(scn: Scenario) -> NDArray[np.float64]:
+    """(fleet.count, K + 1, 3): where UAV i aims for each of the K checkpoints and its goal, NED metres.
+
+    The centres, shifted by each UAV's altitude layer (:func:`layer_offsets_m`); reaching is still
+    judged against the centres and radii.
+    """
+    g = goals(scn)
+    cps = [to3(c.pos_ned_m) for c in scn.course.checkpoints]
+    pts = np.array([[*cps, to3(gi.pos_ned_m)] for gi in g], dtype=float).reshape(len(g), len(cps) + 1, 3)
+    pts[:, :, 2] += layer_offsets_m(scn)[:, None]
+    return pts
 
 
 def goals(scn: Scenario) -> list[Checkpoint]:
@@ -700,6 +725,25 @@ def _semantic_checks(scn: Scenario) -> None:
         hit = _inside_any(to3(cp.pos_ned_m), obstacles)
         if hit is not None:
             raise _Fail(f"{path}.pos_ned_m", f"{cp.pos_ned_m} is inside obstacle {_ob_name(scn, hit)}")
+    if course.layer_spacing_m > 0.0:
+        if dim != 3:
+            raise _Fail("course.layer_spacing_m", "altitude layers need a 3D world (world.dimension = 3)")
+        half = (fleet.count - 1) / 2.0 * course.layer_spacing_m
+        r_min = min(cp.radius_m for _, cp in points)
+        if half >= r_min:
+            raise _Fail(
+                "course.layer_spacing_m",
+                f"the layers of {fleet.count} UAVs span +-{half:g} m, expected less than the smallest "
+                f"checkpoint radius ({r_min:g} m)",
+            )
+        for i, off in enumerate(layer_offsets_m(scn)):
+            for path, cp in points:
+                p = to3(cp.pos_ned_m) + np.array([0.0, 0.0, off])
+                if not _in_bounds(scn, list(p)) or _inside_any(p, obstacles) is not None:
+                    raise _Fail(
+                        "course.layer_spacing_m",
+                        f"UAV {i}'s layer of {path} ({-off:+g} m) is outside the world or inside an obstacle",
+                    )
 
     t = scn.timing
     ratio = t.physics_hz / t.control_hz

@@ -250,6 +250,9 @@ CASES: list[tuple[str, Any, str, Any, str, str]] = [
         "expected 2 goals",
     ),
     ("planar-starts-count", _planar, "fleet.count", 3, "fleet.starts", "expected 3 start poses"),
+    ("layers-negative", _base, "course.layer_spacing_m", -1.0, "course.layer_spacing_m", "greater than or equal"),
+    ("layers-2d", _planar, "course.layer_spacing_m", 1.0, "course.layer_spacing_m", "need a 3D world"),
+    ("layers-too-wide", _base, "course.layer_spacing_m", 500.0, "course.layer_spacing_m", "span +-"),
 ]
 
 
@@ -361,6 +364,31 @@ def test_error_object_fields(tmp_path: Path) -> None:
         load_scenario(f)
     assert info.value.path == "fleet.count"
     assert info.value.file == str(f)
+
+
+def test_altitude_layers_shift_each_uavs_aim_points_and_reaching_uses_the_centre() -> None:
+    from flightsim.course import CourseProgress
+    from flightsim.scenario import aim_points_ned_m, layer_offsets_m
+
+    scn = load_scenario(ROOT / "scenarios" / "course3d.toml")
+    assert scn.course.layer_spacing_m == 12.0 and scn.fleet.count == 6
+    np.testing.assert_allclose(layer_offsets_m(scn), [-30.0, -18.0, -6.0, 6.0, 18.0, 30.0])  # NED down: UAV 0 highest
+    aims = aim_points_ned_m(scn)
+    cp0 = np.asarray(scn.course.checkpoints[0].pos_ned_m)
+    np.testing.assert_allclose(aims[:, 0], cp0 + np.outer(layer_offsets_m(scn), [0.0, 0.0, 1.0]))
+    course = CourseProgress(scn)
+    np.testing.assert_allclose(course.target()[0], aims[:, 0])
+    # judged against the centre, not the aim point: UAV 0 passes 35 m above and 20 m beside the centre
+    # (40.3 m from it, 20.6 m from its own aim point 30 m up): not reached; UAV 5 passes 35 m above the
+    # centre (65 m from its aim point 30 m down): reached; the others pass 45 m beside it: not reached
+    start = np.tile(cp0 - [100.0, 0.0, 0.0], (6, 1))
+    start[0] += [0.0, 20.0, -35.0]
+    start[5] += [0.0, 0.0, -35.0]
+    start[1:5, 1] += 45.0
+    course.update(0.0, start)
+    reached = course.update(1.0, start + [200.0, 0.0, 0.0])
+    assert [r.uav for r in reached] == [5]
+    np.testing.assert_allclose(course.target()[0][5], aims[5, 1])
 
 
 def test_schema_reference_in_docs_is_current() -> None:
