@@ -7,7 +7,11 @@ For N = 1, 6, 20 and 100 UAVs in a world of 200 obstacles it times
 and prints one JSON line per N with both figures, their ratio (b / a) and the real-time factor of
 (b). Target: ratio <= 1.5 at N = 20. Then one line of Course3D environment throughput (agent-steps/s
 of ``Course3DCore.step`` with random actions, resets included), which Swarm speed bounds.
-Usage: ``python bench/flightsim_step.py [--seconds S] [--counts N ...] [--env-steps K]``.
+Usage: ``python bench/flightsim_step.py [--seconds S] [--counts N ...] [--env-steps K] [--interleaved]``.
+
+On a loaded machine the two figures of one line may be taken under different loads; with
+``--interleaved`` they are taken in alternating control periods (raw JSBSim for one period, then one
+``Swarm.step``) and timed in process CPU seconds, so both see the same load.
 """
 
 from __future__ import annotations
@@ -82,6 +86,29 @@ def time_swarm(scn: Any, seconds: float) -> tuple[float, int]:
     return (time.perf_counter() - t0) / seconds, int(st.truth.alive.sum())
 
 
+def time_interleaved(scn: Any, seconds: float) -> tuple[float, float, int]:
+    """(raw, swarm) CPU seconds per simulated second, measured in alternating control periods, and
+    the number of UAVs still flying. Two swarms of the same scenario: one stepped raw, one by Swarm."""
+    raw_sw, sw = Swarm(scn), Swarm(scn)
+    fdms = [ac.fdm for ac in raw_sw.aircraft]
+    for ac, c in zip(raw_sw.aircraft, trim_controls(raw_sw.count), strict=True):
+        ac.set_controls(*c)
+    controls = trim_controls(sw.count)
+    raw_s = swarm_s = 0.0
+    clock = time.process_time
+    for _ in range(int(seconds * sw.control_hz)):
+        t0 = clock()
+        for _ in range(sw.substeps):
+            for fdm in fdms:
+                fdm.run()
+        t1 = clock()
+        st = sw.step(controls)
+        t2 = clock()
+        raw_s += t1 - t0
+        swarm_s += t2 - t1
+    return raw_s / seconds, swarm_s / seconds, int(st.truth.alive.sum())
+
+
 def time_course3d(count: int, steps: int, seed: int = 0) -> float:
     """Agent-steps per wall second of the Course3D env (shipped scenario, random actions, resets included)."""
     from flightsim.envs.course3d import Course3DCore
@@ -103,15 +130,22 @@ def main() -> None:
     parser.add_argument("--counts", type=int, nargs="+", default=[1, 6, 20, 100], help="fleet sizes")
     parser.add_argument("--env-steps", type=int, default=300, help="Course3D decision steps (0: skip)")
     parser.add_argument("--env-count", type=int, default=6, help="Course3D agents")
+    parser.add_argument(
+        "--interleaved", action="store_true", help="alternate raw and Swarm per control period, CPU time"
+    )
     args = parser.parse_args()
     for n in args.counts:
         scn = scenario(n)
         secs = args.seconds if n <= 20 else args.seconds / 2
-        raw = time_raw(scn, secs)
-        swarm, alive = time_swarm(scn, secs)
+        if args.interleaved:
+            raw, swarm, alive = time_interleaved(scn, secs)
+        else:
+            raw = time_raw(scn, secs)
+            swarm, alive = time_swarm(scn, secs)
+        clock = "cpu" if args.interleaved else "wall"
         print(json.dumps({
-            "uavs": n, "obstacles": len(scn.obstacles), "sim_seconds": secs,
-            "raw_jsbsim_wall_per_sim_s": round(raw, 5), "swarm_wall_per_sim_s": round(swarm, 5),
+            "uavs": n, "obstacles": len(scn.obstacles), "sim_seconds": secs, "interleaved": args.interleaved,
+            f"raw_jsbsim_{clock}_per_sim_s": round(raw, 5), f"swarm_{clock}_per_sim_s": round(swarm, 5),
             "ratio_swarm_over_raw": round(swarm / raw, 3), "swarm_real_time_factor": round(1.0 / swarm, 2),
             "raw_real_time_factor": round(1.0 / raw, 2), "uavs_alive_at_end": alive,
         }), flush=True)

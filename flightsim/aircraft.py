@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NoReturn
 
 import jsbsim
 import numpy as np
@@ -412,6 +412,16 @@ class Aircraft:
         """
         return (*self._g_vel, *self._g_pqr, *self._g_force, self._g_vt, self._g_mass)
 
+    def watch_getters(self) -> tuple[Callable[[], float], ...]:
+        """The two bound readers of :meth:`check_finite` that neither :meth:`pose_getters` nor
+        :meth:`kinematics_getters` has: (body x acceleration ft/s^2, propeller rpm or a constant 0).
+
+        check_finite tests vt + udot + rpm + alt_ft + lat; :class:`flightsim.swarm.Swarm` reads these
+        two with the others right after each aircraft's last step of a control period, makes the same
+        test and calls check_finite (which names the culprits) only where it fails.
+        """
+        return self._g_udot, self._g_watch3
+
     def control_setters(self) -> tuple[Callable[[float], Any], ...]:
         """The four bound command writers behind :meth:`set_controls` (aileron, elevator, rudder,
         throttle), **without** its finite check and clipping: callers must do both (as
@@ -549,12 +559,27 @@ class Aircraft:
         if not ok:
             self._fail("JSBSim run() returned false")
 
+    @property
+    def failure(self) -> str | None:
+        """Why the simulation failed (then it cannot be stepped again), or None while it is healthy."""
+        return self._failure
+
+    def raise_step_failure(self, exc: BaseException | None) -> NoReturn:
+        """Raise the AircraftError :meth:`advance` raises for a failed ``fdm.run()``.
+
+        exc: what JSBSim raised (call this in the ``except`` block), or None if run() returned false.
+        For :class:`flightsim.swarm.Swarm`, which calls every flying aircraft's ``fdm.run`` directly.
+        """
+        if exc is None:
+            self._fail("JSBSim run() returned false")
+        self._fail(f"JSBSim raised during a step: {exc}")
+
     def check_finite(self) -> None:
         """Raise AircraftError (naming the UAV and the non-finite properties) if the state is not finite."""
         if not -_HUGE < self._g_vt() + self._g_udot() + self._g_watch3() + self._g_alt_ft() + self._g_lat() < _HUGE:
             self._fail(self._nan_report())
 
-    def _fail(self, what: str) -> None:
+    def _fail(self, what: str) -> NoReturn:
         self._failure = f"{what} (t = {self._g_time():.4f} s)"
         raise AircraftError(f"UAV {self.name!r}: {self._failure}")
 

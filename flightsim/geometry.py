@@ -123,12 +123,18 @@ def ray_sphere(
     radius_m (P, 1); returns (P, R).
     """
     oc = np.asarray(origin_m, dtype=float) - np.asarray(center_ned_m, dtype=float)
-    d = np.asarray(dir_unit, dtype=float)
+    return ray_sphere_rel(oc, np.asarray(dir_unit, dtype=float), np.asarray(radius_m, dtype=float) ** 2)
+
+
+def ray_sphere_rel(oc: FloatArray, d: FloatArray, radius_sq: FloatArray) -> FloatArray:
+    """:func:`ray_sphere` from the origins relative to the centre, oc = origin - centre (..., 3),
+    unit directions d (..., 3) and radius_sq = r^2 (broadcast to (...))."""
     b = _dot3(oc, d)
-    c = _dot3(oc, oc) - np.asarray(radius_m, dtype=float) ** 2
+    c = _dot3(oc, oc) - radius_sq
     disc = b * b - c
     sq = np.sqrt(np.maximum(disc, 0.0))
-    t0, t1 = -b - sq, -b + sq
+    nb = -b  # negation is exact: -b - sq and -b + sq, bit for bit
+    t0, t1 = nb - sq, nb + sq
     t = np.where(c <= 0.0, 0.0, np.where(t0 >= 0.0, t0, np.inf))
     return np.where((disc >= 0.0) & (t1 >= 0.0), t, np.inf)
 
@@ -157,7 +163,7 @@ def ray_cylinder_local(o: FloatArray, d: FloatArray, radius_sq: FloatArray, half
     """:func:`ray_cylinder` in the cylinder's own frame (axis = z): origins o and unit directions d
     (..., 3) already rotated into it (relative to the centre); radius_sq = r^2 and half_height
     broadcast to (...). Both caps are evaluated in one stacked pass (fewer numpy calls)."""
-    h = half_height
+    h = np.asarray(half_height)
     o0, o1, o2 = o[..., 0], o[..., 1], o[..., 2]
     d0, d1, d2 = d[..., 0], d[..., 1], d[..., 2]
     # side surface: |(o + t d)_xy| = r
@@ -165,8 +171,9 @@ def ray_cylinder_local(o: FloatArray, d: FloatArray, radius_sq: FloatArray, half
     b = o0 * d0 + o1 * d1
     c = o0**2 + o1**2 - radius_sq
     disc = b * b - a * c
-    # a ray parallel to the axis (a = 0) or to the caps (d_z = 0) gives inf / nan here, masked below
-    zc = np.stack(np.broadcast_arrays(-h, h))  # the cap planes z = -h, +h, stacked on a new axis 0
+    # a ray parallel to the axis (a = 0) or to the caps (d_z = 0) gives inf / nan here, which
+    # every test below rejects (so they need no a > 0 or d_z != 0 of their own)
+    zc = np.array((-h, h))  # the cap planes z = -h, +h, stacked on a new axis 0
     zc = zc.reshape((2,) + (1,) * (o2.ndim - zc.ndim + 1) + zc.shape[1:])
     with np.errstate(divide="ignore", invalid="ignore"):
         sq = np.sqrt(np.maximum(disc, 0.0))
@@ -177,12 +184,11 @@ def ray_cylinder_local(o: FloatArray, d: FloatArray, radius_sq: FloatArray, half
         y = o1 + t_cap * d1
         r2 = x * x + y * y
     abs_z = np.abs(o2)
-    side_ok = (a > 0) & (disc >= 0) & (t_side >= 0) & (np.abs(z_side) <= h) & (c > 0)
-    best = np.where(side_ok, t_side, np.inf)
-    cap_ok = (t_cap >= 0) & (r2 <= radius_sq) & ((d2 != 0) & (abs_z > h))
+    best = np.where((disc >= 0) & (t_side >= 0) & (np.abs(z_side) <= h) & (c > 0), t_side, np.inf)
+    cap = np.where((t_cap >= 0) & (r2 <= radius_sq) & (abs_z > h), t_cap, np.inf)
     # caps: z = -h, then z = +h (a cap replaces the hit so far only if strictly nearer)
-    best = np.where(cap_ok[0] & (t_cap[0] < best), t_cap[0], best)
-    best = np.where(cap_ok[1] & (t_cap[1] < best), t_cap[1], best)
+    best = np.where(cap[0] < best, cap[0], best)
+    best = np.where(cap[1] < best, cap[1], best)
     inside = (c <= 0) & (abs_z <= h)
     return np.where(inside, 0.0, best)
 

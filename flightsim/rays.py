@@ -5,23 +5,25 @@ positive up (towards body -z), azimuth positive to the right (towards body +y).
 
 python-fcl has no ray query, so :class:`RaySensor` uses FCL for the broadphase only: every
 UAV's fan of rays is enclosed in an axis-aligned box that is collided with the world's obstacle
-tree, and the obstacles that touch it are the candidates. Exact distances then come from the
-analytic ray-box, ray-cylinder and ray-sphere functions of :mod:`flightsim.geometry`, evaluated
-for all candidate pairs and all rays at once with numpy. The ground (a plane) and other UAVs
-(oriented boxes, pre-filtered by centre distance) are analytic too.
+tree, and the obstacles that touch it are the candidates. Other UAVs within range (oriented
+boxes) are candidates too. Each candidate is then tested ray by ray against its bounding sphere
+(after a test against the cone that holds the whole fan), and exact distances come from the
+analytic ray-box, ray-cylinder and ray-sphere functions of :mod:`flightsim.geometry` for the
+(UAV, ray, target) items that pass, every item of one shape kind in one numpy batch. The ground
+(a plane) is analytic too.
 
 By default the FCL query is cached per UAV (``cache_margin_m``): FCL finds the obstacles touching
 a cube of half-side range + margin around the ray origin, which holds every fan the UAV can cast
 until its origin has moved more than the margin (max-norm), whatever its attitude; each cast then
-keeps the cached obstacles whose bounding boxes overlap the current fan's box. That is a superset
-of the uncached candidates with the same exact distances, so the hits are the same; ties between
-obstacles at exactly the same distance go to the lowest obstacle index on both paths.
+tests every cached obstacle. That is a superset of the uncached candidates with the same exact
+distances, so the hits are the same; ties between obstacles at exactly the same distance go to the
+lowest obstacle index on both paths (then the ground, then the UAV with the highest index).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import fcl
 import numpy as np
@@ -157,6 +159,25 @@ class RaySensor:
         self._half = 0.5 * self._size
         self._radius_sq = self._radius**2
         self._half_height = 0.5 * self._height
+        # bounding-sphere radii of the obstacles (the ray pre-test), padded
+        local_half = np.where(
+            (self._shape == 0)[:, None],
+            self._half,
+            np.stack([self._radius, self._radius, self._half_height], axis=-1).reshape(m, 3),
+        )
+        self._rho = np.where(
+            self._shape == 2, _sphere_reach(self._radius), _sphere_reach(np.linalg.norm(local_half, axis=1))
+        )
+        self._table: _Targets | None = None
+        # the cone around the fan's mean direction that holds every ray: axis (3,), cos and sin of its half
+        # angle, widened by a hair for rounding (no cone test where the fan is 90 degrees wide or more)
+        axis = layout.dirs_body.sum(axis=0)
+        norm = float(np.linalg.norm(axis))
+        self._axis_body = axis / norm if norm > 1e-9 else np.array([1.0, 0.0, 0.0])
+        cos_half = float((layout.dirs_body @ self._axis_body).min()) - 1e-9
+        self._cone_cos = cos_half if cos_half > 1e-6 else 0.0
+        self._cone_sin = float(np.sqrt(1.0 - self._cone_cos**2)) + 1e-9
+        self._dirs_body_t = np.ascontiguousarray(layout.dirs_body.T)  # (3, R)
         self._fan_body = layout.fan_vertices_body_m()
         self._fan_body_t = np.ascontiguousarray(self._fan_body.T)  # (3, R + 1)
         self._n = -1
@@ -196,6 +217,12 @@ class RaySensor:
 
         Rays hit obstacles, the ground and other UAVs; a ray whose origin is inside something
         reports 0. Returns :class:`RayHits`.
+
+        Each (UAV, target) pair the broadphase keeps (obstacles from FCL, other UAVs within range)
+        is tested ray by ray against the target's bounding sphere; exact analytic distances are
+        computed only for the (UAV, ray, target) items that pass, every shape kind in one batch.
+        Each ray takes the nearest hit; exact ties go to an obstacle (the lowest index), then the
+        ground, then a UAV (the highest index).
         """
         origin = np.asarray(origin_ned_m, dtype=float).reshape(-1, 3)
         rot = np.asarray(rot_ned_body, dtype=float).reshape(-1, 3, 3)
@@ -204,31 +231,17 @@ class RaySensor:
             raise ValueError(f"expected {n} rotations, got {rot.shape[0]}")
         range_m = self.layout.range_m
         dirs = np.einsum("nij,rj->nri", rot, self.layout.dirs_body)  # (N, R, 3) NED
-        best = np.full((n, r), np.inf)
-        kind = np.zeros((n, r), dtype=np.int8)
-        index = np.full((n, r), -1, dtype=np.int32)
+        m = len(self.world.obstacles)
+        table = self._targets(n)
 
-        if self.world.obstacles and n:
-            if self.cache_margin_m is None:
-                q, k = self._candidates(origin, rot)
-            else:
-                q, k = self._candidates_cached(origin, rot)
-            if len(q):
-                dist = self._obstacle_distances(origin[q], dirs[q], k)  # (P, R)
-                _fold_obstacles(best, kind, index, q, k, dist)
-
-        ground_down = self.world.ground_down_m
-        if ground_down is not None and n:
-            dz = dirs[..., 2]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t = (ground_down - origin[:, 2:3]) / dz
-            below = origin[:, 2:3] > ground_down  # the origin is under the ground
-            t_ground = np.where(below, 0.0, np.where((dz > 0.0) & (t >= 0.0), t, np.inf))
-            closer = t_ground < best
-            best = np.where(closer, t_ground, best)
-            kind[closer] = HIT_GROUND
-            index[closer] = -1
-
+        # candidate pairs (caster, target): target k < M is obstacle k, target M + j is UAV j
+        src: list[NDArray[np.intp]] = []
+        tgt: list[NDArray[np.intp]] = []
+        if m and n:
+            q, k = self._candidates(origin, rot) if self.cache_margin_m is None else self._cached_pairs(origin)
+            src.append(q)
+            tgt.append(k)
+        centers, rots = self._center, self._rot
         if uav_pos_ned_m is not None and n > 1:
             upos = np.asarray(uav_pos_ned_m, dtype=float).reshape(-1, 3)
             if uav_rot_ned_body is None:
@@ -236,12 +249,41 @@ class RaySensor:
             urot = np.asarray(uav_rot_ned_body, dtype=float).reshape(-1, 3, 3)
             if len(upos) != n or len(urot) != n:
                 raise ValueError(f"expected {n} UAV poses, got {len(upos)} and {len(urot)}")
-            self._cast_uavs(origin, dirs, upos, urot, best, kind, index)
+            # every other UAV is a candidate: the cone and per-ray sphere tests below are the filter
+            src.append(table.uav_src)
+            tgt.append(table.uav_tgt)
+            centers, rots = np.concatenate((self._center, upos)), np.concatenate((self._rot, urot))
 
-        miss = ~(best <= range_m)
-        best[miss] = range_m
-        kind[miss] = HIT_NONE
-        index[miss] = -1
+        # candidate items (cell = caster * R + ray, distance, target); the ground is target M + N
+        cells: list[NDArray[np.intp]] = []
+        dists: list[FloatArray] = []
+        targets: list[NDArray[np.intp]] = []
+        if src:
+            s_item, ray_item, t_item = self._sphere_items(
+                origin, rot, np.concatenate(src), np.concatenate(tgt), centers, table.rho
+            )
+            if len(s_item):
+                dists.append(self._item_distances(origin[s_item], dirs[s_item, ray_item], t_item, centers, rots))
+                cells.append(s_item * r + ray_item)
+                targets.append(t_item)
+        ground_down = self.world.ground_down_m
+        dz = dirs[..., 2]
+        # no ray reaches the ground within range: skip it (a hit beyond range would be a miss anyway)
+        if ground_down is not None and n and origin[:, 2].max() + range_m * dz.max() >= ground_down - 1e-6:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = (ground_down - origin[:, 2:3]) / dz
+            below = origin[:, 2:3] > ground_down  # the origin is under the ground
+            t_ground = np.where(below, 0.0, np.where((dz > 0.0) & (t >= 0.0), t, np.inf))
+            dists.append(t_ground.reshape(-1))
+            cells.append(table.all_cells)
+            targets.append(table.ground_targets)
+
+        # a ray whose nearest hit is beyond range (or that hits nothing) reports range, none, -1
+        best = np.full((n, r), range_m)
+        kind = np.zeros((n, r), dtype=np.int8)
+        index = np.full((n, r), -1, dtype=np.int32)
+        if dists:
+            _fold(best, kind, index, _joined(cells), _joined(dists), _joined(targets), table, range_m)
         return RayHits(distance_m=best, hit_vec_ned_m=dirs * best[..., None], hit_kind=kind, hit_index=index)
 
     def cast_from_uavs(self, pos_ned_m: ArrayLike, rot_ned_body: ArrayLike) -> RayHits:
@@ -278,16 +320,12 @@ class RaySensor:
         order = np.lexsort((k, q))
         return q[order], k[order]
 
-    def _candidates_cached(self, origin: FloatArray, rot: FloatArray) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-        """:meth:`_candidates`' superset from the per-UAV cache (see the module docstring), sorted alike.
-
-        Every pair of the uncached path is here: its obstacle touches the fan box, which lies inside
-        the UAV's cached cube, and so its bounding box overlaps the fan box.
-        """
+    def _cached_pairs(self, origin: FloatArray) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """Every (UAV, obstacle) pair of the per-UAV caches (refreshed where stale), sorted by UAV, then
+        obstacle: each UAV's obstacles that touch its cube, which holds every ray it can cast now."""
         n = len(origin)
         self._alloc(n)
         assert self.cache_margin_m is not None
-        lo, hi = self._fan_boxes(origin, rot)
         # NaN references (no cache yet) compare False, so they are stale too
         fresh = np.abs(origin - self._cache_ref).max(axis=1) <= self.cache_margin_m
         if not fresh.all():
@@ -298,129 +336,162 @@ class RaySensor:
             counts = [len(c) for c in self._cache_lists]
             self._cache_q = np.repeat(np.arange(n), counts)
             self._cache_k = np.concatenate(self._cache_lists)
-        q, k = self._cache_q, self._cache_k
-        w = self.world
-        sep = (lo[q] <= w._obstacle_hi[k]) & (hi[q] >= w._obstacle_lo[k])  # (P, 3) overlap per axis
-        keep = sep[:, 0] & sep[:, 1] & sep[:, 2]
-        return q[keep], k[keep]
+        return self._cache_q, self._cache_k
 
-    def _obstacle_distances(self, origin: FloatArray, dirs: FloatArray, k: NDArray[np.intp]) -> FloatArray:
-        """Distances (P, R) along rays dirs (P, R, 3) from origins (P, 3) to obstacles k (P,)."""
-        # bitwise geometry.ray_box / ray_cylinder / ray_sphere per pair; boxes and cylinders share one
-        # rotation into their frames (a batched matmul: each pair's product is computed on its own)
-        out = np.empty(dirs.shape[:2])  # every pair is one of the three shapes
-        o = np.broadcast_to(origin[:, None, :], dirs.shape)
-        shape = self._shape[k]
-        sphere = shape == 2
-        sel = np.flatnonzero(sphere)
-        if len(sel):
-            ks = k[sel]
-            out[sel] = geometry.ray_sphere(o[sel], dirs[sel], self._center[ks][:, None, :], self._radius[ks][:, None])
-        sel = np.flatnonzero(~sphere)
-        if len(sel):
-            ks = k[sel]
-            rot = self._rot[ks]
-            ol = np.asarray((o[sel] - self._center[ks][:, None, :]) @ rot)  # R^T (p - c), as _to_local
-            dl = np.asarray(dirs[sel] @ rot)
-            is_box = shape[sel] == 0
-            b = np.flatnonzero(is_box)
-            if len(b):
-                out[sel[b]] = geometry.ray_box_local(ol[b], dl[b], self._half[ks[b]][:, None, :])
-            cyl = np.flatnonzero(~is_box)
-            if len(cyl):
-                kc = ks[cyl]
-                out[sel[cyl]] = geometry.ray_cylinder_local(
-                    ol[cyl], dl[cyl], self._radius_sq[kc][:, None], self._half_height[kc][:, None]
-                )
-        return out
+    def _targets(self, n: int) -> _Targets:
+        """The per-target tables for N casting UAVs (M obstacles, then N UAVs, then the ground)."""
+        if self._table is not None and self._table.n == n:
+            return self._table
+        m, r = len(self.world.obstacles), self.layout.n_rays
+        af = self.world.airframe
+        rho = np.concatenate((self._rho, np.full(n, _sphere_reach(af.bounding_radius_m))))
+        shape = np.concatenate((self._shape, np.zeros(n, dtype=np.int8)))  # a UAV is a box
+        # the UAVs' half sizes with the operation geometry.ray_box applies to their size (the same bits)
+        half = np.concatenate((self._half, np.broadcast_to(0.5 * af.size_body_m, (n, 3))))
+        kinds = np.concatenate(([HIT_OBSTACLE] * m, [HIT_UAV] * n, [HIT_GROUND])).astype(np.int8)
+        index = np.concatenate((np.arange(m), np.arange(n), [-1])).astype(np.int32)
+        # exact ties: obstacles by index first, then the ground, then UAVs from the highest index
+        prio = np.concatenate((np.arange(m), m + n - np.arange(n), [m])).astype(np.intp)
+        i, j = np.nonzero(~np.eye(n, dtype=bool))  # (caster, target) pairs of distinct UAVs
+        self._table = _Targets(
+            n=n, rho=rho, rho_range=rho + self.layout.range_m, shape=shape, half=half, kind=kinds, index=index,
+            prio=prio, all_cells=np.arange(n * r, dtype=np.intp), ground_targets=np.full(n * r, m + n, dtype=np.intp),
+            uav_src=i.astype(np.intp), uav_tgt=(j + m).astype(np.intp),
+        )  # fmt: skip
+        return self._table
 
-    def _cast_uavs(
+    def _sphere_items(
         self,
         origin: FloatArray,
-        dirs: FloatArray,
-        upos: FloatArray,
-        urot: FloatArray,
-        best: FloatArray,
-        kind: NDArray[np.int8],
-        index: NDArray[np.int32],
-    ) -> None:
-        """Rays against the other UAVs' boxes, for the (UAV, ray, target) triples that can hit.
+        rot: FloatArray,
+        src: NDArray[np.intp],
+        tgt: NDArray[np.intp],
+        centers: FloatArray,
+        rho: FloatArray,
+    ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+        """(caster, ray, target) items (K,) of the pairs src, tgt (P,) whose ray segment [0, range]
+        may meet the target's padded bounding sphere (a ray that misses it misses the target; a hit
+        beyond range is a miss anyway). In the caster's body frame: first whether the sphere can
+        meet the cone around the fan's axis that holds every ray, then ray by ray. Both tests only
+        drop items that cannot hit (they may keep some that do not)."""
+        table = self._table
+        assert table is not None
+        v = centers[tgt] - origin[src]  # (P, 3) caster origin -> target centre, NED
+        v_body = np.einsum("pk,pkj->pj", v, rot[src])  # R^T v
+        rr = rho[tgt]
+        lim = geometry._dot3(v, v) - rr * rr  # a ray passes within rr of the centre iff along^2 >= lim
+        if self._cone_cos > 0.0:
+            # angle(v, axis) <= alpha + asin(rr / |v|) iff v.axis >= cos(alpha) sqrt(|v|^2 - rr^2) - sin(alpha) rr;
+            # with rr for sin(alpha) rr the test is looser, and it passes where the sphere holds the origin
+            ax = v_body @ self._axis_body
+            keep = np.flatnonzero(ax >= self._cone_cos * np.sqrt(np.maximum(lim, 0.0)) - rr)
+            src, tgt, v_body, lim = src[keep], tgt[keep], v_body[keep], lim[keep]
+        along = v_body @ self._dirs_body_t  # (P', R) the centre's projection on each ray
+        ok = (along * along >= lim[:, None]) & (along <= table.rho_range[tgt][:, None])
+        p, ray = np.nonzero(ok)
+        return src[p], ray, tgt[p]
 
-        A ray can only hit a target box if it passes within the box's bounding radius of the
-        target's centre; that cheap test runs on every pair in range, the slab test on the rest.
+    def _item_distances(
+        self, origin: FloatArray, dirs: FloatArray, t: NDArray[np.intp], centers: FloatArray, rots: FloatArray
+    ) -> FloatArray:
+        """Exact distances (K,) along rays dirs (K, 3) from origins (K, 3) to targets t (K,), metres.
+
+        centers (T, 3), rots (T, 3, 3): every target's centre and rotation (obstacles, then UAVs).
+        Bitwise geometry.ray_box / ray_cylinder / ray_sphere of each item. The items are grouped by
+        shape (boxes of obstacles and UAVs, cylinders, spheres: contiguous slices, no gathers), and
+        boxes and cylinders share one rotation into their frames, a (K, 1, 3) @ (K, 3, 3) matmul
+        whose rows are computed on their own (as one row of a ray fan is).
         """
-        radius = self.world.airframe.bounding_radius_m
-        reach = self.layout.range_m + radius
-        offset = upos[None, :, :] - origin[:, None, :]  # (N, N, 3) origin i -> target j
-        sq = offset * offset  # np.linalg.norm(offset, axis=-1), bitwise, without its slow short-axis reduction
-        centre = np.sqrt((sq[..., 0] + sq[..., 1]) + sq[..., 2])
-        np.fill_diagonal(centre, np.inf)  # a UAV's rays never hit itself
-        i, j = np.nonzero(centre <= reach)
-        if not len(i):
-            return
-        v = offset[i, j]  # (P, 3)
-        along = np.einsum("pk,prk->pr", v, dirs[i])  # (P, R) target centre's projection on each ray
-        perp2 = np.einsum("pk,pk->p", v, v)[:, None] - along**2
-        near = (along >= -radius) & (along <= reach) & (perp2 <= radius**2 * (1.0 + 1e-9))
-        p, ray = np.nonzero(near)
-        if not len(p):
-            return
-        rows, targets = i[p], j[p]
-        size = np.broadcast_to(self.world.airframe.size_body_m, (len(p), 1, 3))
-        dist = geometry.ray_box(
-            origin[rows][:, None, :], dirs[rows, ray][:, None, :], upos[targets][:, None, :], size, urot[targets]
-        )[:, 0]
-        _scatter_min(best, kind, index, rows, ray, dist, HIT_UAV, targets)
+        table = self._table
+        assert table is not None
+        shape = table.shape[t]
+        order = np.argsort(shape, kind="stable")
+        o, d, t = origin[order], dirs[order], t[order]
+        nb, nc, _ = np.bincount(shape, minlength=3).tolist()
+        nl = nb + nc  # boxes and cylinders: in their own frames
+        out = np.empty(len(t))
+        if nl:
+            tl = t[:nl]
+            rot = rots[tl]
+            # R^T (p - c) as geometry._to_local, on contiguous (K, 1, 3) rows
+            ol = np.asarray((o[:nl] - centers[tl]).reshape(-1, 1, 3) @ rot)[:, 0, :]
+            dl = np.asarray(d[:nl].reshape(-1, 1, 3) @ rot)[:, 0, :]
+            if nb:
+                out[:nb] = geometry.ray_box_local(ol[:nb], dl[:nb], table.half[t[:nb]])
+            if nc:
+                kc = t[nb:nl]
+                out[nb:nl] = geometry.ray_cylinder_local(ol[nb:], dl[nb:], self._radius_sq[kc], self._half_height[kc])
+        if nl < len(t):
+            ks = t[nl:]
+            out[nl:] = geometry.ray_sphere_rel(o[nl:] - self._center[ks], d[nl:], self._radius_sq[ks])
+        result = np.empty(len(t))
+        result[order] = out
+        return result
 
 
-def _fold_obstacles(
+@dataclass(frozen=True, eq=False)
+class _Targets:
+    """Per-target tables of a cast with N casting UAVs: M obstacles, then the N UAVs, then the ground."""
+
+    n: int
+    rho: FloatArray
+    """(M + N,) padded bounding-sphere radii, metres."""
+    rho_range: FloatArray
+    """(M + N,) range + rho: the farthest a target centre can lie along a ray that may hit it, metres."""
+    shape: NDArray[np.int8]
+    """(M + N,) 0 box (UAVs too), 1 cylinder, 2 sphere."""
+    half: FloatArray
+    """(M + N, 3) half sizes of the boxes, metres (zeros for other shapes)."""
+    kind: NDArray[np.int8]
+    """(M + N + 1,) hit kind of each target."""
+    index: NDArray[np.int32]
+    """(M + N + 1,) hit index of each target (obstacle or UAV index, -1 for the ground)."""
+    prio: NDArray[np.intp]
+    """(M + N + 1,) tie-break rank (lower wins) between exactly equal distances."""
+    all_cells: NDArray[np.intp]
+    """(N R,) every (UAV, ray) cell, for the ground items."""
+    ground_targets: NDArray[np.intp]
+    """(N R,) the ground's target index M + N, for the ground items."""
+    uav_src: NDArray[np.intp]
+    """(N (N - 1),) casting UAV i of every pair of distinct UAVs."""
+    uav_tgt: NDArray[np.intp]
+    """(N (N - 1),) target index M + j of the other UAV j of the same pairs."""
+
+
+def _sphere_reach(radius_m: FloatArray | float) -> FloatArray:
+    """A bounding radius padded well beyond float rounding of the ray-sphere pre-test (1 mm)."""
+    return np.asarray(np.asarray(radius_m, dtype=float) * (1.0 + 1e-9) + 1e-3)
+
+
+def _joined(parts: list[NDArray[Any]]) -> NDArray[Any]:
+    """np.concatenate(parts), without the copy when there is one part."""
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+
+def _fold(
     best: FloatArray,
     kind: NDArray[np.int8],
     index: NDArray[np.int32],
-    q: NDArray[np.intp],
-    k: NDArray[np.intp],
+    cells: NDArray[np.intp],
     dist: FloatArray,
+    targets: NDArray[np.intp],
+    table: _Targets,
+    range_m: float,
 ) -> None:
-    """Fold obstacle distances dist (P, R) of pairs (UAV q, obstacle k), sorted by (q, k), into
-    best / kind / index (N, R) (all still empty): the nearest hit of each ray; ties go to the
-    lowest obstacle index (the first of the pairs), whatever the order a broadphase found them in.
-    """
-    n, r = best.shape
-    counts = np.bincount(q, minlength=n)
-    kmax = int(counts.max())
-    # the pairs into a dense (N, kmax, R) block, padded with misses; slot = rank within the UAV's pairs
-    slot = np.arange(len(q)) - (np.cumsum(counts) - counts)[q]
-    dense = np.full((n, kmax, r), np.inf)
-    dense[q, slot] = dist
-    first = dense.argmin(axis=1)  # (N, R): the first minimum
-    best[:] = np.take_along_axis(dense, first[:, None, :], axis=1)[:, 0, :]
-    obst = np.full((n, kmax), -1, dtype=np.int32)
-    obst[q, slot] = k
-    hit = best < np.inf
-    kind[hit] = HIT_OBSTACLE
-    index[hit] = np.take_along_axis(obst, first, axis=1)[hit]
-
-
-def _scatter_min(
-    best: FloatArray,
-    kind: NDArray[np.int8],
-    index: NDArray[np.int32],
-    rows: NDArray[np.intp],
-    cols: NDArray[np.intp],
-    dist: FloatArray,
-    hit_kind: int,
-    hit_index: NDArray[np.intp],
-) -> None:
-    """Fold candidate distances dist (K,) for (UAV rows (K,), ray cols (K,)) into best (N, R).
-
-    Where a candidate improves on best, kind and index take its hit_kind and hit_index (K,).
-    """
-    before = best.copy()
-    np.minimum.at(best, (rows, cols), dist)
-    # attribute each improved (UAV, ray) to a candidate that attains the new minimum
-    won = (dist == best[rows, cols]) & (best[rows, cols] < before[rows, cols])
-    kind[rows[won], cols[won]] = hit_kind
-    index[rows[won], cols[won]] = hit_index[won]
+    """Fold candidate distances dist (K,) of (cell (K,) = UAV * R + ray, target (K,)) into best, kind
+    and index (N, R) (still all misses): per cell the nearest, exact ties to the lowest table.prio;
+    a cell whose nearest is beyond range_m (or NaN) stays a miss."""
+    order = np.lexsort((table.prio[targets], dist, cells))  # by cell, then distance, then rank
+    c = cells[order]
+    first = np.empty(len(c), dtype=bool)
+    first[0] = True
+    np.not_equal(c[1:], c[:-1], out=first[1:])
+    win = order[first]
+    win = win[dist[win] <= range_m]
+    cw, tw = cells[win], targets[win]
+    best.reshape(-1)[cw] = dist[win]
+    kind.reshape(-1)[cw] = table.kind[tw]
+    index.reshape(-1)[cw] = table.index[tw]
 
 
 __all__ = ["HIT_GROUND", "HIT_NONE", "HIT_OBSTACLE", "HIT_UAV", "RayHits", "RayLayout", "RaySensor"]

@@ -19,6 +19,7 @@ from flightsim.scenario import Sensors
 
 FloatArray = NDArray[np.float64]
 _EPS_S = 1e-9  # float slack when comparing sample times
+_BLOCK = 512  # standard normals drawn per UAV at a time (one generator call per UAV per block)
 
 
 @dataclass(frozen=True)
@@ -88,6 +89,20 @@ class SwarmSensors:
         self._airspeed_clock = _RateClock(config.airspeed.rate_hz)
         self._baro_alt_m = np.full(count, np.nan)
         self._airspeed_m_s = np.full(count, np.nan)
+        # the samples' draws, (N, B) per UAV in stream order: a generator's normals drawn in blocks
+        # are bit for bit those it draws a few at a time, so block k of a UAV is its next B draws
+        self._normals = np.zeros((count, 0))
+        self._next = 0
+
+    def _take(self, k: int) -> FloatArray:
+        """The next k standard normal draws of every UAV's generator, (N, k), from the block."""
+        if self._next + k > self._normals.shape[1]:
+            fresh = self._draw((max(_BLOCK, k),))
+            self._normals = np.concatenate([self._normals[:, self._next :], fresh], axis=1)
+            self._next = 0
+        z = self._normals[:, self._next : self._next + k]
+        self._next += k
+        return z
 
     def _draw(self, shape: tuple[int, ...]) -> FloatArray:
         """Standard normal draws, (N, *shape), one generator per UAV."""
@@ -111,8 +126,8 @@ class SwarmSensors:
         baro_due = self._baro_clock.due(time_s)
         airspeed_due = self._airspeed_clock.due(time_s)
         gps_due = self._gps_clock.due(time_s)
-        # one generator call per UAV per sample for every draw it needs (columns in a fixed order)
-        z = self._draw((6 + baro_due + airspeed_due + 6 * gps_due,))
+        # every draw a sample needs, per UAV from its own stream (columns in a fixed order)
+        z = self._take(6 + baro_due + airspeed_due + 6 * gps_due)
         gyro = body_rates_rad_s + self.gyro_bias_rad_s + z[:, 0:3] * cfg.imu.gyro_noise_rad_s
         accel = specific_force_body_m_s2 + self.accel_bias_m_s2 + z[:, 3:6] * cfg.imu.accel_noise_m_s2
         k = 6

@@ -5,6 +5,13 @@ and the :class:`SwarmSensors`) and advances them together: each :meth:`Swarm.ste
 period of ``physics_hz / control_hz`` physics steps. Collisions are checked after every physics step
 (swept, so nothing tunnels); rays and sensor readings are produced once per control step. A UAV
 that touches anything is marked crashed and frozen where it hit. Deterministic for a seed.
+
+Per physics step the swarm runs each FDM and reads its six pose properties; the collision and
+boundary check runs only when something could have happened since the last one: a check also
+takes the fleet's free margin (:meth:`World.free_margin_m` and the distance to the world's bounds),
+and a cheap bound on every UAV's motion since then, from its raw geodetic pose, says when that
+margin may be used up (see :meth:`Swarm.step`). The results are bit for bit those of a check on
+every physics step.
 """
 
 from __future__ import annotations
@@ -13,8 +20,9 @@ import math
 import operator
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
+import jsbsim
 import numpy as np
 from numpy.typing import NDArray
 
@@ -35,6 +43,26 @@ Controller = Callable[["Swarm"], Controls]
 """Called before every physics step with the swarm; returns (N, 4) controls (an inner loop)."""
 
 _HUGE = 1e300  # |sum of a UAV's four commands| below this: all four are finite (the common, fast case)
+_N_MAX_M = 6399593.7  # WGS-84 a^2 / b (6399593.626 m), rounded up: the largest radius of curvature
+_RAD_PER_DEG = math.pi / 180.0
+_BOUND_SLACK_M = 1e-3  # kept from the world bounds' margin: float rounding of the NED conversion is ~1e-8 m
+_FREE_MIN_RUN = 8  # a free margin that lasted fewer physics steps than this makes the next one wait
+_FREE_MAX_WAIT = 64  # the longest wait, physics steps, before another free margin is taken
+
+
+def _parked() -> bool:
+    """The step function of an aircraft that is not stepped (crashed or parked)."""
+    return True
+
+
+def _checked_advance(ac: Aircraft) -> Callable[[], bool]:
+    """The step function of an aircraft whose simulation failed: Aircraft.advance, which raises."""
+
+    def run() -> bool:
+        ac.advance()
+        return True
+
+    return run
 
 
 @dataclass(frozen=True)
@@ -155,6 +183,17 @@ class Swarm:
         self.controls = np.zeros((self.count, 4))
         self.controls[:, 3] = 0.5
         self._alive_idx = np.arange(self.count)
+        # the free margin (see step): reference raw poses (N, 6) as read, the margin (m), the highest
+        # ellipsoidal height then (m), the step it was taken, the alive mask it holds for, and when the
+        # next one may be taken (after margins that lasted only a few steps: a doubling wait)
+        self._free_ref: FloatArray | None = None
+        self._free_m = 0.0
+        self._free_h_max_m = 0.0
+        self._free_since = 0
+        self._free_mask: list[bool] | None = None
+        self._free_wait = 0
+        self._free_next = 0
+        self._watch_ok = True
         self._read_poses()
         self._states: list[AircraftState] | None = None
         return self._finish_step([], [])
@@ -168,9 +207,11 @@ class Swarm:
         self._kinematics_getters = [g for ac in self._bound for g in ac.kinematics_getters()]
         self._control_setters = [ac.control_setters() for ac in self._bound]
         self._pose_getters_per = [ac.pose_getters() for ac in self._bound]
-        self._kinematics_getters_per = [ac.kinematics_getters() for ac in self._bound]
         self._kin: FloatArray | None = None  # (N, 11) kinematics read at physics step _kin_step, for truth()
+        self._watch_ok = True  # Aircraft.check_finite's values, read with _kin, are all finite
         self._kin_step = -1
+        self._items_mask: list[bool] | None = None  # the flying mask _step_items was built for
+        self._free_ref = None  # the readers changed: the free-margin reference is void
 
     def _read_poses(self) -> None:
         """Read every aircraft's position and attitude; a non-finite pose raises, naming the UAV."""
@@ -180,29 +221,99 @@ class Swarm:
         # one flat pass over bound readers: (N, 6) of lat, lon, alt (ft, scaled below), roll, pitch, yaw
         raw = np.fromiter(map(operator.call, self._pose_getters), dtype=float, count=6 * n).reshape(n, 6)
         self._kin = None  # called from outside too (after aircraft were replaced): truth() reads afresh
+        self._pending: FloatArray | None = None
+        self._free_ref = None  # called from outside after aircraft were moved or replaced
         self._set_poses(raw)
 
-    def _advance_and_read(self, flying: list[bool], kinematics: bool) -> FloatArray:
+    def _build_step_items(self, flying: list[bool]) -> None:
+        """Per aircraft (its step function, its six pose readers) for the physics steps of a mask.
+
+        The step function is the FDM's own ``run`` (what Aircraft.advance calls, without the Python
+        method around it); parked or crashed aircraft get one that does nothing, and an aircraft
+        whose simulation already failed keeps Aircraft.advance, which raises as before.
+        """
+        items: list[tuple[Callable[[], Any], ...]] = []
+        for ac, fly, getters in zip(self._bound, flying, self._pose_getters_per, strict=True):
+            run = (ac.fdm.run if ac.failure is None else _checked_advance(ac)) if fly else _parked
+            items.append((run, *getters))
+        self._step_items = items
+        # the physics steps that send commands: also the four command writers
+        self._command_items: list[tuple[Any, ...]] = [
+            (*item, *setters) for item, setters in zip(items, self._control_setters, strict=True)
+        ]
+        # the last physics step of a control step: also truth()'s readers and check_finite's two others
+        self._last_items: list[tuple[Any, ...]] = [
+            (*item, ac.kinematics_getters(), *ac.watch_getters(), setters)
+            for item, ac, setters in zip(items, self._bound, self._control_setters, strict=True)
+        ]
+        self._items_mask = flying
+
+    def _advance_and_read(
+        self, flying: list[bool], kinematics: bool, commands: list[tuple[float, ...] | None] | None = None
+    ) -> FloatArray:
         """Advance the flying aircraft one physics step and read every aircraft's raw pose (N, 6).
 
         Each aircraft is read right after its own step, while its JSBSim state is still in the CPU
         cache (a large fleet's FDMs do not fit: reading them all afterwards misses on every read).
-        With kinematics, the readers of :meth:`truth` are read too and kept for it.
+        With kinematics, the readers of :meth:`truth` (and the NaN watch) are read too and kept.
+        commands: per aircraft the four clipped commands to write right before its step (for the
+        same reason; the FDMs are independent, so this is writing them all first), or None.
+        A failing JSBSim step raises Aircraft.advance's AircraftError, naming the UAV.
         """
-        call = operator.call
+        if self._items_mask != flying:
+            self._build_step_items(flying)
         poses: list[float] = []
-        kin: list[float] = []
-        read_pose, read_kin = poses.extend, kin.extend
-        for ac, fly, pose_getters, kin_getters in zip(
-            self._bound, flying, self._pose_getters_per, self._kinematics_getters_per, strict=True
-        ):
-            if fly:
-                ac.advance()
-            read_pose(map(call, pose_getters))
-            if kinematics:
-                read_kin(map(call, kin_getters))
+        read_pose = poses.extend
         n = len(self._bound)
-        self._kin = np.array(kin).reshape(n, 11) if kinematics else None
+        try:
+            if kinematics:
+                call = operator.call
+                kin: list[float] = []
+                read_kin = kin.extend
+                watch_ok = True
+                if commands is None:
+                    commands = [None] * n
+                for (run, g0, g1, g2, g3, g4, g5, kin_getters, g_udot, g_watch3, setters), cmd in zip(
+                    self._last_items, commands, strict=True
+                ):
+                    if cmd is not None:
+                        for write, value in zip(setters, cmd, strict=True):
+                            write(value)
+                    if not run():
+                        self._bound[len(poses) // 6].raise_step_failure(None)
+                    lat, alt_ft = g0(), g2()
+                    read_pose((lat, g1(), alt_ft, g3(), g4(), g5()))
+                    k = list(map(call, kin_getters))
+                    read_kin(k)
+                    # Aircraft.check_finite's test, in its order: vt + udot + rpm + alt_ft + lat
+                    if not -_HUGE < k[9] + g_udot() + g_watch3() + alt_ft + lat < _HUGE:
+                        watch_ok = False
+                self._watch_ok = watch_ok
+                self._kin = np.array(kin).reshape(n, 11)
+            elif commands is not None:
+                for (run, g0, g1, g2, g3, g4, g5, sa, se, sr, st), cmd in zip(
+                    self._command_items, commands, strict=True
+                ):
+                    if cmd is not None:
+                        a, e, r, t = cmd
+                        sa(a)
+                        se(e)
+                        sr(r)
+                        st(t)
+                    if not run():
+                        self._bound[len(poses) // 6].raise_step_failure(None)
+                    read_pose((g0(), g1(), g2(), g3(), g4(), g5()))
+                self._kin = None
+            else:
+                # the hot loop: six direct reader calls into one tuple are the cheapest read in CPython
+                for run, g0, g1, g2, g3, g4, g5 in self._step_items:
+                    if not run():
+                        self._bound[len(poses) // 6].raise_step_failure(None)
+                    read_pose((g0(), g1(), g2(), g3(), g4(), g5()))
+                self._kin = None
+        except jsbsim.BaseError as exc:
+            # the aircraft being stepped is the one after those already read
+            self._bound[len(poses) // 6].raise_step_failure(exc)
         return np.array(poses).reshape(n, 6)
 
     def _set_poses(self, raw: FloatArray) -> None:
@@ -218,8 +329,15 @@ class Swarm:
         self._euler = raw[:, 3:]
         self._rot: FloatArray | None = None
 
+    def _sync(self) -> None:
+        """Convert the raw poses of a physics step that skipped the collision check (see :meth:`step`)."""
+        if self._pending is not None:
+            raw, self._pending = self._pending, None
+            self._set_poses(raw)
+
     def _rotations(self) -> FloatArray:
         """(N, 3, 3) body-to-NED rotations of the current poses, computed at most once per physics step."""
+        self._sync()
         if self._rot is None:
             self._rot = rotations_ned_from_body(self._euler)
         return self._rot
@@ -227,12 +345,13 @@ class Swarm:
     @property
     def pos_ned_m(self) -> FloatArray:
         """(N, 3) current positions, NED metres."""
+        self._sync()
         return self._pos
 
     def states(self) -> list[AircraftState]:
         """Full per-UAV states now (cached until the next physics step)."""
         if self._states is None:
-            self._states = [ac.state(p) for ac, p in zip(self.aircraft, self._pos, strict=True)]
+            self._states = [ac.state(p) for ac, p in zip(self.aircraft, self.pos_ned_m, strict=True)]
         return self._states
 
     # --- stepping -----------------------------------------------------------------------------
@@ -249,6 +368,14 @@ class Swarm:
 
         controls: (N, 4) held for the period, or a :data:`Controller` called before every physics
         step (for inner loops such as attitude holds), or None to keep the last controls.
+
+        Every physics step is checked for contacts and boundary exits, but the check (and the
+        conversion of the poses to NED) is skipped on steps where nothing can have happened: after
+        a check the fleet's free margin is known (how far every UAV may move, each in any direction,
+        before it could touch anything or cross a bound), and while the UAVs' geodetic motion since
+        then bounds their NED motion below that margin the check would report nothing. Such a
+        step's poses are converted when something asks for them. The results are those of a check
+        on every step.
         """
         controller = controls if callable(controls) else None
         if controls is not None and controller is None:
@@ -257,52 +384,131 @@ class Swarm:
         events: list[SwarmEvent] = []
         if self._bound != self.aircraft:
             self._bind()
+        if any(ac.failure is not None for ac in self._bound):
+            self._items_mask = None  # an aircraft failed since: its step function is Aircraft.advance again
         # alive may have been changed from outside since the last step (parked / launched aircraft)
         self._alive_idx = np.flatnonzero(self.alive)
         flying_idx = self._alive_idx.tolist()
         flying = [self.aircraft[i] for i in flying_idx]
         flying_mask = self.alive.tolist()
+        if flying_mask != self._free_mask:
+            self._free_ref = None  # the margin holds for the UAVs that were alive when it was taken
         for sub in range(self.substeps):
             if controller is not None:
                 self.set_controls(controller(self))
-            if controller is not None or sub == 0:
-                # JSBSim holds a command until it is changed: held controls are sent once per period
-                self._send_controls(flying_idx)
+            # JSBSim holds a command until it is changed: held controls are sent once per period
+            commands = self._commands(flying_idx) if controller is not None or sub == 0 else None
             # crashed aircraft are no longer stepped, so they read back where they hit
-            raw = self._advance_and_read(flying_mask, kinematics=sub == self.substeps - 1)
+            raw = self._advance_and_read(flying_mask, sub == self.substeps - 1, commands)
             self.steps += 1
             self.time_s = self.steps / self.physics_hz
             self._kin_step = self.steps
             self._states = None
-            prev = self._pos
-            self._set_poses(raw)
-            self._check(prev, contacts, events)
+            if self._free_ref is not None and self._within_free_margin(raw):
+                self._pending = raw  # nothing to check; converted when asked for
+                if controller is None:
+                    continue  # nothing else can have changed alive
+            else:
+                prev = self.pos_ned_m
+                refresh = self._free_ref is not None or self.steps >= self._free_next
+                raw_ft = raw.copy() if refresh else raw  # _set_poses scales the altitude in place
+                self._set_poses(raw)
+                self._check(prev, contacts, events)
+                if refresh:
+                    self._refresh_free_margin(raw_ft)
             if len(flying) != np.count_nonzero(self.alive):
                 self._alive_idx = np.flatnonzero(self.alive)
                 flying_idx = self._alive_idx.tolist()
                 flying = [self.aircraft[i] for i in flying_idx]
                 flying_mask = self.alive.tolist()
-        # the cheap per-step test sees poses only; the full watch once per control period
-        for ac in flying:
-            ac.check_finite()
+                if flying_mask != self._free_mask:
+                    self._free_ref = None
+        # the cheap per-step test sees poses only; the full watch once per control period (its
+        # readers were read with the last physics step: only a non-finite value needs a closer look)
+        if not self._watch_ok:
+            for ac in flying:
+                ac.check_finite()
         return self._finish_step(contacts, events)
 
-    def _send_controls(self, idx: list[int]) -> None:
-        """Send the held controls of UAVs idx to JSBSim, clipped as :meth:`Aircraft.set_controls` clips."""
+    # --- skipping checks where nothing can happen ---------------------------------------------
+
+    def _within_free_margin(self, raw: FloatArray) -> bool:
+        """True if every UAV's pose raw (N, 6) (as read: lat, lon deg, alt ft, Euler rad) is finite and
+        provably closer to its pose at the free-margin reference than the margin, in NED metres.
+
+        Bound on the NED (= ECEF) distance of two geodetic points: go from one to the other by
+        changing h (a straight normal segment, length |dh|), then the longitude (a parallel circle of
+        radius (N + h) cos(lat) <= N_max + h) and then the latitude (a meridian of speed M + h <= N_max
+        + h per radian): |d| <= |dh| + (N_max + h+) (|dlat| + |dlon|), h+ the larger height, if >= 0.
+        Maxima over the fleet bound every UAV's. A NaN or inf anywhere fails the test (the check then
+        runs and raises, as on every step).
+        """
+        assert self._free_ref is not None
+        d = np.abs(raw - self._free_ref).max(axis=0).tolist()  # NaN propagates through max
+        dh_m = d[2] * M_PER_FT
+        reach = dh_m + (_N_MAX_M + max(0.0, self._free_h_max_m + dh_m)) * _RAD_PER_DEG * (d[0] + d[1])
+        return reach < self._free_m and -_HUGE < d[3] + d[4] + d[5] < _HUGE
+
+    def _refresh_free_margin(self, raw_ft: FloatArray) -> None:
+        """Take the current poses (just checked; raw_ft (N, 6) as read) as the free-margin reference.
+
+        The margin holds for the UAVs checked now (_alive_idx) and is dropped when that set changes.
+        A margin that lasts only a few steps is not worth its cost: then the next reference is taken
+        only after a wait that doubles each time.
+        """
+        if self._free_ref is not None:  # the margin was used up at this step
+            lasted = self.steps - self._free_since
+            self._free_wait = 0 if lasted >= _FREE_MIN_RUN else min(_FREE_MAX_WAIT, 2 * self._free_wait + 1)
+            self._free_next = self.steps + self._free_wait
+            self._free_ref = None
+        if self.steps < self._free_next:
+            return
+        pos, idx = self._pos, self._alive_idx
+        margin = self.world.free_margin_m(pos[idx]) if len(idx) else math.inf
+        # a boundary is crossed only by a UAV that moves farther than its distance to the bound
+        to_bound = float(np.minimum(np.abs(pos - self._bounds_lo3), np.abs(self._bounds_hi3 - pos)).min())
+        margin = min(margin, to_bound - _BOUND_SLACK_M)
+        if margin > 0.0:
+            self._free_ref = raw_ft
+            self._free_m = margin
+            self._free_h_max_m = float(raw_ft[:, 2].max()) * M_PER_FT
+            self._free_since = self.steps
+            mask = np.zeros(self.count, dtype=bool)
+            mask[idx] = True
+            self._free_mask = mask.tolist()
+        else:
+            self._free_wait = min(_FREE_MAX_WAIT, 2 * self._free_wait + 1)
+            self._free_next = self.steps + self._free_wait
+
+    def _commands(self, idx: list[int]) -> list[tuple[float, ...] | None]:
+        """The held controls of UAVs idx, clipped as :meth:`Aircraft.set_controls` clips, per aircraft
+        (None: nothing to send), for :meth:`_advance_and_read` to write right before each step.
+
+        A non-finite command (or huge ones) takes Aircraft.set_controls, which raises naming the
+        UAV (the UAVs before it in idx get their commands first, as when all were sent at once).
+        """
         if self._bound != self.aircraft:
             self._bind()
         rows = self.controls.tolist()
-        setters = self._control_setters
+        out: list[tuple[float, ...] | None] = [None] * len(self._bound)
         for i in idx:
             a, e, r, t = rows[i]
             if -_HUGE < a + e + r + t < _HUGE:
-                sa, se, sr, st = setters[i]
-                sa(min(1.0, max(-1.0, a)))
-                se(min(1.0, max(-1.0, e)))
-                sr(min(1.0, max(-1.0, r)))
-                st(min(1.0, max(0.0, t)))
-            else:  # a non-finite command (or huge ones): the checked path raises, naming the UAV
-                self.aircraft[i].set_controls(a, e, r, t)
+                # min(1.0, max(-1.0, x)) (max(0.0, t) for the throttle), bit for bit, without the calls
+                out[i] = (
+                    a if -1.0 < a < 1.0 else (1.0 if a >= 1.0 else -1.0),
+                    e if -1.0 < e < 1.0 else (1.0 if e >= 1.0 else -1.0),
+                    r if -1.0 < r < 1.0 else (1.0 if r >= 1.0 else -1.0),
+                    t if 0.0 < t < 1.0 else (1.0 if t >= 1.0 else 0.0),
+                )
+            else:
+                for j, cmd in enumerate(out):
+                    if cmd is not None:
+                        for write, value in zip(self._control_setters[j], cmd, strict=True):
+                            write(value)
+                        out[j] = None
+                self.aircraft[i].set_controls(a, e, r, t)  # raises for a non-finite command; clips huge ones
+        return out
 
     def _check(self, prev: FloatArray, contacts: list[Contact], events: list[SwarmEvent]) -> None:
         idx = self._alive_idx
@@ -354,6 +560,7 @@ class Swarm:
         """True state of every UAV now."""
         if self._bound != self.aircraft:
             self._bind()
+        self._sync()
         n = len(self._bound)
         # Aircraft.kinematics_raw for the fleet, the same arithmetic: read at the control step's last
         # physics step (right after each aircraft's step), or now in one flat pass over bound readers
@@ -363,11 +570,12 @@ class Swarm:
         f_per_m = N_PER_LBF / (k[:, 10] * KG_PER_SLUG)
         vel, rates = k[:, 0:3] * M_PER_FT, k[:, 3:6].copy()
         force, airspeed = k[:, 6:9] * f_per_m[:, None], k[:, 9] * M_PER_FT
-        dead = ~self.alive
-        vel[dead] = 0.0
-        rates[dead] = 0.0
-        airspeed[dead] = 0.0
-        force[dead] = [0.0, 0.0, -9.80665]  # at rest on whatever it hit
+        if not self.alive.all():
+            dead = ~self.alive
+            vel[dead] = 0.0
+            rates[dead] = 0.0
+            airspeed[dead] = 0.0
+            force[dead] = [0.0, 0.0, -9.80665]  # at rest on whatever it hit
         return SwarmTruth(
             time_s=self.time_s,
             pos_ned_m=self._pos.copy(),

@@ -13,7 +13,9 @@ and however thin the obstacle. The broadphase then uses, per UAV, an oriented bo
 whole step; candidate pairs get an exact test against the swept hull (the convex hull of the
 airframe box at both ends of the step, an ``fcl.Convex``), and a bisection on that hull finds
 the fraction of the step at which the first contact happened. Rotation during one step is
-neglected (the box keeps the current orientation along the step).
+neglected (the box keeps the current orientation along the step). :meth:`World.free_margin_m` says
+how far every UAV may move from given positions before any contact is possible, which lets a swarm
+skip checks that cannot find anything.
 
 The ground is the plane down = -ground_alt_m; the solid below it is an ``fcl.Halfspace``
 (:attr:`World.ground_object`). The per-step ground checks use the equivalent closed form on all
@@ -50,6 +52,8 @@ _TOI_ITERATIONS = 30
 # a swept hull is built only if the gap at the start of the step is within the step plus this much
 # (a conservative filter: the hull's exact FCL test runs on everything that could touch)
 _SWEEP_GAP_SLACK_M = 1e-6
+# what free_margin_m keeps between everything: far above float rounding and FCL's tolerances (~1e-6 m)
+_FREE_SLACK_M = 1e-3
 # |v|_2 <= sqrt(3) |v|_inf; rounded up so the cheap max-norm pre-tests stay conservative after rounding
 _SQRT3_UP = 1.7320600
 
@@ -301,6 +305,9 @@ class World:
         """(M, 3) lower corners of the obstacles' axis-aligned bounding boxes, NED metres."""
         self._obstacle_hi: FloatArray = centres + ext
         """(M, 3) upper corners of the obstacles' axis-aligned bounding boxes, NED metres."""
+        # (3,) corners of the box around all of them (inf, -inf without obstacles)
+        self._obstacles_lo = self._obstacle_lo.min(axis=0, initial=np.inf)
+        self._obstacles_hi = self._obstacle_hi.max(axis=0, initial=-np.inf)
 
         self.ground_object: fcl.CollisionObject | None = None
         """The solid below the ground (down >= -ground_alt_m) as an fcl.Halfspace, or None."""
@@ -665,6 +672,38 @@ class World:
                 Contact("uav", j, i, point, 0.0, swept=True, time_frac=frac),
             ]
         return contacts
+
+    def free_margin_m(self, pos_ned_m: ArrayLike) -> float:
+        """How far every UAV may move from pos_ned_m with no contact possible, metres (<= 0: none).
+
+        pos_ned_m: (N, 3) UAV positions, NED metres. While each UAV stays within this distance of
+        its position here (each independently, in any direction, along any path), :meth:`check`
+        finds nothing: every airframe box then keeps more than ``_FREE_SLACK_M`` from every
+        obstacle's bounding box, from the ground and from every other airframe. A conservative
+        lower bound from the airframes' bounding spheres (the same bounds as check's broadphase).
+        """
+        pos = np.asarray(pos_ned_m, dtype=float).reshape(-1, 3)
+        n = len(pos)
+        r = self.airframe.bounding_radius_m
+        margin = math.inf
+        if not n:
+            return margin
+        if self.ground_alt_m is not None:
+            margin = min(margin, -self.ground_alt_m - float(pos[:, 2].max()) - r)
+        if n > 1:
+            iu, ju = self._pairs_iu, self._pairs_ju
+            if n != self._n_uavs:
+                iu, ju = np.triu_indices(n, 1)
+            # two UAVs that each moved less than the margin have centres at least 2 r + slack apart
+            margin = min(margin, 0.5 * float(_norm3(pos[iu] - pos[ju]).min()) - r)
+        if self.obstacle_objects:
+            # the box around every obstacle box is nearer than any of them: the exact distances are
+            # needed only for the UAVs it does not already keep beyond the other margins
+            gap = np.maximum(np.maximum(self._obstacles_lo - pos, pos - self._obstacles_hi), 0.0)
+            near = np.flatnonzero(_norm3(gap) - r < margin)
+            if len(near):
+                margin = min(margin, float(self._aabb_distance(pos[near]).min()) - r)
+        return margin - _FREE_SLACK_M
 
     # --- distances ---------------------------------------------------------------------------------
 

@@ -276,6 +276,24 @@ def test_nan_injected_into_the_exec_raises_after_the_next_step(prop: str) -> Non
         ac.step()
 
 
+def test_watch_getters_and_step_failures_for_a_fleet_stepper() -> None:
+    """What Swarm uses to step FDMs directly: check_finite's other readers, the failure and the errors
+    Aircraft.advance raises for a failed run()."""
+    ac = make_aircraft("uav-w")
+    ac.step(3)
+    g_udot, g_watch = ac.watch_getters()
+    assert g_udot() == ac.fdm[P.ACC_UDOT_FTPS2] and g_watch() == ac.fdm[P.PROP_RPM]
+    assert ac.failure is None
+    with pytest.raises(AircraftError, match=r"uav-w.*run\(\) returned false \(t = 0.0250 s\)"):
+        ac.raise_step_failure(None)
+    assert ac.failure is not None and "returned false" in ac.failure
+    with pytest.raises(AircraftError, match="uav-w.*already failed"):
+        ac.advance()
+    ac = make_aircraft("uav-x")
+    with pytest.raises(AircraftError, match="uav-x.*JSBSim raised during a step: boom"):
+        ac.raise_step_failure(RuntimeError("boom"))
+
+
 def test_bad_arguments_raise() -> None:
     ac = make_aircraft("uav-args")
     with pytest.raises(AircraftError, match="uav-args"):

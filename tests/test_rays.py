@@ -475,17 +475,24 @@ def test_cache_margin_must_be_non_negative() -> None:
 
 
 def test_batched_obstacle_distances_are_bitwise_the_public_functions() -> None:
-    """The sensor's shared-rotation narrowphase gives the bits of geometry.ray_box/cylinder/sphere."""
+    """The sensor's batched narrowphase over (UAV, ray, target) items gives, item by item, the bits
+    of geometry.ray_box/cylinder/sphere on the whole fan of that UAV (one pair at a time)."""
     from flightsim import geometry
 
     rng = np.random.default_rng(77)
     world = _random_world(rng, 30, 60.0)
     sensor = RaySensor(world, RayLayout.make(range_m=150.0))
-    p = 40
+    sensor._targets(1)
+    p, r = 40, sensor.layout.n_rays
     k = rng.integers(0, len(world.obstacles), p)
     origin = np.array([world.obstacles[j].center_ned_m for j in k]) + rng.normal(0.0, 12.0, (p, 3))
     dirs = np.stack([random_rotation(rng) @ sensor.layout.dirs_body.T for _ in range(p)]).transpose(0, 2, 1)
-    got = sensor._obstacle_distances(origin, np.ascontiguousarray(dirs), k)
+    # every ray of every pair as one item, in a shuffled order
+    items = rng.permutation(p * r)
+    pair, ray = items // r, items % r
+    got_items = sensor._item_distances(origin[pair], dirs[pair, ray], k[pair], sensor._center, sensor._rot)
+    got = np.empty((p, r))
+    got[pair, ray] = got_items
     for i in range(p):
         ob = world.obstacles[k[i]]
         o = np.broadcast_to(origin[i], dirs[i].shape)[None]
@@ -501,3 +508,81 @@ def test_batched_obstacle_distances_are_bitwise_the_public_functions() -> None:
             want = geometry.ray_sphere(o, dirs[i][None], ob.center_ned_m[None, None], np.array([[ob.radius_m]]))
         np.testing.assert_array_equal(got[i], want[0], err_msg=f"pair {i} ({ob.shape})")
     assert np.isfinite(got).sum() > 50  # many rays really hit
+
+
+def _brute_force_hits(world: World, layout: RayLayout, pos: np.ndarray, rot: np.ndarray) -> tuple[np.ndarray, ...]:
+    """cast_from_uavs with no broadphase and no pre-test: every ray against every obstacle (the
+    public geometry functions, one pair at a time), the ground and every other UAV; the nearest hit
+    wins, exact ties to an obstacle (lowest index), then the ground, then a UAV (highest index)."""
+    from flightsim import geometry
+
+    n, r = len(pos), layout.n_rays
+    origin = world.airframe.nose_ned_m(pos, rot)
+    dirs = np.einsum("nij,rj->nri", rot, layout.dirs_body)
+    best = np.full((n, r), layout.range_m)
+    kind = np.zeros((n, r), dtype=np.int8)
+    index = np.full((n, r), -1, dtype=np.int32)
+    for i in range(n):
+        o, d = np.broadcast_to(origin[i], (r, 3))[None], dirs[i][None]
+        cands: list[tuple[np.ndarray, int, int]] = []  # (distances (R,), kind, index) in tie order
+        for k, ob in enumerate(world.obstacles):
+            c = ob.center_ned_m[None, None]
+            if ob.shape == "box":
+                t = geometry.ray_box(o, d, c, ob.size_m[None, None], ob.rot_ned_body[None])
+            elif ob.shape == "cylinder":
+                t = geometry.ray_cylinder(
+                    o, d, c, np.array([[ob.radius_m]]), np.array([[ob.height_m]]), ob.rot_ned_body[None]
+                )
+            else:
+                t = geometry.ray_sphere(o, d, c, np.array([[ob.radius_m]]))
+            cands.append((t[0], HIT_OBSTACLE, k))
+        g = world.ground_down_m
+        if g is not None:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = (g - origin[i, 2]) / dirs[i, :, 2]
+            t = np.where(origin[i, 2] > g, 0.0, np.where((dirs[i, :, 2] > 0.0) & (t >= 0.0), t, np.inf))
+            cands.append((t, HIT_GROUND, -1))
+        for j in range(n - 1, -1, -1):
+            if j != i:
+                size = world.airframe.size_body_m[None, None]
+                t = geometry.ray_box(
+                    origin[i][None, None], d.transpose(1, 0, 2), pos[j][None, None], size, rot[j][None]
+                )
+                cands.append((t[:, 0], HIT_UAV, j))
+        for ray in range(r):
+            t_best, kk, ii = np.inf, HIT_NONE, -1
+            for t, hk, hi in cands:
+                if t[ray] < t_best:
+                    t_best, kk, ii = t[ray], hk, hi
+            if t_best <= layout.range_m:
+                best[i, ray], kind[i, ray], index[i, ray] = t_best, kk, ii
+    return best, dirs * best[..., None], kind, index
+
+
+@pytest.mark.parametrize("cache_margin_m", [None, 30.0])
+def test_the_pre_tests_drop_no_hit_bit_for_bit(cache_margin_m: float | None) -> None:
+    """The broadphase, the cone test and the per-ray bounding-sphere test only drop rays that
+    cannot hit: the hits are bit for bit those of testing every ray against everything."""
+    rng = np.random.default_rng(31)
+    world = _random_world(rng, 40, 120.0)
+    layout = RayLayout.make(range_m=120.0)
+    sensor = RaySensor(world, layout, cache_margin_m=cache_margin_m)
+    counts = np.zeros(4, dtype=int)
+    for _ in range(25):
+        n = int(rng.integers(2, 7))
+        # a cluster among the obstacles, close enough to see (and sometimes sit inside) each other
+        centre = rng.uniform([-100, -100, -110], [100, 100, -15])
+        pos = centre + rng.normal(0.0, 6.0, (n, 3))
+        # noses at random, or roughly at another UAV of the cluster
+        rot = np.array(
+            [
+                random_rotation(rng) if rng.random() < 0.3 else aim(rng, p, pos[(i + 1) % n], 0.05)
+                for i, p in enumerate(pos)
+            ]
+        )
+        got = sensor.cast_from_uavs(pos, rot)
+        want = _brute_force_hits(world, layout, pos, rot)
+        for name, w in zip(("distance_m", "hit_vec_ned_m", "hit_kind", "hit_index"), want, strict=True):
+            np.testing.assert_array_equal(getattr(got, name), w, err_msg=name)
+        counts += np.bincount(got.hit_kind.ravel(), minlength=4)
+    assert counts.min() > 20  # misses, obstacles, the ground and UAVs were all really hit

@@ -81,3 +81,24 @@ def test_seeded_and_independent_of_fleet_size() -> None:
         assert np.array_equal(x.gyro_rad_s, y.gyro_rad_s)
         assert np.array_equal(x.gyro_rad_s[:1], z.gyro_rad_s)
         assert not np.array_equal(x.gyro_rad_s, w.gyro_rad_s)
+
+
+def test_block_draws_are_the_draws_of_every_sample() -> None:
+    """The sensors draw their noise in blocks per UAV: bit for bit the readings of drawing each
+    sample's noise on its own (GPS, baro and airspeed at their own rates, across block ends)."""
+
+    class PerSample(SwarmSensors):
+        def _take(self, k: int) -> np.ndarray:
+            return self._draw((k,))
+
+    cfg = Sensors(gps=Gps(rate_hz=7.0, latency_s=0.05))
+    a = _run(SwarmSensors(cfg, count=3, seed=21), 30.0, 3)
+    b = _run(PerSample(cfg, count=3, seed=21), 30.0, 3)
+    assert len(a) == len(b) > 3000  # well past the end of the first block of draws
+    for x, y in zip(a, b, strict=True):
+        for name in ("gyro_rad_s", "accel_m_s2", "baro_alt_m", "airspeed_m_s"):
+            np.testing.assert_array_equal(getattr(x, name), getattr(y, name))
+        assert x.gps_new == y.gps_new
+        if x.gps is not None:
+            np.testing.assert_array_equal(x.gps.pos_ned_m, y.gps.pos_ned_m)
+            np.testing.assert_array_equal(x.gps.vel_ned_m_s, y.gps.vel_ned_m_s)

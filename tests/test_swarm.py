@@ -240,3 +240,151 @@ def test_truth_is_bitwise_kinematics_raw() -> None:
     np.testing.assert_array_equal(st.truth.body_rates_rad_s, k[:, 3:6])
     np.testing.assert_array_equal(st.truth.specific_force_body_m_s2, k[:, 6:9])
     np.testing.assert_array_equal(st.truth.airspeed_m_s, k[:, 9])
+
+
+# --- skipping the checks where nothing can happen ----------------------------------------------
+
+
+def _dense_scenario() -> Scenario:
+    """Twelve UAVs a few metres apart among thin towers, spheres and boxes, near the ground, the
+    ceiling and the world's bounds: random controls make them hit all of it."""
+    rng = np.random.default_rng(11)
+    obs: list[dict[str, Any]] = []
+    for k in range(45):
+        c = [float(rng.uniform(-50, 300)), float(rng.uniform(-120, 120))]
+        if k % 3 == 0:
+            obs.append({"shape": "box", "center_ned_m": [*c, -60.0], "size_m": [6.0, 6.0, 120.0],
+                        "rotation_deg": float(rng.uniform(0, 90))})  # fmt: skip
+        elif k % 3 == 1:
+            obs.append({"shape": "cylinder", "center_ned_m": [*c, -50.0], "radius_m": 3.0, "height_m": 100.0})
+        else:
+            obs.append({"shape": "sphere", "center_ned_m": [*c, -float(rng.uniform(40, 90))], "radius_m": 5.0})
+    starts = [
+        {"pos_ned_m": [-100.0 + 6.0 * (i // 4), -12.0 + 7.0 * (i % 4), -60.0 - 3.0 * (i % 3)],
+         "heading_deg": float(rng.uniform(-30, 30))}
+        for i in range(12)
+    ]  # fmt: skip
+    return parse_scenario({
+        "name": "dense", "seed": 5, "origin": {"lat_deg": 47.4, "lon_deg": 8.5, "alt_m": 400.0},
+        "world": {"north_m": [-300.0, -70.0], "east_m": [-150.0, 150.0], "ceiling_m": 110.0},
+        "obstacles": obs, "fleet": {"count": 12, "min_separation_m": 3.0, "starts": starts},
+        "wind": {"mean_ned_m_s": [1.0, 2.0, 0.0], "turbulence_severity": 3, "turbulence_wind_20ft_m_s": 6.0},
+        "course": {"goal": {"pos_ned_m": [-200.0, 0.0, -60.0], "radius_m": 30.0}},
+    })  # fmt: skip
+
+
+def _record(st: Any) -> list[Any]:
+    t = st.truth
+    arrays = (t.pos_ned_m, t.vel_ned_m_s, t.euler_rad, t.rot_ned_body, t.alive, st.readings.gyro_rad_s,
+              st.rays.distance_m, st.rays.hit_kind, st.rays.hit_index)  # fmt: skip
+    contacts = [(c.kind, c.uav, c.other, c.point_ned_m.tobytes(), c.depth_m, c.swept, c.time_frac) for c in st.contacts]
+    events = [(e.time_s, e.uav, e.kind, e.detail) for e in st.events]
+    return [t.time_s, *(a.tobytes() for a in arrays), contacts, events]
+
+
+def test_skipped_checks_change_nothing(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The steps whose check the free margin skips hide no contact and no boundary event: bit for bit
+    the steps of a swarm that checks every physics step (held controls and a Controller alike)."""
+
+    def run() -> tuple[list[list[Any]], int]:
+        sw = Swarm(_dense_scenario())
+        rng = np.random.default_rng(1)
+        out, skipped = [], 0
+        within = sw._within_free_margin
+
+        def counting(raw: np.ndarray) -> bool:
+            nonlocal skipped
+            ok = within(raw)
+            skipped += ok
+            return ok
+
+        sw._within_free_margin = counting  # type: ignore[method-assign]
+        for k in range(120):
+            c = np.column_stack([rng.uniform(-0.6, 0.6, (12, 3)), rng.uniform(0.4, 1.0, 12)])
+            st = sw.step(c) if k % 2 else sw.step(lambda s, c=c: c + 0.01 * np.sin(s.pos_ned_m[:, :1]))
+            out.append(_record(st))
+        return out, skipped
+
+    fast, skipped = run()
+    monkeypatch.setattr(Swarm, "_within_free_margin", lambda self, raw: False)  # check every physics step
+    every, not_skipped = run()
+    assert not_skipped == 0 and skipped > 300  # the margins really skipped checks
+    assert fast == every
+    kinds = {c[0] for step in every for c in step[-2]} | {e[2] for step in every for e in step[-1]}
+    assert {"obstacle", "uav", "ground", "collision", "out_of_bounds"} <= kinds
+
+
+def _raw_ft(origin: Any, ned: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Raw poses (N, 6) as Swarm reads them (lat, lon deg, alt ft, Euler rad) at NED positions (N, 3)."""
+    lat, lon, h = origin.ned_to_geodetic(ned)
+    return np.column_stack([lat, lon, h / 0.3048, rng.uniform(-3.0, 3.0, (len(ned), 3))])
+
+
+def _set_reference(sw: Swarm, raw_ft: np.ndarray, margin_m: float) -> None:
+    sw._free_ref = raw_ft
+    sw._free_h_max_m = float(raw_ft[:, 2].max()) * 0.3048
+    sw._free_m = margin_m
+
+
+def test_the_geodetic_motion_bound_covers_the_ned_motion() -> None:
+    """Wherever _within_free_margin says yes, every UAV is closer to its reference pose than the
+    margin in NED metres (random moves in every direction, near the equator and far north)."""
+    rng = np.random.default_rng(9)
+    yes = 0
+    for lat in (0.5, 47.4, 78.0):
+        sw = Swarm(_scenario(origin={"lat_deg": lat, "lon_deg": 8.0, "alt_m": 400.0}))
+        o = sw.origin
+        for _ in range(300):
+            ref_ned = rng.uniform([-3000.0, -3000.0, -600.0], [3000.0, 3000.0, -20.0], (2, 3))
+            moved = ref_ned + rng.normal(size=(2, 3)) * rng.uniform(0.0, 30.0, (2, 1))
+            _set_reference(sw, _raw_ft(o, ref_ned, rng), float(rng.uniform(1.0, 80.0)))
+            raw = _raw_ft(o, moved, rng)
+            if sw._within_free_margin(raw):
+                yes += 1
+                dist = np.linalg.norm(o.rows_to_ned(raw[:, :3] * [1.0, 1.0, 0.3048]) - ref_ned, axis=1)
+                assert dist.max() < sw._free_m
+        # and the bound is not loose: a 10 m move north fits a 10.2 m margin (a 1 % wider bound at the equator)
+        _set_reference(sw, _raw_ft(o, np.array([[0.0, 0.0, -100.0], [0.0, 50.0, -100.0]]), rng), 10.2)
+        ahead = _raw_ft(o, np.array([[10.0, 0.0, -100.0], [10.0, 50.0, -100.0]]), rng)
+        assert sw._within_free_margin(ahead)
+        ahead[1, 4] = np.nan  # a non-finite attitude is never skipped: the check then raises
+        assert not sw._within_free_margin(ahead)
+    assert yes > 150
+
+
+class _FailingFdm:
+    """An FGFDMExec stand-in whose run() fails; everything else is the real one's."""
+
+    def __init__(self, fdm: Any, fail: Any) -> None:
+        self._fdm, self._fail = fdm, fail
+
+    def run(self) -> bool:
+        return bool(self._fail())
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._fdm, name)
+
+    def __getitem__(self, key: str) -> Any:
+        return self._fdm[key]
+
+
+def test_a_failing_jsbsim_step_raises_naming_the_uav() -> None:
+    import jsbsim
+
+    sw = Swarm(_scenario())
+    ac = sw.aircraft[1]
+    ac._fdm = _FailingFdm(ac.fdm, lambda: False)
+    with pytest.raises(AircraftError, match=r"uav1.*run\(\) returned false"):
+        sw.step()
+    with pytest.raises(AircraftError, match="uav1.*already failed"):
+        sw.step()
+
+    def boom() -> bool:
+        raise jsbsim.BaseError("boom")
+
+    sw = Swarm(_scenario())
+    ac = sw.aircraft[0]
+    ac._fdm = _FailingFdm(ac.fdm, boom)
+    with pytest.raises(AircraftError, match="uav0.*JSBSim raised during a step: boom"):
+        sw.step()
+    assert ac.failure is not None and "boom" in ac.failure

@@ -573,3 +573,57 @@ def test_the_start_gap_filter_never_drops_a_swept_contact(monkeypatch: pytest.Mo
     full = run()
     assert filtered == full
     assert sum(any(c[5] for c in step) for step in full) > 10  # swept contacts were really exercised
+
+
+# --- the free margin (what lets a swarm skip checks where nothing can happen) ---------------------
+
+
+def test_free_margin_known_answers() -> None:
+    r = AF.bounding_radius_m
+    world = World([sphere([50.0, 0.0, -100.0], 5.0)], ground_alt_m=0.0)
+    # the sphere's bounding box is 45 m ahead; the ground 100 m below; the other UAV 30 m away
+    assert world.free_margin_m([[0.0, 0.0, -100.0]]) == pytest.approx(45.0 - r - 1e-3, abs=1e-9)
+    assert world.free_margin_m([[0.0, 0.0, -100.0], [0.0, 30.0, -100.0]]) == pytest.approx(15.0 - r - 1e-3, abs=1e-9)
+    assert world.free_margin_m([[0.0, 0.0, -3.0]]) == pytest.approx(3.0 - r - 1e-3, abs=1e-9)
+    assert World([], ground_alt_m=None).free_margin_m([[0.0, 0.0, -100.0]]) == math.inf
+    # in contact (or within the bounding radius of it): no free margin
+    assert world.free_margin_m([[45.5, 0.0, -100.0]]) < 0.0
+    assert world.free_margin_m([[0.0, 0.0, -100.0], [0.0, 2.0, -100.0]]) < 0.0
+
+
+def test_within_the_free_margin_check_finds_nothing_on_random_moves() -> None:
+    """Every UAV moved anywhere within free_margin_m of its position, along any step: no contact."""
+    rng = np.random.default_rng(2024)
+    obs = []
+    for k in range(15):
+        c = rng.uniform([-40.0, -40.0, -60.0], [40.0, 40.0, -5.0])
+        if k % 3 == 0:
+            obs.append(box(c, rng.uniform(1.0, 12.0, 3), random_rotation(rng)))
+        elif k % 3 == 1:
+            obs.append(cylinder(c, float(rng.uniform(0.5, 6.0)), float(rng.uniform(2.0, 30.0)), random_rotation(rng)))
+        else:
+            obs.append(sphere(c, float(rng.uniform(0.5, 6.0))))
+    world = World(obs, ground_alt_m=0.0)
+    tested = near_miss = 0
+    for _ in range(400):
+        n = int(rng.integers(1, 5))
+        pos = rng.uniform([-50.0, -50.0, -70.0], [50.0, 50.0, -1.0], (n, 3))
+        margin = world.free_margin_m(pos)
+        if margin <= 0.0:
+            continue
+        tested += 1
+        for _ in range(4):
+            # start and end of the step anywhere in the ball (often right at its edge)
+            ends = []
+            for _ in range(2):
+                u = rng.normal(size=(n, 3))
+                u /= np.linalg.norm(u, axis=1, keepdims=True)
+                ends.append(pos + u * margin * rng.choice([rng.uniform(0.0, 1.0), 0.9999], (n, 1)))
+            start, end = ends
+            rot = np.array([random_rotation(rng) for _ in range(n)])
+            assert World(obs, ground_alt_m=0.0).check(end, rot, start) == []
+            # just beyond the margin plus two bounding radii the bound is tight enough to matter
+            gap = world.clearance(end, rot).min() if n else math.inf
+            near_miss += bool(gap < margin + 2.0 * AF.bounding_radius_m + 1.0)
+    assert tested > 150
+    assert near_miss > 50  # the moves really came close to something
