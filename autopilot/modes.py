@@ -31,6 +31,8 @@ class FlightMode(enum.Enum):
 
     MANUAL = (MAIN_MANUAL, 0)
     STABILIZED = (MAIN_STABILIZED, 0)
+    POSCTL = (MAIN_POSCTL, 0)
+    """Fixed-wing Position mode: centred sticks fly straight and level on the course (the air start's hold)."""
     TAKEOFF = (MAIN_AUTO, SUB_AUTO_TAKEOFF)
     MISSION = (MAIN_AUTO, SUB_AUTO_MISSION)
     LOITER = (MAIN_AUTO, SUB_AUTO_LOITER)
@@ -55,6 +57,12 @@ class FlightMode(enum.Enum):
         f = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         if self in (FlightMode.MANUAL, FlightMode.STABILIZED):
             f |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+        elif self == FlightMode.POSCTL:
+            f |= (
+                mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+                | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+                | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+            )
         elif self == FlightMode.OFFBOARD:
             f |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
         else:
@@ -69,6 +77,7 @@ class FlightMode(enum.Enum):
 _NAMES = {
     FlightMode.MANUAL: "MANUAL",
     FlightMode.STABILIZED: "STABILIZED",
+    FlightMode.POSCTL: "POSCTL",
     FlightMode.TAKEOFF: "AUTO.TAKEOFF",
     FlightMode.MISSION: "AUTO.MISSION",
     FlightMode.LOITER: "AUTO.LOITER",

@@ -6,6 +6,16 @@ link local 18570+i -> 14550). Received messages go to the command, mission and p
 microservices and to the offboard / manual / time-sync handlers; each link has its own telemetry
 schedule. Messages addressed to another system are ignored; anything that fails to decode or to
 apply is logged and dropped, never raised into the simulation loop.
+
+State changes leave at once, besides their streams: a HEARTBEAT when the mode or the armed state
+changed, MISSION_CURRENT when the current mission item changed (MISSION_SET_CURRENT, an upload, or
+the vehicle advancing), MISSION_ITEM_REACHED and STATUSTEXTs. :meth:`VehicleNode.publish` runs after
+every step and, for what the input changed, after the input is handled (the SITL calls it between
+steps too), so a client sees a change in the step it happens: PX4 sends MISSION_CURRENT at once on a
+change, and a heartbeat at once lets a ground station see a mode change at the time it happened
+rather than up to a second later. :meth:`VehicleNode.announce` sends every stream once, now (the
+SITL does so when a lockstep client attaches: the client learns the vehicles' state and pose
+without a step).
 """
 
 from __future__ import annotations
@@ -86,7 +96,8 @@ class VehicleNode:
         self.mission = MissionProtocol(
             lambda: vehicle.mission, vehicle.set_mission, vehicle.set_mission_current, self._notify
         )
-        self._last_mission_current = -1
+        self._hb_state = (vehicle.mode, vehicle.armed)
+        """(mode, armed) of the last HEARTBEAT sent: a change sends one at once."""
 
     def close(self) -> None:
         for ep in self.endpoints:
@@ -200,16 +211,33 @@ class VehicleNode:
     # --- output -------------------------------------------------------------------------------
 
     def publish(self, time_s: float) -> None:
-        """Send what is due at time_s on both links, then queued STATUSTEXTs and mission events.
+        """Send what is due at time_s on both links, then queued STATUSTEXTs and state changes
+        (module docstring): a HEARTBEAT after a mode or arming change, MISSION_CURRENT after a
+        change of the current item, MISSION_ITEM_REACHED.
 
         Each message is built and packed once per step, however many links it goes to; each link
         frames it with its own sequence number and sends the step's frames in one datagram.
         """
+        self._publish(time_s, everything=False)
+
+    def announce(self, time_s: float) -> None:
+        """Send every stream of each link once, now (and what publish would); the streams due now
+        move on to their next slot (this frame carried them), the others keep their schedule."""
+        self._publish(time_s, everything=True)
+
+    def _publish(self, time_s: float, everything: bool) -> None:
         v = self.v
         ev = v.events
         due = [self.streams[id(ep)].due(time_s) for ep in self.endpoints]
-        if not (due[0] or due[1] or ev.texts or ev.reached or ev.mission_current_changed):
+        if everything:
+            due = [list(self.streams[id(ep)].interval_s) for ep in self.endpoints]
+        hb_state = (v.mode, v.armed)
+        hb_now = hb_state != self._hb_state
+        if not (due[0] or due[1] or ev.texts or ev.reached or ev.mission_current_changed or hb_now):
             return
+        hb_id = M.MAVLINK_MSG_ID_HEARTBEAT
+        if hb_now or hb_id in due[0] or hb_id in due[1]:
+            self._hb_state = hb_state
         cache: dict[int, list[Encoded]] = {}
         extra: list[Encoded] = []
         for sev, text in ev.texts:
@@ -222,6 +250,8 @@ class VehicleNode:
         ev.reached.clear()
         ev.mission_current_changed = False
         for ep, ep_due in zip(self.endpoints, due, strict=True):
+            if hb_now and hb_id not in ep_due:
+                ep_due = [hb_id, *ep_due]  # the change at once, whatever the link's heartbeat slot
             todo: list[Encoded] = []
             for mid in ep_due:
                 encs = cache.get(mid)

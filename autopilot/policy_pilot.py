@@ -26,8 +26,10 @@ The checkpoint comes from the vehicle's current mission item, so any ground stat
 the course as a mission and advances it (MISSION_SET_CURRENT) drives the policy.
 
 Life cycle (:class:`Phase`): CONNECTING (no heartbeat yet) -> WAITING (streams requested, mission
-downloaded; wait until the vehicle is armed, in the air and loitering after its takeoff) ->
-ENGAGING (setpoints streaming, DO_SET_MODE OFFBOARD repeated until the heartbeat shows it) ->
+downloaded; wait until the vehicle is armed, in the air and holding: AUTO.LOITER after its
+takeoff, or POSCTL after an air start, :data:`HOLD_MODES`) -> ENGAGING (the first decision's
+setpoint, then DO_SET_MODE OFFBOARD right behind it, in the same decision step; repeated until the
+heartbeat shows OFFBOARD) ->
 FLYING -> STOPPED (someone else changed the mode, or :meth:`PolicyPilot.stop`: it commands
 AUTO.LOITER; after the vehicle's own "offboard lost" failsafe it goes back to WAITING and
 re-engages) or STALE (telemetry older than ``stale_s`` of simulated time: it commands AUTO.LOITER
@@ -98,6 +100,8 @@ _STREAMS = (
     M.MAVLINK_MSG_ID_DISTANCE_SENSOR,
     M.MAVLINK_MSG_ID_MISSION_CURRENT,
 )
+HOLD_MODES = (FlightMode.LOITER, FlightMode.POSCTL)
+"""The modes the pilot takes a vehicle over from: AUTO.LOITER (after a takeoff), POSCTL (an air start)."""
 _ATT_ONLY_MASK = (
     M.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
     | M.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
@@ -511,15 +515,16 @@ class PolicyPilot:
             if tel.pos_ned_m is None and now - self._streams_wall_s > 2.0:
                 self._request_streams()  # the first requests were lost (or the vehicle restarted)
                 self._streams_wall_s = now
-            ready = tel.armed and tel.in_air and tel.mode == FlightMode.LOITER and tel.complete()
-            if ready and self.checkpoint_ned_m() is not None and self._fresh(now):
-                assert tel.euler_rad is not None
-                self.commander.reset(yaw_rad=tel.euler_rad[2])
-                self._command(M.MAV_CMD_DO_CHANGE_SPEED, 0, self.cfg.command.airspeed_cmd_m_s, -1)
-                self.phase = Phase.ENGAGING
-                self._engage_wall_s = -math.inf
-                self._next_decision_s = -math.inf
-            return
+            ready = tel.armed and tel.in_air and tel.mode in HOLD_MODES and tel.complete()
+            if not (ready and self.checkpoint_ned_m() is not None and self._fresh(now)):
+                return
+            assert tel.euler_rad is not None
+            self.commander.reset(yaw_rad=tel.euler_rad[2])
+            self._command(M.MAV_CMD_DO_CHANGE_SPEED, 0, self.cfg.command.airspeed_cmd_m_s, -1)
+            self.phase = Phase.ENGAGING
+            self._engage_wall_s = -math.inf
+            self._next_decision_s = -math.inf
+            ph = Phase.ENGAGING  # on to the first decision now: the takeover is in the step it got ready
         # ENGAGING or FLYING: stream setpoints
         if not self._fresh(now):
             self._set_mode(FlightMode.LOITER)
@@ -528,9 +533,6 @@ class PolicyPilot:
         if ph == Phase.ENGAGING:
             if tel.mode == FlightMode.OFFBOARD:
                 self.phase = Phase.FLYING
-            elif now - self._engage_wall_s > self._wall_scale(0.3) and self.decisions > 0:
-                self._set_mode(FlightMode.OFFBOARD)  # needs setpoints already streaming: after a decision
-                self._engage_wall_s = now
         elif tel.mode != FlightMode.OFFBOARD:
             self.phase = Phase.STOPPED  # the ground station (or a failsafe) took the vehicle over
             return
@@ -538,6 +540,11 @@ class PolicyPilot:
             self._decide(now)
         elif now - self._last_cmd_wall_s > self._wall_scale(0.2):
             self._send_setpoint(now)  # keep the stream alive if telemetry times stall briefly
+        if self.phase == Phase.ENGAGING and now - self._engage_wall_s > self._wall_scale(0.3) and self.decisions > 0:
+            # OFFBOARD needs setpoints streaming: right behind the decision's setpoint (the vehicle
+            # handles both in order, so the mode change takes effect with this decision)
+            self._set_mode(FlightMode.OFFBOARD)
+            self._engage_wall_s = now
 
     def _decide(self, now: float) -> None:
         tel = self.tel
@@ -607,6 +614,7 @@ def make_pilots(
 __all__ = [
     "COMPANION_COMPID",
     "GuidancePolicy",
+    "HOLD_MODES",
     "Phase",
     "PilotConfig",
     "PolicyPilot",

@@ -16,6 +16,20 @@ lockstep mode a stream a client (re)starts with SET_MESSAGE_INTERVAL runs on the
 interval (:class:`~autopilot.telemetry.Streams` ``align``), so a client that grants 0.1 s at a time
 from a multiple of 0.1 s finds the 10 Hz readings of exactly the time of each DONE.
 
+Between steps the loop answers what arrives at once, at the current simulated time: replies, and
+what the input changed (a mode change's HEARTBEAT, MISSION_CURRENT after MISSION_SET_CURRENT, the
+first reading of a stream just asked for; :meth:`~autopilot.node.VehicleNode.publish`). When a
+lockstep client attaches, every vehicle sends all its streams once
+(:meth:`~autopilot.node.VehicleNode.announce`), so that a client that has not granted a step yet
+knows the vehicles' state, pose and rays: with ``wait_attach``, swarm fly sets a whole air-started
+flight up at step 0.
+
+Start: parked on the pads below the scenario's start poses (the default; takeoff is an air launch,
+autopilot.vehicle), or with ``air_start`` (``--air-start``) in the air at the start poses at time 0,
+armed and in POSCTL (straight and level on the start heading): the airframes are those the swarm
+builds at its reset (position, heading, the fleet airspeed, the same turbulence seeds), as the
+in-process environments start their episodes.
+
 Lockstep protocol (UDP, ASCII datagrams, on ``lockstep_port``, default 4560 + port offset):
 
 * ``ATTACH`` -> ``ATTACHED <step> <time_s> <control_hz>``: the client's grant starts at the current step
@@ -80,6 +94,10 @@ class SitlConfig:
     """Lockstep UDP port (default LOCKSTEP_BASE_PORT + port_offset)."""
     wait_attach: bool = False
     """With lockstep: do not step before the first lockstep client attaches (it starts at step 0)."""
+    air_start: bool = False
+    """Start every vehicle in the air at its scenario start pose (position, heading, the fleet
+    airspeed: as flightsim's Swarm resets), armed, in POSCTL (PX4's fixed-wing Position mode: straight
+    and level on the start course), instead of parked on its pad."""
 
 
 @dataclass
@@ -127,14 +145,24 @@ class Sitl:
                 p = to3(pose.pos_ned_m)
                 pad = np.array([p[0], p[1], -(ground + PAD_HEIGHT_M)])
                 heading = math.radians(pose.heading_deg)
-                self._park(i, pad, heading)
+                if not cfg.air_start:  # air start: keep the airframe the swarm built at its start pose
+                    self._park(i, pad, heading)
                 v = Vehicle(i, self.swarm.origin, pad, heading, ground)
                 self.vehicles.append(v)
                 self.nodes.append(VehicleNode(v, Ports.px4(i, cfg.port_offset, cfg.host), cfg.remote_host, self.count))
             self._refresh_poses()
-            # fresh sensors: the swarm's first samples saw the airframes at their (airborne) start poses
+            # fresh sensors, their first samples of the airframes as they are now (parked, or, with the
+            # air start, at the start poses: then as the in-process environments' first readings)
             self.swarm.sensors = SwarmSensors(scn.sensors, self.count, self.swarm.seed)
             self.last: SwarmStep = self.swarm._finish_step([], [])
+            tr = self.last.truth
+            for i, v in enumerate(self.vehicles):
+                # the rays of time 0 (DISTANCE_SENSOR before the first step: an air start's first decision)
+                v.rays = RayFrame(self.last.rays.distance_m[i], self._ray_quats, self.swarm.rays.layout.range_m)
+                if cfg.air_start:
+                    e = tr.euler_rad[i]
+                    v.air_start(tr.pos_ned_m[i], tr.vel_ned_m_s[i], (float(e[0]), float(e[1]), float(e[2])),
+                                float(tr.airspeed_m_s[i]))  # fmt: skip
             self.lock_sock: socket.socket | None = None
             if cfg.lockstep:
                 port = cfg.lockstep_port if cfg.lockstep_port is not None else LOCKSTEP_BASE_PORT + cfg.port_offset
@@ -254,7 +282,9 @@ class Sitl:
             k = self._node_of_fd[fd]
             if k not in polled:
                 polled.add(k)
-                self.nodes[k].poll()
+                node = self.nodes[k]
+                node.poll()
+                node.publish(self.swarm.time_s)  # what the input changed leaves now (module docstring)
         now = time.monotonic()
         if now - self._last_tick_s > 0.1:  # mission-protocol retry timers (wall clock, 1 s resolution)
             self._last_tick_s = now
@@ -284,6 +314,9 @@ class Sitl:
                     c.last_heard_s = now
                 self._attached_once = True
                 self._lock_send(addr, f"ATTACHED {self.stats.steps} {self.swarm.time_s:.6f} {self.config.control_hz:g}")
+                if c is None:  # a new client: every vehicle shows itself now, before any grant
+                    for node in self.nodes:
+                        node.announce(self.swarm.time_s)
             elif words[0] == "STEP" and c is not None:
                 try:
                     n = int(words[1]) if len(words) > 1 else 1
@@ -387,8 +420,10 @@ def describe_mode(cfg: SitlConfig) -> str:
     if cfg.lockstep:
         port = cfg.lockstep_port if cfg.lockstep_port is not None else LOCKSTEP_BASE_PORT + cfg.port_offset
         wait = ", waiting for the first client" if cfg.wait_attach else ""
-        return f"lockstep (clients on udp {cfg.host}:{port}{wait})"
-    return "real time" if cfg.speedup == 1.0 else f"{cfg.speedup:g}x real time"
+        pace = f"lockstep (clients on udp {cfg.host}:{port}{wait})"
+    else:
+        pace = "real time" if cfg.speedup == 1.0 else f"{cfg.speedup:g}x real time"
+    return pace + (", air start (in POSCTL at the start poses)" if cfg.air_start else "")
 
 
 class LockstepClient:

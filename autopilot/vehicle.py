@@ -10,6 +10,14 @@ the pad heading (it requests this through :attr:`Vehicle.launch_request`), and t
 out to ``MIS_TAKEOFF_ALT`` then loiters. AUTO.LAND glides down along the current course and, at
 ``FW_LND_FLALT`` above ground, the sim declares touchdown and parks the airframe where it is.
 
+Air start (``swarm sitl --air-start``): the vehicle boots in the air instead, where the sim created
+its airframe (the scenario start pose, flying at the fleet airspeed, as the in-process environments
+start), armed and in POSCTL: :meth:`Vehicle.air_start` seats the estimator on that state. POSCTL is
+PX4's fixed-wing Position mode: with the sticks centred (no MANUAL_CONTROL is centred) it flies
+straight and level, holding the course line and the height it entered with, at the commanded
+airspeed; a roll or pitch stick banks or climbs, and the course or height is captured again on
+release.
+
 Frames: positions NED metres from the scenario origin, altitudes metres above the origin unless
 named ``_amsl`` (heights above the ellipsoid, reported as AMSL: no geoid is modelled).
 """
@@ -42,6 +50,8 @@ G_M_S2 = 9.80665
 ARM_FORCE_MAGIC = 21196.0
 EKF_RATE_DIVIDER = 2
 """The navigation EKF runs at control_hz / EKF_RATE_DIVIDER."""
+POSCTL_DEADZONE = 0.05
+"""POSCTL: stick deflections (normalised) up to this count as centred."""
 
 
 @dataclass
@@ -190,6 +200,10 @@ class Vehicle:
         self.takeoff_alt_m = self.params["MIS_TAKEOFF_ALT"]
         self._takeoff_then: FlightMode = FlightMode.LOITER
         self._land_course_rad = 0.0
+        self._hold_line_ne: tuple[FloatArray, FloatArray] | None = None
+        """POSCTL's course line (a point on it, unit direction), NE m; None: capture it at the next step."""
+        self._hold_alt_m: float | None = None
+        """POSCTL's height above the origin, m; None: capture it at the next step."""
         self.offboard: OffboardSetpoint | None = None
         self.manual = (0.0, 0.0, 0.0, 0.5)  # MANUAL_CONTROL (pitch, roll, yaw, throttle) normalised
         self.controls = np.zeros(4)
@@ -330,6 +344,8 @@ class Vehicle:
             self._mission_leg_start_ne = self.estimate.pos_ned_m[:2].copy()
         elif mode == FlightMode.TAKEOFF:
             self._takeoff_then = FlightMode.LOITER
+        elif mode == FlightMode.POSCTL:
+            self._hold_line_ne, self._hold_alt_m = None, None  # captured from the estimate when flown
         elif mode == FlightMode.LAND:
             v = self.estimate.vel_ned_m_s
             self._land_course_rad = math.atan2(v[1], v[0]) if math.hypot(v[0], v[1]) > 3 else self.estimate.euler_rad[2]
@@ -445,6 +461,35 @@ class Vehicle:
         self.tecs.reset()
         self.tecs.i_pitch = 0.05
         self.say("Launch detected")
+
+    def air_start(
+        self, pos_ned_m: FloatArray, vel_ned_m_s: FloatArray, euler_rad: tuple[float, float, float],
+        airspeed_m_s: float,
+    ) -> None:  # fmt: skip
+        """Boot in the air (module docstring): armed, POSCTL, the estimator seated on this state.
+
+        pos_ned_m (3,) m and vel_ned_m_s (3,) m/s NED about the origin, euler_rad (roll, pitch, yaw),
+        airspeed_m_s: the airframe as the sim created it (the estimate starts exact, as after a launch).
+        """
+        self.landed = False
+        self.armed = True
+        self.mode = FlightMode.POSCTL
+        pos = np.asarray(pos_ned_m, dtype=float).copy()
+        vel = np.asarray(vel_ned_m_s, dtype=float).copy()
+        roll, pitch, yaw = (float(x) for x in euler_rad)
+        self.ekf.reset_at(pos, vel)
+        self._ekf_pos, self._ekf_vel, self._ekf_time_s = pos.copy(), vel.copy(), self.time_s
+        self.attitude.q = quat_from_euler(roll, pitch, yaw)
+        self.att.reset()
+        self.tecs.reset()
+        self.tecs.i_pitch = pitch  # level flight at the start airspeed: the airframe's pitch is the trim
+        self.estimate = Estimate(
+            pos_ned_m=pos, vel_ned_m_s=vel, quat=self.attitude.q, euler_rad=(roll, pitch, yaw % (2 * math.pi)),
+            rates_rad_s=np.zeros(3), airspeed_m_s=float(airspeed_m_s), wind_ned_m_s=np.zeros(3),
+            accel_body_m_s2=np.array([0.0, 0.0, -G_M_S2]),
+        )  # fmt: skip
+        self._hold_line_ne, self._hold_alt_m = None, None
+        self.say("Air start: armed, in the air, POSCTL")
 
     def on_parked(self) -> None:
         self.landed = True
@@ -588,6 +633,12 @@ class Vehicle:
             return self._fly_offboard(dt_s)
         if mode in (FlightMode.MANUAL, FlightMode.STABILIZED):
             return self._fly_manual(dt_s)
+        if mode == FlightMode.POSCTL:
+            accel, alt_sp, roll_stick, climb_sp = self._fly_posctl(pos_ne, vel_ne, alt)
+            roll_sp = roll_stick * roll_lim if accel is None else self.l1.roll_for_accel(accel, roll_lim)
+            pitch_sp, throttle = self.tecs.update(alt, climb, e.airspeed_m_s, alt_sp, speed_sp, dt_s,
+                                                  climb_rate_sp_m_s=climb_sp)  # fmt: skip
+            return self._attitude(roll_sp, pitch_sp, throttle, dt_s)
         if mode == FlightMode.TAKEOFF:
             a = self.pad_pos_ned_m[:2]
             b = a + 5000.0 * np.array([math.cos(self.pad_heading_rad), math.sin(self.pad_heading_rad)])
@@ -633,6 +684,32 @@ class Vehicle:
         rates_sp = self.att.rates_for_angles(e.euler_rad, roll_sp, pitch_sp, e.airspeed_m_s)
         ail, ele, rud = self.att.surfaces_for_rates(e.rates_rad_s, rates_sp, e.airspeed_m_s, dt_s)
         return np.array([ail, ele, rud, throttle])
+
+    def _fly_posctl(
+        self, pos_ne: FloatArray, vel_ne: FloatArray, alt: float
+    ) -> tuple[float | None, float, float, float | None]:
+        """POSCTL (module docstring): (lateral acceleration m/s^2, or None while the roll stick banks),
+        height setpoint m above the origin, roll stick [-1, 1], climb-rate setpoint m/s (None: hold)."""
+        pitch_in, roll_in, _, _ = self.manual
+        accel: float | None = None
+        if abs(roll_in) > POSCTL_DEADZONE:
+            self._hold_line_ne = None  # banking by stick: the course is captured again on release
+        else:
+            roll_in = 0.0
+            if self._hold_line_ne is None:
+                speed = float(np.hypot(*vel_ne))
+                course = math.atan2(vel_ne[1], vel_ne[0]) if speed > 3.0 else self.estimate.euler_rad[2]
+                self._hold_line_ne = (pos_ne.copy(), np.array([math.cos(course), math.sin(course)]))
+            a, u = self._hold_line_ne
+            accel = self.l1.line(pos_ne, vel_ne, a, a + 5000.0 * u)
+        climb_sp: float | None = None
+        if abs(pitch_in) > POSCTL_DEADZONE:
+            self._hold_alt_m = None
+            climb_sp = pitch_in * (self.params["FW_T_CLMB_MAX"] if pitch_in > 0 else self.params["FW_T_SINK_MAX"])
+        elif self._hold_alt_m is None:
+            self._hold_alt_m = alt
+        alt_sp = alt if self._hold_alt_m is None else self._hold_alt_m
+        return accel, alt_sp, roll_in, climb_sp
 
     def _request_launch(self) -> None:
         if self.launch_request is not None:
@@ -706,9 +783,13 @@ class Vehicle:
         if sp.thrust is not None:
             throttle = max(0.0, min(1.0, sp.thrust))
         else:
+            # the speed loop alone (the setpoint's pitch decides the climb): TECS with the climb being
+            # flown as its climb-rate demand, so a commanded climb gets its throttle instead of being
+            # fought as an energy error (the airspeed would sag by several m/s in a climb)
+            climb = float(-e.vel_ned_m_s[2])
             _, throttle = self.tecs.update(
-                float(-e.pos_ned_m[2]), float(-e.vel_ned_m_s[2]), e.airspeed_m_s, float(-e.pos_ned_m[2]),
-                self.airspeed_sp_m_s, dt_s,
+                float(-e.pos_ned_m[2]), climb, e.airspeed_m_s, float(-e.pos_ned_m[2]), self.airspeed_sp_m_s, dt_s,
+                climb_rate_sp_m_s=climb,
             )  # fmt: skip
         if sp.quat is not None:
             roll_sp, pitch_sp, _ = quat_to_euler(sp.quat)

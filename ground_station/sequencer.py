@@ -5,8 +5,12 @@
 1. **Upload.** Each UAV's checkpoint sequence (the course's checkpoints, then its goal) becomes a
    mission of NAV_WAYPOINTs (MAV_FRAME_GLOBAL_INT, AMSL altitude; param2 = the checkpoint radius).
 2. **Launch.** Arm and NAV_TAKEOFF to the UAV's scenario start altitude. The UAV's autopilot
-   (any: the policy pilot switches to OFFBOARD itself) flies from there.
-3. **Sequence.** A UAV's episode starts when its heartbeat first shows OFFBOARD. Then every
+   (any: the policy pilot switches to OFFBOARD itself) flies from there. A UAV already armed and in
+   the air (EXTENDED_SYS_STATE; ``swarm sitl --air-start``) is not commanded: nothing is sent
+   before its landed state or position is known, so an airborne UAV never gets a takeoff.
+3. **Sequence.** A UAV's episode starts when its heartbeat first shows OFFBOARD (the SITL sends a
+   heartbeat at once on a mode change: the start is the takeover's time, at the position sample of
+   that time). Then every
    position sample (LOCAL_POSITION_NED, asked at ``position_hz``) goes through
    :class:`flightsim.course.CourseProgress` (reached = the flown segment passes within the radius;
    a checkpoint not reached within the scenario's checkpoint_timeout_s times out), the same code
@@ -14,9 +18,13 @@
 4. **End.** Per UAV, as Course3D: goal reached -> 'done'; a collision or leaving the world
    (STATUSTEXT "Collision with ...", "Geofence: left the world", or disarmed in the air) ->
    'crashed'; checkpoint timeout -> 'stuck'; the episode limit -> 'timeout'. A UAV that ended (and
-   did not crash) is put in AUTO.LOITER, which also releases it from its offboard pilot.
+   did not crash) is put in AUTO.LOITER, which also releases it from its offboard pilot. A crash
+   ends the episode at the next :meth:`GroundStation.update`, after the samples received with it:
+   in swarm fly's lockstep loop the last sample is the one at the end of the decision period of the
+   crash, as Course3D records the step in which a UAV crashed.
 5. **Record.** Per UAV a :class:`~ground_station.metrics.Trajectory` (positions at the position
-   samples; ray distances at the latest DISTANCE_SENSOR readings, asked at ``ray_hz``).
+   samples; ray distances at the latest DISTANCE_SENSOR readings, asked at ``ray_hz``; readings of
+   the sample's own time, which follow its position in the SITL's datagram, replace the older ones).
 
 Times are the vehicles' simulated time (time_boot_ms), so a speed-up changes nothing but the pace.
 The retry and heartbeat timers use the clock passed to :meth:`GroundStation.poll` (wall time by
@@ -34,15 +42,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flightsim.course import CourseProgress
-from flightsim.scenario import Scenario, goals, start_poses, to3
+from flightsim.scenario import Scenario, aim_points_ned_m, goals, start_poses, to3
 from ground_station.link import GcsLink, M
 from ground_station.metrics import Outcome, Trajectory
 
 FloatArray = NDArray[np.float64]
 
 MAIN_AUTO, SUB_LOITER, MAIN_OFFBOARD = 4, 3, 6
-_MODE_NAMES = {(1, 0): "MANUAL", (7, 0): "STABILIZED", (4, 2): "TAKEOFF", (4, 4): "MISSION", (4, 3): "LOITER",
-               (4, 5): "RTL", (4, 6): "LAND", (6, 0): "OFFBOARD"}  # fmt: skip
+_MODE_NAMES = {(1, 0): "MANUAL", (7, 0): "STABILIZED", (3, 0): "POSCTL", (4, 2): "TAKEOFF", (4, 4): "MISSION",
+               (4, 3): "LOITER", (4, 5): "RTL", (4, 6): "LAND", (6, 0): "OFFBOARD"}  # fmt: skip
 
 
 def mode_name(custom_mode: int) -> str:
@@ -68,6 +76,8 @@ class UavState:
     heard: bool = False
     mode: str = "?"
     armed: bool = False
+    landed_state: int | None = None
+    """The last EXTENDED_SYS_STATE.landed_state (MAV_LANDED_STATE); None until one came."""
     time_s: float = 0.0
     pos_ned_m: FloatArray | None = None
     speed_m_s: float = 0.0
@@ -84,6 +94,8 @@ class UavState:
     ended: bool = False
     outcome: Outcome = "running"
     crashed: bool = False
+    crash_pending: bool = False
+    """A crash was reported in the episode: it ends at the next update (module docstring)."""
     collisions: int = 0
     samples_t: list[float] = field(default_factory=list)
     samples_pos: list[FloatArray] = field(default_factory=list)
@@ -127,13 +139,16 @@ class GroundStation:
         self._pending: list[Any] = []
         self.events: list[str] = []
         """Readable events (reaches, ends), for the live view and the report."""
+        self.set_current_sent: dict[int, int] = {}
+        """UAV index -> the item of a MISSION_SET_CURRENT sent by the last :meth:`update` (swarm fly's
+        lockstep loop waits for the vehicle's MISSION_CURRENT before its pilots decide)."""
 
     # --- set-up ---
 
     def _mission(self, i: int) -> list[Any]:
-        pts = [(to3(c.pos_ned_m), c.radius_m) for c in self.scn.course.checkpoints]
-        g = goals(self.scn)[i]
-        pts.append((to3(g.pos_ned_m), g.radius_m))
+        # each item at UAV i's aim point (its altitude layer of the checkpoint), with the checkpoint's radius
+        rad = [c.radius_m for c in self.scn.course.checkpoints] + [goals(self.scn)[i].radius_m]
+        pts = list(zip(aim_points_ned_m(self.scn)[i], rad, strict=True))
         items = []
         for seq, (p, r) in enumerate(pts):
             lat, lon, alt = lla_of_ned(self.scn.origin, p)
@@ -191,11 +206,14 @@ class GroundStation:
     def update(self, wall_s: float | None = None) -> None:
         """Heartbeat, upload / launch / resend when due, and sequence the checkpoints on what was received."""
         now = time.monotonic() if wall_s is None else wall_s
+        self.set_current_sent = {}
         if now - self._hb_wall_s > self._wall(1.0):
             self.link.heartbeat()
             self._hb_wall_s = now
         for u in self.uavs:
             self._drive(u, now)
+            if u.crash_pending and not u.ended:
+                self._end(u, "crashed")
         self._sequence(now)
 
     def _on_message(self, u: UavState, msg: Any, now: float) -> None:
@@ -213,7 +231,7 @@ class GroundStation:
             if u.mode == "OFFBOARD" and u.start_s is None and not u.ended:
                 self._start(u)
             if was_armed and not u.armed and u.start_s is not None and not u.ended:
-                self._end(u, "crashed")  # disarmed in flight: only a crash does that in the SITL
+                u.crash_pending = True  # disarmed in flight: only a crash does that in the SITL
         elif t == "LOCAL_POSITION_NED":
             u.time_s = msg.time_boot_ms / 1000.0
             self.time_s = max(self.time_s, u.time_s)
@@ -227,8 +245,12 @@ class GroundStation:
                 u.rays_m = np.full(self.n_rays, msg.max_distance / 100.0)
             if 0 <= msg.id < len(u.rays_m):
                 u.rays_m[msg.id] = msg.current_distance / 100.0
+                if u.samples_t and int(msg.time_boot_ms) == round(u.samples_t[-1] * 1000.0) and not u.ended:
+                    u.samples_rays[-1][msg.id] = u.rays_m[msg.id]  # the reading of the sample's own time
         elif t == "MISSION_CURRENT":
             u.mission_seq = int(msg.seq)
+        elif t == "EXTENDED_SYS_STATE":
+            u.landed_state = int(msg.landed_state)
         elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
             if 0 <= msg.seq < len(u.items):
                 self.link.send(sysid, u.items[msg.seq])
@@ -245,7 +267,7 @@ class GroundStation:
             if text.startswith("Collision with") or text.startswith("Geofence: left the world"):
                 u.collisions += text.startswith("Collision with")
                 if u.start_s is not None and not u.ended:
-                    self._end(u, "crashed")
+                    u.crash_pending = True
                 elif not u.ended:
                     u.crashed = True
 
@@ -260,9 +282,16 @@ class GroundStation:
                 self.link.send(sysid, count)
                 u.upload_wall_s = now
             return
-        if self.cfg.launch and not u.launched:
-            if u.mode in ("TAKEOFF", "OFFBOARD") or (u.armed and u.pos_ned_m is not None and u.alt_m > 5.0):
+        known = u.landed_state is not None or u.pos_ned_m is not None
+        if self.cfg.launch and not u.launched and known:
+            if u.landed_state is not None:
+                flying = u.armed and u.landed_state == M.MAV_LANDED_STATE_IN_AIR
+            else:
+                flying = u.armed and u.alt_m > 5.0
+            if u.mode in ("TAKEOFF", "OFFBOARD") or flying:
                 u.launched = True
+                if flying and u.launch_wall_s == -math.inf:
+                    self.events.append(f"UAV {u.index + 1}: in the air already ({u.mode}): no takeoff")
             elif now - u.launch_wall_s > self._wall(1.0):
                 if not u.armed:
                     self.link.command(sysid, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
@@ -274,6 +303,7 @@ class GroundStation:
             if u.mission_seq != want and now - u.set_current_wall_s > self._wall(0.5):
                 self.link.send(sysid, M.MAVLink_mission_set_current_message(sysid, 1, want))
                 u.set_current_wall_s = now
+                self.set_current_sent[u.index] = want
 
     def _start(self, u: UavState) -> None:
         u.start_s = u.time_s
@@ -284,6 +314,8 @@ class GroundStation:
 
     def _sample(self, u: UavState) -> None:
         assert u.pos_ned_m is not None
+        if u.samples_t and u.time_s <= u.samples_t[-1]:
+            return  # a second reading of the same time (a stream asked for again answers at once)
         u.samples_t.append(u.time_s)
         u.samples_pos.append(u.pos_ned_m.copy())
         u.samples_seg.append(int(self.course.next_index[u.index]))
@@ -309,6 +341,7 @@ class GroundStation:
             if not ev.is_goal:
                 self.link.send(ev.uav + 1, M.MAVLink_mission_set_current_message(ev.uav + 1, 1, ev.index + 1))
                 u.set_current_wall_s = now
+                self.set_current_sent[ev.uav] = ev.index + 1
         for u in self.uavs:
             i = u.index
             if u.ended or u.start_s is None:

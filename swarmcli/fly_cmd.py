@@ -23,6 +23,22 @@ not caught up, when a loaded machine makes it fall behind). A pilot that dies (`
 just stops being run: the grants come from this loop, so the sim goes on and the vehicle's own
 offboard-loss failsafe (COM_OF_LOSS_T, 0.5 s simulated) puts it in AUTO.LOITER.
 
+Start (``--air-start`` / ``--ground-start``). By default the UAVs take off from their pads (arm,
+NAV_TAKEOFF, climb, loiter) and each UAV's episode starts when its pilot takes it into OFFBOARD
+after that, as a PX4 user flies. ``--air-start`` starts ``swarm sitl --air-start`` instead: every
+UAV is in the air at its scenario start pose at time 0, armed, in POSCTL; the loop then sets the
+whole flight up at step 0 before it grants the first period (the SITL answers between steps:
+mission uploads, stream requests, the pilots' mission downloads), the ground station skips the
+takeoff of UAVs already flying, and every pilot switches its UAV to OFFBOARD with its first decision
+at time 0, so every episode starts at its start pose at the same time, as in-process. With
+``--compare-inprocess`` the air start is the default (``--ground-start`` keeps the takeoff): the
+comparison then measures the MAVLink / estimation / control path, not the takeoff; the ground
+station then also asks the rays at the decision rate, as in-process records them (OHP samples).
+
+Checkpoints: a reach's MISSION_SET_CURRENT is answered at once with MISSION_CURRENT (between steps);
+the loop waits for it before the pilots decide, so a pilot steers to the new checkpoint in the
+period of the reach, as the in-process policy does.
+
 ``--realtime``: the old free-running model, for a SITL started without --lockstep: it paces itself
 at X times real time and this loop serves the sockets as data arrives (a loaded machine then delays
 decisions in simulated time). ``--connect`` without --realtime to a SITL that does not answer on
@@ -45,6 +61,10 @@ from swarmcli.errors import RunFailed, UserError
 from swarmcli.runs import new_run_dir
 
 DEFAULT_WALL_LIMIT_S = 600.0
+PREFLIGHT_WALL_S = 20.0
+"""Air start, lockstep: how long (wall s) the set-up at step 0 may take before the loop grants anyway."""
+MISSION_CURRENT_WAIT_S = 0.5
+"""Lockstep: how long (wall s) the loop waits for a vehicle's MISSION_CURRENT after MISSION_SET_CURRENT."""
 
 
 def add_parser(sub: Any) -> None:
@@ -79,7 +99,23 @@ def add_parser(sub: Any) -> None:
         help="use a running 'swarm sitl' instead of starting one: 'swarm sitl --lockstep' (a SITL without "
         "--lockstep needs --realtime; without it swarm fly stops with a one-line error)",
     )  # fmt: skip
-    p.add_argument("--compare-inprocess", action="store_true", help="also fly swarm evaluate's in-process path")
+    p.add_argument(
+        "--compare-inprocess", action="store_true",
+        help="also fly swarm evaluate's in-process path (same policy, scenario, count and seed) and print both "
+        "metric sets and their differences; implies --air-start unless --ground-start: the comparison then "
+        "measures the MAVLink / estimation / control path, not the takeoff",
+    )  # fmt: skip
+    p.add_argument(
+        "--air-start", action="store_true",
+        help="start the UAVs in the air at their scenario start poses (swarm sitl --air-start: armed, POSCTL); "
+        "every pilot takes over at time 0, so every episode starts at its start pose at once, as in-process "
+        "(default with --compare-inprocess)",
+    )  # fmt: skip
+    p.add_argument(
+        "--ground-start", action="store_true",
+        help="take off from the pads (arm, NAV_TAKEOFF, climb, loiter, then OFFBOARD), as PX4 users fly: the "
+        "default without --compare-inprocess; with it, keeps the takeoff in the comparison",
+    )  # fmt: skip
     p.add_argument("--max-time", metavar="S", type=float, default=None, help="episode limit per UAV, simulated s")
     p.add_argument(
         "--wall-limit", metavar="S", type=float, default=DEFAULT_WALL_LIMIT_S, help="give up after S wall seconds"
@@ -128,6 +164,11 @@ def _parse_kill(text: str | None, count: int) -> tuple[int, float] | None:
     return i - 1, t
 
 
+def air_start_of(args: argparse.Namespace) -> bool:
+    """Whether the flight starts in the air: --air-start, or --compare-inprocess without --ground-start."""
+    return bool(args.air_start or (args.compare_inprocess and not args.ground_start))
+
+
 def _validate(args: argparse.Namespace) -> tuple[Any, int, Any, str, bool]:
     from flightsim.scenario import ScenarioError, load_scenario
 
@@ -147,6 +188,8 @@ def _validate(args: argparse.Namespace) -> tuple[Any, int, Any, str, bool]:
     if not 1 <= count <= scn.fleet.count:
         raise UserError(f"--count: expected 1..{scn.fleet.count} (the scenario's fleet.count), got {args.count}")
     _parse_kill(args.kill_pilot, count)
+    if args.air_start and args.ground_start:
+        raise UserError("--air-start and --ground-start: choose one")
     n_rays = len(scn.sensors.rays.planes_deg) * scn.sensors.rays.per_plane
     policy, name, discrete = _load_policy(args.policy, n_rays)
     return scn, count, policy, name, discrete
@@ -232,9 +275,62 @@ def _has_telemetry(f: _Flight, sim_s: float) -> bool:
     return all(u.time_s >= sim_s - tol_s for u in f.gs.uavs if u.start_s is not None and not u.ended)
 
 
-def _fly_lockstep(f: _Flight, client: Any, decision_hz: float, speedup: float, connect: bool) -> None:
+def _preflight(f: _Flight, sim_s: float) -> str:
+    """Air start: set the flight up at sim_s (the attach time) without granting a step.
+
+    The SITL answers between steps (a stream asked for sends at once, a mission transfer's replies,
+    MISSION_CURRENT, a mode change's heartbeat), so the ground station's uploads, the pilots' stream
+    requests and mission downloads and their takeovers (first decision, then OFFBOARD) all happen at
+    sim_s. The timers of both run on sim_s, which stands still here: each request is sent once.
+    Returns 'all' (every episode started at sim_s), 'parked' (a UAV is on the ground: this SITL was
+    not air-started, the flight goes on as a ground start) or 'timeout' (PREFLIGHT_WALL_S passed:
+    the flight goes on, the rest take over later).
+    """
+    from ground_station.link import M
+
+    gs = f.gs
+    end = time.monotonic() + PREFLIGHT_WALL_S
+    while time.monotonic() < end:
+        f.check()
+        gs.receive(sim_s)
+        for p in f.live:
+            p.receive(sim_s)
+        gs.update(sim_s)
+        for p in f.live:
+            p.advance(sim_s)
+        if all(u.start_s is not None for u in gs.uavs):
+            return "all"
+        if any(u.landed_state not in (None, M.MAV_LANDED_STATE_IN_AIR) for u in gs.uavs):
+            return "parked"
+        select.select(f.fds(), [], [], 0.02)
+    return "timeout"
+
+
+def _await_mission_current(f: _Flight, sim_s: float, stats: dict[str, Any]) -> None:
+    """Read the pilots' sockets until each vehicle the ground station just sent MISSION_SET_CURRENT has
+    answered with MISSION_CURRENT (the SITL does so between steps), so its pilot decides on the new
+    checkpoint in this period, as in-process; a safety net of MISSION_CURRENT_WAIT_S (wall)."""
+    sent = f.gs.set_current_sent
+    waiting = [(p, seq) for i, seq in sent.items() if (p := f.pilots[i]) in f.live and p.streaming]
+    if not waiting:
+        return
+    end = time.monotonic() + MISSION_CURRENT_WAIT_S
+    while True:
+        for p in f.live:
+            p.receive(sim_s)
+        if all(p.tel.mission_seq == seq for p, seq in waiting):
+            return
+        if time.monotonic() > end:
+            stats["late_mission_current"] = stats.get("late_mission_current", 0) + 1
+            return
+        select.select(f.fds(), [], [], 0.005)
+
+
+def _fly_lockstep(f: _Flight, client: Any, decision_hz: float, speedup: float, connect: bool,
+                  air_start: bool = False) -> None:  # fmt: skip
     """The lockstep loop: grant one decision period, wait for DONE, read every socket until each
-    pilot has that time's telemetry, run the ground station then the pilots, pace, grant the next."""
+    pilot has that time's telemetry, run the ground station then the pilots, pace, grant the next.
+    air_start: first set the flight up at the attach time (:func:`_preflight`)."""
     port = client.addr[1]
     alive = None if f.proc is None else (lambda: f.proc.poll() is None)
     if not client.attach(5.0 if connect else 30.0, alive):
@@ -282,6 +378,10 @@ def _fly_lockstep(f: _Flight, client: Any, decision_hz: float, speedup: float, c
     if first:  # a SITL that ran before we attached (--connect): start on the decision grid
         sim_s = run_granted(first)
     gs = f.gs
+    if air_start:
+        t_pre = time.monotonic()
+        stats["preflight"] = _preflight(f, sim_s)
+        stats["preflight_wall_s"] = round(time.monotonic() - t_pre, 3)
     pace_s = time.monotonic()
     while not gs.done:
         f.check()
@@ -299,6 +399,7 @@ def _fly_lockstep(f: _Flight, client: Any, decision_hz: float, speedup: float, c
                 break
             select.select(f.fds(), [], [], 0.005)
         gs.update(sim_s)  # first: a reach's MISSION_SET_CURRENT is in before the SITL's next step
+        _await_mission_current(f, sim_s, stats)  # the pilots decide on the new checkpoint, as in-process
         for p in f.live:
             p.advance(sim_s)
         f.maybe_kill()
@@ -369,11 +470,16 @@ def fly(
     live: bool,
     lockstep: bool = True,
     kill: tuple[int, float] | None = None,
+    air_start: bool = False,
+    ray_hz: float | None = None,
 ) -> tuple[Any, dict[str, Any]]:
     """Fly one episode over MAVLink; returns (GroundStation, run info). Writes out/flight.tlog.
 
     lockstep: the SITL steps only as this loop grants (module docstring), speedup is a cap; else
     the SITL free-runs at speedup. kill: (UAV index, episode s): close that pilot then (fault test).
+    air_start: the SITL starts the UAVs in the air at their start poses (module docstring; with
+    connect, the running SITL must have been started with --air-start). ray_hz: the rate the ground
+    station asks the rays at for its OHP samples (default GroundStationConfig's 2 Hz).
     """
     from autopilot.policy_pilot import make_pilots
     from autopilot.sitl import LOCKSTEP_BASE_PORT, LockstepClient
@@ -391,7 +497,8 @@ def fly(
     # in lockstep the pilots' and the ground station's timers run on the simulated time (speedup 1)
     clock_speedup = 1.0 if lockstep else speedup
     info: dict[str, Any] = {"speedup": speedup, "time_model": "lockstep" if lockstep else "real time",
-                            "port_offset": port_offset, "seed": seed, "connect": connect}  # fmt: skip
+                            "port_offset": port_offset, "seed": seed, "connect": connect,
+                            "start": "air" if air_start else "ground"}  # fmt: skip
     try:
         try:
             link = GcsLink(port_offset, tlog=tlog)
@@ -406,14 +513,18 @@ def fly(
             raise RunFailed(f"cannot bind the MAVLink ports (offset {port_offset}): {exc.strerror}") from None
         if not connect:
             pace = ["--lockstep", "--wait-attach"] if lockstep else ["--speedup", f"{speedup:g}"]
+            if air_start:
+                pace.append("--air-start")
             proc = start_sitl(scenario_path, count, port_offset, *pace, "--seed", str(seed))
-        gs = GroundStation(
-            scn, count, link, GroundStationConfig(speedup=clock_speedup, episode_limit_s=episode_limit_s)
-        )
+        gs_cfg = GroundStationConfig(speedup=clock_speedup, episode_limit_s=episode_limit_s)
+        if ray_hz is not None:
+            gs_cfg.ray_hz = ray_hz
+        info["gcs_ray_hz"] = gs_cfg.ray_hz
+        gs = GroundStation(scn, count, link, gs_cfg)
         f = _Flight(scn, gs, pilots, proc, port_offset, wall_limit_s, live, kill, info)
         try:
             if client is not None:
-                _fly_lockstep(f, client, scn.timing.control_hz, speedup, connect)
+                _fly_lockstep(f, client, scn.timing.control_hz, speedup, connect, air_start)
             else:
                 _fly_realtime(f)
         except _WallLimit:
@@ -443,7 +554,9 @@ def run(args: argparse.Namespace) -> int:
         scn, count, policy, discrete, out, speedup=args.speedup, port_offset=args.port_offset, seed=seed,
         connect=args.connect, scenario_path=Path(args.scenario), episode_limit_s=args.max_time,
         wall_limit_s=args.wall_limit, live=not args.quiet, lockstep=not args.realtime,
-        kill=_parse_kill(args.kill_pilot, count),
+        kill=_parse_kill(args.kill_pilot, count), air_start=air_start_of(args),
+        # comparing: the GS samples the rays for OHP at the decision rate, as in-process records them
+        ray_hz=scn.timing.control_hz if args.compare_inprocess else None,
     )  # fmt: skip
     import numpy as np
 
@@ -460,6 +573,7 @@ def run(args: argparse.Namespace) -> int:
         inproc = evaluate("course3d", scn, policy, 1, seed, count=count, episode_limit_s=args.max_time,
                           policy_name=f"{name} (in-process)")  # fmt: skip
     report = write_outputs(out, args, scn, ev, gs, info, inproc)
+    print(_start_note(info))
     print(summary_table(ev, inproc))
     print(f"report: {report}")
     return 0
@@ -483,20 +597,51 @@ def _fmt(v: float | None, spec: str) -> str:
     return "–" if v is None or not math.isfinite(v) else format(v, spec)
 
 
+def relative_difference(a: float | None, b: float | None) -> float | None:
+    """(a - b) / |b|: the SITL's value a relative to the in-process b (None without both, or b = 0)."""
+    if a is None or b is None or not (math.isfinite(a) and math.isfinite(b)) or b == 0:
+        return None
+    return (a - b) / abs(b)
+
+
 def summary_table(ev: Any, inproc: Any | None = None) -> str:
-    """Markdown table of the swarm values: MAVLink, and with inproc the in-process run and the difference."""
+    """Markdown table of the swarm values: MAVLink, and with inproc the in-process run and the
+    difference, absolute and relative to the in-process value."""
     a = ev.episodes[0].values()
     if inproc is None:
         lines = ["| metric | MAVLink SITL |", "|---|---|"]
         lines += [f"| {label} | {_fmt(a[k], s)} |" for k, label, s in _ROWS]
         return "\n".join(lines)
     b = inproc.episodes[0].values()
-    lines = ["| metric | MAVLink SITL | in-process | SITL - in-process |", "|---|---|---|---|"]
+    lines = ["| metric | MAVLink SITL | in-process | SITL - in-process | relative |", "|---|---|---|---|---|"]
     for k, label, s in _ROWS:
         x, y = a[k], b[k]
         d = None if x is None or y is None else x - y
-        lines.append(f"| {label} | {_fmt(x, s)} | {_fmt(y, s)} | {_fmt(d, '+' + s)} |")
+        r = relative_difference(x, y)
+        rel = "–" if r is None else f"{100 * r:+.1f}%"
+        lines.append(f"| {label} | {_fmt(x, s)} | {_fmt(y, s)} | {_fmt(d, '+' + s)} | {rel} |")
     return "\n".join(lines)
+
+
+def _start_note(info: dict[str, Any]) -> str:
+    """The report's sentence on how the MAVLink episodes started (what the comparison measures)."""
+    pre = info.get("lockstep", {}).get("preflight")
+    if info.get("start") == "air" and pre in ("all", None):
+        when = "at time 0, all at once" if pre == "all" else "as soon as each pilot was ready (real time)"
+        return (
+            "Air start: every SITL UAV started in the air at its scenario start pose (position, heading, "
+            f"airspeed), as in-process, and its pilot took it into OFFBOARD {when}; so the comparison measures "
+            "the MAVLink / estimation / control path, not the takeoff."
+        )
+    if info.get("start") == "air":
+        return (
+            f"Air start asked, but the set-up at time 0 ended '{pre}' (a SITL not started with --air-start, or "
+            "pilots not ready in time): the MAVLink episode of a UAV starts when it enters OFFBOARD."
+        )
+    return (
+        "Ground start: the MAVLink episode of a UAV starts when it enters OFFBOARD after its takeoff; the "
+        "in-process one starts in the air at the scenario's start pose."
+    )
 
 
 def write_outputs(
@@ -516,6 +661,7 @@ def write_outputs(
         doc["inprocess"] = metrics_document(inproc, {"policy_file": str(args.policy)})
         a, b = ev.episodes[0].values(), inproc.episodes[0].values()
         doc["difference"] = {k: (None if a[k] is None or b[k] is None else a[k] - b[k]) for k in a}
+        doc["relative_difference"] = {k: relative_difference(a[k], b[k]) for k in a}
     (out / "metrics.json").write_text(json.dumps(doc, indent=2, default=float) + "\n")
     arrays = trajectory_arrays(ev)
     np.savez_compressed(out / "trajectories.npz", **arrays)  # type: ignore[arg-type]
@@ -552,8 +698,7 @@ def write_outputs(
         )
     lines += [
         "",
-        "'X' crashed, '∞' stuck or out of time, as in the paper. The MAVLink episode of a UAV starts when it "
-        "enters OFFBOARD after its takeoff; the in-process one starts in the air at the scenario's start pose.",
+        "'X' crashed, '∞' stuck or out of time, as in the paper. " + _start_note(info),
         "",
         f"![top view]({top.name})",
         "",

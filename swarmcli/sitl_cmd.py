@@ -32,6 +32,11 @@ def add_parser(sub: Any) -> None:
         "--wait-attach", action="store_true",
         help="with --lockstep: do not step before the first lockstep client attaches (it starts at step 0)",
     )  # fmt: skip
+    p.add_argument(
+        "--air-start", action="store_true",
+        help="start every UAV in the air at its scenario start pose (heading, fleet airspeed), armed, in POSCTL "
+        "(fixed-wing Position mode: straight and level on the start heading), instead of parked on its pad",
+    )  # fmt: skip
     p.add_argument("--port-offset", type=int, default=0, metavar="K", help="add K to every UDP port")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--remote-host", default=None, help="address the links send to (default: --host)")
@@ -92,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = SitlConfig(
         count=args.count, speedup=args.speedup, lockstep=args.lockstep, port_offset=args.port_offset,
         host=args.host, remote_host=args.remote_host, control_hz=args.control_hz, seed=args.seed,
-        wait_attach=args.wait_attach,
+        wait_attach=args.wait_attach, air_start=args.air_start,
     )  # fmt: skip
     try:
         sitl = Sitl(scn, cfg)

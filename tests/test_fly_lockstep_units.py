@@ -55,3 +55,28 @@ def test_fly_bad_kill_pilot_is_one_line_exit_2(tmp_path: Path, value: str) -> No
 def test_sitl_wait_attach_needs_lockstep() -> None:
     r = _cli("sitl", str(ROOT / "scenarios" / "course3d.toml"), "--wait-attach")
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--lockstep" in r.stderr, r.stderr
+
+
+def test_fly_air_and_ground_start_together_is_one_line_exit_2(tmp_path: Path) -> None:
+    pol = write_tiny_policy(tmp_path / "p.onnx")
+    scn = str(ROOT / "scenarios" / "course3d.toml")
+    r = _cli("fly", scn, "--policy", str(pol), "--air-start", "--ground-start", "--out", str(tmp_path / "o"))
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and "--air-start" in r.stderr and "--ground-start" in r.stderr, r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_compare_inprocess_starts_in_the_air_unless_ground_start() -> None:
+    import argparse
+
+    from swarmcli.fly_cmd import air_start_of
+
+    def ns(**kw: bool) -> argparse.Namespace:
+        return argparse.Namespace(**{"air_start": False, "ground_start": False, "compare_inprocess": False, **kw})
+
+    assert not air_start_of(ns())  # plain swarm fly: a ground takeoff, as PX4 users fly
+    assert air_start_of(ns(air_start=True))
+    assert air_start_of(ns(compare_inprocess=True))
+    assert not air_start_of(ns(compare_inprocess=True, ground_start=True))
+    text = " ".join(_cli("fly", "--help").stdout.split())  # whatever the help's line wrapping
+    assert "--ground-start" in text and "implies --air-start" in text

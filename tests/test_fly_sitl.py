@@ -39,7 +39,8 @@ def flown(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     scn = open_scenario(tmp / "open.toml")
     pol = write_tiny_policy(tmp / "guidance.onnx")
     out = tmp / "run"
-    r = _fly(scn, pol, out, "--count", "2", "--max-time", "40", "--compare-inprocess")
+    # --ground-start: the takeoff flow (--compare-inprocess alone starts in the air: tests/test_fly_air_start.py)
+    r = _fly(scn, pol, out, "--count", "2", "--max-time", "40", "--compare-inprocess", "--ground-start")
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     return {"out": out, "stdout": r.stdout, "metrics": json.loads((out / "metrics.json").read_text()),
             "scn": scn, "pol": pol, "tmp": tmp}  # fmt: skip
@@ -80,7 +81,8 @@ def test_report_and_comparison(flown: dict[str, Any]) -> None:
     assert "SITL - in-process" in text and "![top view](top.png)" in text and "![side view](side.png)" in text
     assert (out / "top.png").stat().st_size > 10_000 and (out / "side.png").stat().st_size > 10_000
     doc = flown["metrics"]
-    assert set(doc) == {"mavlink", "inprocess", "difference"}
+    assert set(doc) == {"mavlink", "inprocess", "difference", "relative_difference"}
+    assert doc["mavlink"]["run"]["start"] == "ground" and "Ground start" in text
     assert doc["inprocess"]["episodes"][0]["values"]["tdc_m"] > 500
     assert f"report: {out / 'report.md'}" in flown["stdout"]
 

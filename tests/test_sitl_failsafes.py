@@ -197,7 +197,8 @@ def test_offboard_attitude_and_rates_then_setpoint_loss(vehicles: list[Vehicle])
     # the text leaves right after the switch: the newest telemetry time then brackets the switch time
     # (telemetry at 10 Hz and the wall-clock latency of the loop add up to a few tenths of a second)
     dt = v.attitude[-1][0] - t_last
-    assert 0.4 <= dt <= 1.5, f"failsafe {dt:.2f} s after the last setpoint"
+    # 1e-6: the times are whole ms / 1000, so a 0.4 s difference can come out as 0.39999999999999
+    assert 0.4 - 1e-6 <= dt <= 1.5, f"failsafe {dt:.2f} s after the last setpoint"
     assert v.wait_mode("LOITER", 10)
 
 

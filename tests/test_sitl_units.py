@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -36,7 +38,7 @@ def test_param_set_changes_gains_and_checks_ranges() -> None:
 def test_px4_mode_names_as_pymavlink_reads_them() -> None:
     names = {FlightMode.MISSION: "MISSION", FlightMode.LOITER: "LOITER", FlightMode.RTL: "RTL",
              FlightMode.OFFBOARD: "OFFBOARD", FlightMode.TAKEOFF: "TAKEOFF", FlightMode.MANUAL: "MANUAL",
-             FlightMode.STABILIZED: "STABILIZED", FlightMode.LAND: "LAND"}  # fmt: skip
+             FlightMode.STABILIZED: "STABILIZED", FlightMode.LAND: "LAND", FlightMode.POSCTL: "POSCTL"}  # fmt: skip
     for mode, name in names.items():
         assert mavutil.interpret_px4_mode(mode.base_mode_flags, mode.custom_mode) == name
         assert mode_from_custom_mode(mode.custom_mode) == mode
@@ -161,3 +163,43 @@ def test_streams_rates_phases_and_interval_changes() -> None:
     assert len([t for t in sent[att] if t < 5.0]) == 50 and sent[att][0] == pytest.approx(0.05)
     assert [t for t in sent[att] if t >= 5.0] == pytest.approx([5.0 + 0.5 * k for k in range(10)])
     assert s.set_interval_us(att, 0) and s.interval_s[att] == pytest.approx(0.1)  # the link's default
+
+
+def test_air_start_posctl_holds_then_follows_the_sticks(tmp_path: Path) -> None:
+    """An air-started vehicle (in process, no client): at its start pose in POSCTL, armed, estimate exact;
+    centred sticks hold the start course and height; a roll stick turns it right, and on release the new
+    course is held; a pitch stick climbs."""
+    from autopilot.sitl import Sitl, SitlConfig
+    from autopilot.testing import open_scenario
+    from flightsim.scenario import load_scenario, start_poses, to3
+
+    scn = load_scenario(open_scenario(tmp_path / "open.toml"))
+    sitl = Sitl(scn, SitlConfig(count=1, air_start=True, port_offset=3760))
+    try:
+        v = sitl.vehicles[0]
+        p0 = to3(start_poses(scn)[0].pos_ned_m)
+        assert v.mode == FlightMode.POSCTL and v.armed and v.in_air
+        assert np.allclose(v.estimate.pos_ned_m, p0) and np.allclose(sitl.last.truth.pos_ned_m[0], p0)
+
+        def fly(seconds: float) -> None:
+            for _ in range(int(round(seconds * 40))):
+                sitl.step()
+
+        fly(8.0)  # centred sticks: north (the start heading), level
+        tr = sitl.last.truth
+        assert abs(tr.pos_ned_m[0, 1] - p0[1]) < 3.0 and abs(tr.pos_ned_m[0, 2] - p0[2]) < 3.0
+        v.manual = (0.0, 0.5, 0.0, 0.5)  # roll stick half right: a right turn
+        fly(4.0)
+        v.manual = (0.0, 0.0, 0.0, 0.5)
+        fly(1.0)
+        course_deg = math.degrees(math.atan2(*sitl.last.truth.vel_ned_m_s[0, 1::-1]))
+        assert 30.0 < course_deg < 150.0, course_deg
+        fly(8.0)  # released: the course of the release is held
+        later_deg = math.degrees(math.atan2(*sitl.last.truth.vel_ned_m_s[0, 1::-1]))
+        assert abs(later_deg - course_deg) < 10.0, (course_deg, later_deg)
+        h0 = -float(sitl.last.truth.pos_ned_m[0, 2])
+        v.manual = (0.6, 0.0, 0.0, 0.5)  # pitch stick up: climb
+        fly(5.0)
+        assert -float(sitl.last.truth.pos_ned_m[0, 2]) - h0 > 5.0
+    finally:
+        sitl.close()
