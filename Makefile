@@ -28,7 +28,7 @@ test: lint typecheck unit
 
 # the swarm flies the 3D course over MAVLink: SITL + one policy autopilot per UAV + the ground station.
 # Until a trained Course3D policy ships, the pilots fly the scripted (not learned) guidance policy.
-DEMO_POLICY ?= scripted
+DEMO_POLICY ?= policies/shipped/course3d/ppo.onnx
 demo: setup
 	$(BIN)/swarm fly scenarios/course3d.toml --policy $(DEMO_POLICY) --speedup 6
 
