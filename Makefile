@@ -27,10 +27,11 @@ unit: setup
 test: lint typecheck unit
 
 # the swarm flies the 3D course over MAVLink: SITL + one policy autopilot per UAV + the ground station.
-# Until a trained Course3D policy ships, the pilots fly the scripted (not learned) guidance policy.
+# The pilots fly the shipped Course3D PPO policy (DEMO_POLICY=scripted: the hand-made guidance policy);
+# --compare-inprocess flies the same policy and seed in-process too and prints both metric sets side by side.
 DEMO_POLICY ?= policies/shipped/course3d/ppo.onnx
 demo: setup
-	$(BIN)/swarm fly scenarios/course3d.toml --policy $(DEMO_POLICY) --speedup 6
+	$(BIN)/swarm fly scenarios/course3d.toml --policy $(DEMO_POLICY) --speedup 6 --compare-inprocess
 
 # the same course in-process (no MAVLink), with the scripted checkpoint pilot
 simulate: setup
