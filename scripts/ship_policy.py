@@ -86,6 +86,7 @@ def main(argv: list[str] | None = None) -> int:
         "scenario": scenario,
         "seed": meta["seed"],
         "steps": meta["steps"],
+        "steps_trained": _steps_trained(args.run_dir),
         "num_envs": meta["num_envs"],
         "num_agents": meta["num_agents"],
         "train_command": (
@@ -121,6 +122,12 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _steps_trained(run_dir: Path) -> int:
+    """The last step the run logged (a run stopped early has fewer than its --steps)."""
+    with (run_dir / "metrics.csv").open(newline="") as f:
+        return max((int(r["step"]) for r in csv.DictReader(f)), default=0)
+
+
 def write_table(dest: Path) -> None:
     """policies/shipped/README.md: what is shipped, how it was trained and how it flies."""
     rows = []
@@ -133,7 +140,8 @@ def write_table(dest: Path) -> None:
             return "–" if v is None else format(v, fmt)
 
         cells = [
-            r["env"], r["algo"], f"{r['steps']:,}", str(r["seed"]), f"{r['checkpoint']} @ {r['checkpoint_step']:,}",
+            r["env"], r["algo"], f"{r.get('steps_trained', r['steps']):,} of {r['steps']:,}",
+            str(r["seed"]), f"{r['checkpoint']} @ {r['checkpoint_step']:,}",
             str(r["evaluation"]["episodes"]), f"{m('completed', '.2f')} / {r['num_agents']}",
             m("collision_rate", ".1%"), m("return", ".2f"),
         ]
@@ -144,7 +152,8 @@ def write_table(dest: Path) -> None:
         "of each are in `<algo>.record.json`, the learning curves in `<algo>.curves.csv`), and evaluated there\n"
         "with `swarm evaluate` over the episodes listed (seeds 0..K-1). `swarm compare --reuse` and `make demo`\n"
         "fly these.\n\n"
-        "| env | algo | train steps | seed | weights | episodes | UAVs completed | collision rate | return per UAV |\n"
+        "| env | algo | steps trained of --steps | seed | weights | episodes | UAVs completed | collision rate "
+        "| return per UAV |\n"
         "|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
     )
     (dest / "README.md").write_text(text)
