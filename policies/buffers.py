@@ -8,13 +8,14 @@ MADDPG stores joint transitions (N agents at once). On-policy methods keep (T, B
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+import math
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 import torch
 from numpy.typing import NDArray
-from torch import Tensor, nn
+from torch import Tensor
 
 from flightsim.envs.api import BatchStep, SpaceSpec
 from policies.base import to_env_actions
@@ -46,56 +47,79 @@ def copies_reset(terminated: NDArray[np.bool_], truncated: NDArray[np.bool_], ac
 
 
 class ReplayBuffer:
-    """A ring buffer of named fields, stored as preallocated CPU tensors.
+    """A ring buffer of named fields, stored side by side in the rows of one preallocated CPU tensor.
 
-    ``fields`` maps a name to (shape of one row, dtype). ``add`` takes numpy arrays with a leading
-    row axis; ``sample`` returns a dict of tensors (batch, *shape) drawn uniformly with the
-    buffer's own generator (so runs are reproducible and resumable).
+    ``fields`` maps a name to (shape of one row, dtype); all fields share one dtype. Row i of the
+    storage (capacity, width) holds transition i's fields flattened one after the other, so
+    ``add`` is one copy and ``sample`` one gather of whole rows; the fields it returns are views
+    (batch, *shape) of the gathered rows. ``data[name]`` is the same view of the whole storage.
+    Rows are drawn uniformly with the buffer's own generator (reproducible and resumable).
     """
 
     def __init__(self, capacity: int, fields: dict[str, tuple[tuple[int, ...], torch.dtype]], seed: int = 0) -> None:
+        dtypes = {dt for _, dt in fields.values()}
+        if len(dtypes) != 1:
+            raise ValueError(f"ReplayBuffer fields must share one dtype, got {sorted(map(str, dtypes))}")
+        self.dtype = dtypes.pop()
+        self._np_dtype = torch.empty((), dtype=self.dtype).numpy().dtype
+        self.shapes = {k: tuple(shape) for k, (shape, _) in fields.items()}
+        self.columns: dict[str, tuple[int, int]] = {}
+        width = 0
+        for k, shape in self.shapes.items():
+            self.columns[k] = (width, width + math.prod(shape))
+            width += math.prod(shape)
+        self.width = width
         self.capacity = int(capacity)
         # storage grows geometrically up to capacity: a 1M-row swarm buffer is gigabytes, so only
         # what is filled gets allocated
         self._alloc = min(self.capacity, 4096)
-        self.data = {k: torch.zeros((self._alloc, *shape), dtype=dt) for k, (shape, dt) in fields.items()}
+        self.storage = torch.zeros((self._alloc, width), dtype=self.dtype)
         self.pos = 0
         self.size = 0
         self.gen = torch.Generator().manual_seed(seed)
 
+    def _fields(self, rows: Tensor) -> dict[str, Tensor]:
+        """The per-field views (len(rows), *shape) of storage rows (len(rows), width)."""
+        return {k: rows[:, a:b].view(rows.shape[0], *self.shapes[k]) for k, (a, b) in self.columns.items()}
+
+    @property
+    def data(self) -> dict[str, Tensor]:
+        """Every allocated row, per field (views of the storage)."""
+        return self._fields(self.storage)
+
     def add(self, **rows: NDArray[Any]) -> None:
-        """Append k rows per field (every field must get the same k)."""
-        k = len(next(iter(rows.values())))
+        """Append k rows per field (every field must be given, each with the same k)."""
+        if set(rows) != set(self.columns):
+            raise ValueError(f"ReplayBuffer.add needs the fields {sorted(self.columns)}, got {sorted(rows)}")
+        k = len(rows[next(iter(self.columns))])
         if k == 0:
             return
+        block = np.concatenate([np.asarray(rows[name]).reshape(k, -1) for name in self.columns], axis=1)
+        t = torch.from_numpy(block.astype(self._np_dtype, copy=False))
         if k > self.capacity:  # keep only the newest rows
-            rows = {n: v[-self.capacity :] for n, v in rows.items()}
+            t = t[-self.capacity :]
             k = self.capacity
         end = self.pos + k
         if end > self._alloc and self._alloc < self.capacity:
             self._grow(min(self.capacity, max(2 * self._alloc, end)))
-        for name, v in rows.items():
-            t = torch.as_tensor(np.asarray(v))
-            dst = self.data[name]
-            if end <= self.capacity:
-                dst[self.pos : end] = t
-            else:
-                first = self.capacity - self.pos
-                dst[self.pos :] = t[:first]
-                dst[: k - first] = t[first:]
+        if end <= self.capacity:
+            self.storage[self.pos : end] = t
+        else:
+            first = self.capacity - self.pos
+            self.storage[self.pos :] = t[:first]
+            self.storage[: k - first] = t[first:]
         self.pos = end % self.capacity
         self.size = min(self.size + k, self.capacity)
 
     def _grow(self, rows: int) -> None:
-        for k, v in self.data.items():
-            bigger = torch.zeros((rows, *v.shape[1:]), dtype=v.dtype)
-            bigger[: self._alloc] = v
-            self.data[k] = bigger
+        bigger = torch.zeros((rows, self.width), dtype=self.dtype)
+        bigger[: self._alloc] = self.storage
+        self.storage = bigger
         self._alloc = rows
 
     def sample(self, batch_size: int) -> dict[str, Tensor]:
         idx = torch.randint(0, self.size, (batch_size,), generator=self.gen)
-        return {k: v[idx] for k, v in self.data.items()}
+        return self._fields(self.storage[idx])
 
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -109,8 +133,9 @@ class ReplayBuffer:
         self.pos, self.size = int(state["pos"]), int(state["size"])
         if self.size > self._alloc:
             self._grow(self.size if self.size < self.capacity else self.capacity)
+        data = self.data
         for k, v in state["data"].items():
-            self.data[k][: self.size] = v
+            data[k][: self.size] = v
         self.gen.set_state(state["gen"])
 
 
@@ -256,20 +281,20 @@ class OffPolicyReplay:
         """True for the first ``learning_starts`` env steps (uniform random actions, no training)."""
         return self.steps < self.cfg.learning_starts
 
-    def act(self, obs: NDArray[np.float32], spec: SpaceSpec, policy: Callable[[Tensor], NDArray[Any]]) -> NDArray[Any]:
+    def act(
+        self, obs: NDArray[np.float32], spec: SpaceSpec, policy: Callable[[NDArray[np.float32]], NDArray[Any]]
+    ) -> NDArray[Any]:
         """Env actions for ``obs`` (B, N, obs_dim): uniform in [-1, 1] while warming up, else
-        ``policy(flat obs (B*N, obs_dim))`` -> (B*N, act_dim), run without autograd."""
+        ``policy(flat obs (B*N, obs_dim))`` -> (B*N, act_dim), numpy in and out (the actors'
+        numpy forwards, see :mod:`policies.networks`)."""
         b, n = obs.shape[:2]
         if self.warming_up:
-            a = self.np_rng.uniform(-1.0, 1.0, (b * n, spec.act_dim))
-        else:
-            with torch.no_grad():
-                a = policy(torch.from_numpy(obs.reshape(b * n, -1)))
-        return to_env_actions(a, spec, b, n)
+            return to_env_actions(self.np_rng.uniform(-1.0, 1.0, (b * n, spec.act_dim)), spec, b, n)
+        return to_env_actions(policy(obs.reshape(b * n, -1)), spec, b, n)
 
     def noisy(self, a: NDArray[Any], std: float) -> NDArray[Any]:
         """``a`` (M, act_dim) plus N(0, std^2) exploration noise, clipped to [-1, 1]."""
-        return np.clip(a + std * self.np_rng.standard_normal(a.shape), -1.0, 1.0)
+        return np.minimum(np.maximum(a + std * self.np_rng.standard_normal(a.shape), -1.0), 1.0)
 
     def observe(
         self,
@@ -333,14 +358,19 @@ class RolloutBatch(NamedTuple):
     """(M,) returns (advantages + values), the value targets."""
 
 
-def minibatches(rows: int, size: int, gen: torch.Generator) -> Iterator[Tensor]:
-    """Index tensors of one shuffled pass over ``rows`` rows, ``size`` at a time (the last may be short).
+def minibatches(tensors: Sequence[Tensor], size: int, gen: torch.Generator) -> Iterator[list[Tensor]]:
+    """One shuffled pass over the rows of ``tensors`` (all of the same length), ``size`` rows at a
+    time (the last minibatch may be short): per minibatch, the rows of each tensor.
 
-    The permutation is drawn from ``gen`` when iteration starts.
+    The permutation is drawn from ``gen`` when iteration starts; every tensor is gathered once in
+    that order and the minibatches are views of it (rather than one gather per tensor and
+    minibatch: the same rows, so the same numbers).
     """
+    rows = tensors[0].shape[0]
     perm = torch.randperm(rows, generator=gen)
+    shuffled = [t[perm] for t in tensors]
     for start in range(0, rows, size):
-        yield perm[start : start + size]
+        yield [t[start : start + size] for t in shuffled]
 
 
 class RolloutConfig(Protocol):
@@ -371,21 +401,19 @@ class OnPolicyRollout:
         self.scaler = RunningReturnScale((b, n), cfg.gamma) if cfg.scale_rewards else None
         self._pending: tuple[NDArray[Any], NDArray[Any], NDArray[Any] | None] | None = None
 
-    def act(self, actor: Any, critic: nn.Module, obs: NDArray[np.float32], gen: torch.Generator) -> NDArray[Any]:
-        """Env actions for ``obs`` (B, N, obs_dim) sampled with ``gen``."""
+    def act(self, actor: Any, critic: Any, obs: NDArray[np.float32], gen: torch.Generator) -> NDArray[Any]:
+        """Env actions for ``obs`` (B, N, obs_dim) sampled with ``gen`` (``critic`` a VCritic)."""
         b, n = obs.shape[:2]
-        flat = torch.from_numpy(obs.reshape(b * n, -1))
-        actor.norm.update(flat)
-        with torch.no_grad():
-            a, logp = actor.sample(flat, gen)
-            v = critic(flat)
-        a_np = a.numpy()
+        flat = obs.reshape(b * n, -1)
+        actor.norm.update(torch.from_numpy(flat))
+        a, logp = actor.sample_numpy(flat, gen)  # numpy forwards: see policies.networks
+        v = critic.forward_numpy(flat)
         raw = None
         if not self.spec.discrete:
-            raw = a_np.reshape(b, n, -1)
-            a_np = np.clip(a_np, -1.0, 1.0)
-        self._pending = (logp.numpy().reshape(b, n), v.numpy().reshape(b, n), raw)
-        return to_env_actions(a_np, self.spec, b, n)
+            raw = a.reshape(b, n, -1)
+            a = np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip, without its Python overhead
+        self._pending = (logp.reshape(b, n), v.reshape(b, n), raw)
+        return to_env_actions(a, self.spec, b, n)
 
     def observe(
         self,
@@ -393,17 +421,12 @@ class OnPolicyRollout:
         actions: NDArray[Any],
         step: BatchStep,
         next_obs: NDArray[np.float32],
-        critic: nn.Module,
+        critic: Any,
     ) -> RolloutBatch | None:
         """Record the step that followed ``act``; the finished rollout when the buffer is full."""
         assert self._pending is not None, "act() must come before observe()"
         logp, values, raw = self._pending
-
-        def value_fn(x: NDArray[np.float32]) -> NDArray[np.float32]:
-            with torch.no_grad():
-                out: NDArray[np.float32] = critic(torch.from_numpy(x)).numpy()
-            return out
-
+        value_fn = critic.forward_numpy
         self.record(obs, actions if raw is None else raw, logp, values, step, next_obs, value_fn)
         if not self.buf.full:
             return None

@@ -80,7 +80,9 @@ class Agent:
         self.replay = OffPolicyReplay(cfg, od, ad, seed)
 
     def act(self, obs: NDArray[np.float32], active: NDArray[np.bool_]) -> NDArray[Any]:
-        return self.replay.act(obs, self.spec, lambda x: self.replay.noisy(self.actor(x).numpy(), self.cfg.noise_std))
+        return self.replay.act(
+            obs, self.spec, lambda x: self.replay.noisy(self.actor.forward_numpy(x), self.cfg.noise_std)
+        )
 
     def observe(
         self, obs: NDArray[np.float32], actions: NDArray[Any], step: BatchStep, next_obs: Any

@@ -83,9 +83,7 @@ class Agent:
         self.actor = DeterministicActor(od, ad, cfg.hidden)
         self.actor_target = copy.deepcopy(self.actor)
         # one critic network with N outputs: head i is Q_i
-        self.critic = QEnsemble(n * (od + ad), cfg.hidden, k=1)
-        self.critic.weights[-1] = nn.Parameter(self.critic.weights[-1].detach().repeat(1, 1, n))
-        self.critic.biases[-1] = nn.Parameter(self.critic.biases[-1].detach().repeat(1, 1, n))
+        self.critic = QEnsemble(n * (od + ad), cfg.hidden, k=1, out_dim=n)
         self.critic_target = copy.deepcopy(self.critic)
         set_requires_grad(self.actor_target, False)
         set_requires_grad(self.critic_target, False)
@@ -100,7 +98,9 @@ class Agent:
         return out.squeeze(0).reshape(m, self.n)
 
     def act(self, obs: NDArray[np.float32], active: NDArray[np.bool_]) -> NDArray[Any]:
-        return self.replay.act(obs, self.spec, lambda x: self.replay.noisy(self.actor(x).numpy(), self.cfg.noise_std))
+        return self.replay.act(
+            obs, self.spec, lambda x: self.replay.noisy(self.actor.forward_numpy(x), self.cfg.noise_std)
+        )
 
     def observe(
         self, obs: NDArray[np.float32], actions: NDArray[Any], step: BatchStep, next_obs: Any

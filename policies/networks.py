@@ -6,6 +6,12 @@ discrete actions (M, act_dim) int64 in [0, n_choices). Log-probabilities and val
 
 Distributions are written out by hand (no ``torch.distributions``) because their per-call
 validation and object construction cost more than the maths at these network sizes.
+
+Acting runs the same functions in numpy (the ``*_numpy`` methods, on numpy views of the
+parameters, so always current): for one observation a torch op costs several microseconds of
+dispatch and a numpy op about one, which made acting a third of PPO's and TRPO's time per env
+step. Random draws still come from the torch generators, in the same order. The numpy forward
+equals the torch one up to float32 rounding (tests/test_policies.py checks both agree).
 """
 
 from __future__ import annotations
@@ -13,9 +19,11 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
-from typing import Protocol
+from typing import Any, Protocol
 
+import numpy as np
 import torch
+from numpy.typing import NDArray
 from torch import Tensor, nn
 
 from flightsim.envs.api import SpaceSpec
@@ -31,7 +39,61 @@ def activation_layer(name: str) -> nn.Module:
     return nn.ReLU(inplace=True) if name == "relu" else ACTIVATIONS[name]()
 
 
-def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, activation: str = "relu") -> nn.Sequential:
+NUMPY_ACTIVATIONS: dict[type[nn.Module], Any] = {
+    nn.ReLU: lambda x: np.maximum(x, 0.0),
+    nn.Tanh: np.tanh,
+    nn.ELU: lambda x: np.where(x > 0.0, x, np.expm1(x)),
+}
+
+
+def as_numpy(t: Tensor) -> NDArray[Any]:
+    """A numpy view of a parameter or buffer (shared memory: in-place updates show through)."""
+    return t.numpy(force=True)
+
+
+def layer_numpy(layer: nn.Module, x: NDArray[np.float32]) -> NDArray[np.float32]:
+    """``layer(x)`` in numpy for an ``nn.Linear`` or an activation of :data:`NUMPY_ACTIVATIONS`."""
+    if isinstance(layer, nn.Linear):
+        out: NDArray[np.float32] = x @ as_numpy(layer.weight).T + as_numpy(layer.bias)
+        return out
+    return NUMPY_ACTIVATIONS[type(layer)](x)  # type: ignore[no-any-return]
+
+
+class MLP(nn.Sequential):
+    """``nn.Sequential`` of Linear layers and activations whose forward calls each layer's
+    ``forward`` directly, skipping ``nn.Module.__call__`` (hook dispatch): the same ops, so the same
+    numbers, for less Python per layer, which counts in PPO's 64-row minibatches. State-dict keys
+    and ONNX export are those of ``nn.Sequential``; ``forward_numpy`` is the acting path."""
+
+    def forward(self, x: Tensor) -> Tensor:
+        for layer in self:
+            x = layer.forward(x)
+        return x
+
+    def forward_numpy(self, x: NDArray[np.float32]) -> NDArray[np.float32]:
+        """``forward`` in numpy (float32; see the module docstring)."""
+        for layer, weights in zip(self, self._numpy_weights(), strict=True):
+            x = NUMPY_ACTIVATIONS[type(layer)](x) if weights is None else np.dot(x, weights[0]) + weights[1]
+        return x
+
+    def _numpy_weights(self) -> list[tuple[NDArray[Any], NDArray[Any]] | None]:
+        """Per layer, numpy views (weight.T, bias) of a Linear's parameters, None for an activation.
+
+        Cached, and rebuilt when a parameter's storage is not the one viewed (a deepcopy, ``p.data =
+        ...``, a new Parameter): the views keep their storage alive, so an address seen again is the
+        same storage."""
+        key = [p.data_ptr() for layer in self for p in layer._parameters.values() if p is not None]
+        cache = self.__dict__.get("_numpy_cache")
+        if cache is None or cache[0] != key:
+            views = [
+                (as_numpy(layer.weight).T, as_numpy(layer.bias)) if isinstance(layer, nn.Linear) else None
+                for layer in self
+            ]
+            cache = self.__dict__["_numpy_cache"] = (key, views)
+        return cache[1]  # type: ignore[no-any-return]
+
+
+def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, activation: str = "relu") -> MLP:
     """Linear layers with ``activation`` between them (none after the last)."""
     layers: list[nn.Module] = []
     d = in_dim
@@ -39,7 +101,7 @@ def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, activation: str = "rel
         layers += [nn.Linear(d, h), activation_layer(activation)]
         d = h
     layers.append(nn.Linear(d, out_dim))
-    return nn.Sequential(*layers)
+    return MLP(*layers)
 
 
 def orthogonal_init(module: nn.Module, gain: float = math.sqrt(2.0), last_gain: float = 0.01) -> None:
@@ -68,11 +130,13 @@ class ObsNorm(nn.Module):
         self.register_buffer("var", torch.ones(dim))
         self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
 
-    @torch.no_grad()
     def update(self, x: Tensor) -> None:
         """Fold a batch (M, dim) into the statistics (Chan et al. parallel update)."""
-        if not self.enabled or x.shape[0] == 0:
-            return
+        if self.enabled and x.shape[0] > 0:
+            with torch.no_grad():
+                self._update(x)
+
+    def _update(self, x: Tensor) -> None:
         bm = x.mean(0)
         bv = x.var(0, unbiased=False)
         n = x.shape[0]
@@ -88,6 +152,12 @@ class ObsNorm(nn.Module):
             return x
         return ((x - self.mean) / torch.sqrt(self.var + 1e-8)).clamp(-self.clip, self.clip)
 
+    def forward_numpy(self, x: NDArray[np.float32]) -> NDArray[np.float32]:
+        if not self.enabled:
+            return x
+        z = (x - as_numpy(self.mean)) / np.sqrt(as_numpy(self.var) + 1e-8)
+        return np.minimum(np.maximum(z, -self.clip), self.clip)  # type: ignore[no-any-return]
+
 
 class DeterministicActor(nn.Module):
     """DDPG/MADDPG actor: obs (M, obs_dim) -> action (M, act_dim) in [-1, 1] (tanh)."""
@@ -98,6 +168,9 @@ class DeterministicActor(nn.Module):
 
     def forward(self, obs: Tensor) -> Tensor:
         return torch.tanh(self.net(obs))
+
+    def forward_numpy(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
+        return np.tanh(self.net.forward_numpy(obs))
 
 
 class SquashedGaussianActor(nn.Module):
@@ -114,7 +187,7 @@ class SquashedGaussianActor(nn.Module):
         self.act_dim = act_dim
 
     def _mean_log_std(self, obs: Tensor) -> tuple[Tensor, Tensor]:
-        out = self.head(self.act(self.trunk(obs)))
+        out = self.head.forward(self.act.forward(self.trunk(obs)))
         mean, log_std = out.split(self.act_dim, dim=-1)
         return mean, log_std.clamp(self.LOG_STD_MIN, self.LOG_STD_MAX)
 
@@ -128,6 +201,16 @@ class SquashedGaussianActor(nn.Module):
         logp = (-0.5 * eps.square() - log_std - 0.5 * LOG_2PI).sum(-1)
         logp = logp - (2.0 * (math.log(2.0) - u - nn.functional.softplus(-2.0 * u))).sum(-1)
         return a, logp
+
+    def sample_action_numpy(
+        self, obs: NDArray[np.float32], generator: torch.Generator | None = None
+    ) -> NDArray[np.float32]:
+        """The action of :meth:`sample` (the same random draw) in numpy, without its log-prob (acting)."""
+        out = layer_numpy(self.head, layer_numpy(self.act, self.trunk.forward_numpy(obs)))
+        mean = out[:, : self.act_dim]
+        log_std = np.minimum(np.maximum(out[:, self.act_dim :], self.LOG_STD_MIN), self.LOG_STD_MAX)
+        eps = torch.randn(mean.shape, generator=generator).numpy()
+        return np.tanh(mean + np.exp(log_std) * eps)
 
     def forward(self, obs: Tensor) -> Tensor:
         """Deterministic action tanh(mean) (M, act_dim)."""
@@ -165,6 +248,17 @@ class GaussianActor(nn.Module):
         eps = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
         a = mean + log_std.exp() * eps
         logp = (-0.5 * eps.square() - log_std - 0.5 * LOG_2PI).sum(-1)
+        return a, logp
+
+    def sample_numpy(
+        self, obs: NDArray[np.float32], generator: torch.Generator | None = None
+    ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """:meth:`sample` in numpy (the same random draw), for acting."""
+        mean = self.mu.forward_numpy(self.norm.forward_numpy(obs))
+        log_std = as_numpy(self.log_std)
+        eps = torch.randn(mean.shape, generator=generator).numpy()
+        a = mean + np.exp(log_std) * eps
+        logp = (-0.5 * np.square(eps) - log_std - 0.5 * LOG_2PI).sum(-1)
         return a, logp
 
     def log_prob(self, obs: Tensor, actions: Tensor) -> tuple[Tensor, Tensor]:
@@ -217,6 +311,17 @@ class CategoricalActor(nn.Module):
         a = torch.multinomial(lp.exp().view(-1, self.n_choices), 1, generator=generator).view(-1, self.act_dim)
         return a, lp.gather(-1, a.unsqueeze(-1)).squeeze(-1).sum(-1)
 
+    def sample_numpy(
+        self, obs: NDArray[np.float32], generator: torch.Generator | None = None
+    ) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
+        """:meth:`sample` in numpy (the same random draw), for acting."""
+        raw = self.logits_net.forward_numpy(self.norm.forward_numpy(obs)).reshape(-1, self.act_dim, self.n_choices)
+        top = raw.max(-1, keepdims=True)
+        lp = raw - (top + np.log(np.exp(raw - top).sum(-1, keepdims=True)))  # log-softmax
+        probs = torch.from_numpy(np.exp(lp)).view(-1, self.n_choices)
+        a = torch.multinomial(probs, 1, generator=generator).view(-1, self.act_dim).numpy()
+        return a, np.take_along_axis(lp, a[..., None], -1)[..., 0].sum(-1)
+
     def log_prob(self, obs: Tensor, actions: Tensor) -> tuple[Tensor, Tensor]:
         lp = self.logits(obs)
         logp = lp.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1).sum(-1)
@@ -232,36 +337,27 @@ class CategoricalActor(nn.Module):
 
 
 class QEnsemble(nn.Module):
-    """K independent Q(obs, act) MLPs evaluated as one batched matmul chain.
+    """K independent Q(obs, act) MLPs (SAC's twin critics: K = 2): input (M, in_dim) -> (K, M),
+    or (K, M, out_dim) when ``out_dim`` > 1 (MADDPG's one output per agent).
 
-    Input (M, obs_dim + act_dim) -> (K, M). Batching the twin critics of SAC saves half the
-    kernel launches of two separate MLPs, which dominates at batch 256 on one CPU thread.
+    The members are plain ``nn.Linear`` chains run one after the other. Stacking them into one
+    batched matmul chain (``torch.baddbmm`` over (K, d_in, d_out) weights) was measured slower on
+    one CPU thread: the output layer becomes a batched matrix-vector product, for which
+    ``bmm`` is ~20x slower than ``addmm``, and the (K, M, width) activations of two members
+    spill out of L2 in the elementwise ops, while the matmul FLOPs are the same either way.
     """
 
-    def __init__(self, in_dim: int, hidden: Sequence[int], k: int = 2, activation: str = "relu") -> None:
+    def __init__(
+        self, in_dim: int, hidden: Sequence[int], k: int = 2, activation: str = "relu", out_dim: int = 1
+    ) -> None:
         super().__init__()
-        dims = [in_dim, *hidden, 1]
-        self.k = k
-        self.weights = nn.ParameterList()
-        self.biases = nn.ParameterList()
-        for d_in, d_out in zip(dims[:-1], dims[1:], strict=True):
-            w = torch.empty(k, d_in, d_out)
-            b = torch.empty(k, 1, d_out)
-            bound = 1.0 / math.sqrt(d_in)  # nn.Linear's default init, per member
-            nn.init.uniform_(w, -bound, bound)
-            nn.init.uniform_(b, -bound, bound)
-            self.weights.append(nn.Parameter(w))
-            self.biases.append(nn.Parameter(b))
-        self.act = activation_layer(activation)
+        self.k, self.out_dim = k, out_dim
+        self.members = nn.ModuleList(mlp(in_dim, hidden, out_dim, activation) for _ in range(k))
 
     def forward(self, x: Tensor) -> Tensor:
-        h = x.unsqueeze(0).expand(self.k, *x.shape) if x.dim() == 2 else x
-        n = len(self.weights)
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            h = torch.baddbmm(b, h, w)
-            if i < n - 1:
-                h = self.act(h)
-        return h.squeeze(-1)
+        qs = [m(x) for m in self.members]
+        q = qs[0].unsqueeze(0) if self.k == 1 else torch.stack(qs)
+        return q.squeeze(-1) if self.out_dim == 1 else q
 
 
 class VCritic(nn.Module):
@@ -280,6 +376,11 @@ class VCritic(nn.Module):
         if self._norm:
             obs = self._norm[0](obs)
         return self.net(obs).squeeze(-1)
+
+    def forward_numpy(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
+        if self._norm:
+            obs = self._norm[0].forward_numpy(obs)
+        return self.net.forward_numpy(obs)[:, 0]
 
 
 class ActorCriticConfig(Protocol):
@@ -322,8 +423,60 @@ def optimize(
     loss.backward()
     if clip > 0:
         assert params is not None
-        nn.utils.clip_grad_norm_(params, clip, foreach=True)
+        clip_grad_norm(params, clip)
     opt.step()
+
+
+class FlatParameters:
+    """The parameters of ``modules``, rebound as views of one flat Parameter ``flat``.
+
+    An optimiser over ``[flat]`` then updates every layer with one fused kernel, and clipping the
+    global gradient norm is one norm: torch.optim's and clip_grad_norm_'s per-tensor Python cost
+    more than their arithmetic at PPO's sizes (a dozen tensors, minibatches of 64). The layers keep
+    their own Parameters (views), so modules, state dicts and export are unchanged; the maths is
+    the same per element (the global norm is summed in another order). Build the optimiser after.
+    """
+
+    def __init__(self, modules: Sequence[nn.Module]) -> None:
+        slots: list[tuple[nn.Module, str, nn.Parameter]] = []
+        seen: set[int] = set()
+        for module in modules:
+            for owner in module.modules():
+                for name, p in owner._parameters.items():
+                    if p is not None and id(p) not in seen:
+                        seen.add(id(p))
+                        slots.append((owner, name, p))
+        self.flat = nn.Parameter(torch.cat([p.detach().reshape(-1) for _, _, p in slots]))
+        self.params: list[nn.Parameter] = []
+        i = 0
+        for owner, name, p in slots:
+            view = nn.Parameter(self.flat.data[i : i + p.numel()].view_as(p), requires_grad=p.requires_grad)
+            setattr(owner, name, view)
+            self.params.append(view)
+            i += p.numel()
+
+    def optimize(self, opt: torch.optim.Optimizer, loss: Tensor, clip: float = 0.0) -> None:
+        """:func:`optimize` for an optimiser over ``[self.flat]``: backprop into the layers' own
+        gradients, gather them into ``flat.grad``, clip its norm (``clip`` > 0), step."""
+        for p in self.params:
+            p.grad = None
+        loss.backward()
+        grad = torch.cat([p.grad.reshape(-1) if p.grad is not None else p.new_zeros(p.numel()) for p in self.params])
+        if clip > 0:
+            grad.mul_(torch.clamp(clip / (torch.linalg.vector_norm(grad) + 1e-6), max=1.0))
+        self.flat.grad = grad
+        opt.step()
+
+
+@torch.no_grad()
+def clip_grad_norm(params: Iterable[Tensor], max_norm: float) -> None:
+    """``nn.utils.clip_grad_norm_(params, max_norm, foreach=True)`` for CPU float32 parameters: the
+    same three ops (so the same numbers) without its per-call grouping of tensors by device and
+    dtype, which cost as much as the ops at PPO's sizes."""
+    grads = [p.grad for p in params if p.grad is not None]
+    if grads:
+        total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
+        torch._foreach_mul_(grads, torch.clamp(max_norm / (total + 1e-6), max=1.0))
 
 
 @contextmanager

@@ -68,7 +68,7 @@ class Config:
 class Agent:
     """SAC over a B x N swarm. Shapes: obs (B, N, obs_dim), actions (B, N, act_dim) in [-1, 1]."""
 
-    STATE = ("actor", "critic", "critic_target", "log_alpha", "actor_opt", "critic_opt", "alpha_opt", "gen")
+    STATE = ("actor", "critic", "critic_target", "log_alpha", "actor_opt", "critic_opt", "gen")
     """Attributes saved in checkpoints (with the replay's buffer, RNG and counters)."""
 
     def __init__(self, spec: SpaceSpec, num_envs: int, num_agents: int, cfg: Config, seed: int = 0) -> None:
@@ -83,14 +83,19 @@ class Agent:
         set_requires_grad(self.critic_target, False)
         self.log_alpha = torch.tensor(math.log(cfg.ent_coef), requires_grad=True)
         self.target_entropy = -cfg.target_entropy_scale * ad
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, fused=True)
+        # log(alpha) is a second parameter group of the actor's optimiser: its loss is backpropagated
+        # with the actor's (the two share no parameters), and one fused step updates both
+        groups: list[dict[str, Any]] = [
+            {"params": list(self.actor.parameters())},
+            {"params": [self.log_alpha], "lr": cfg.alpha_lr},
+        ]
+        self.actor_opt = torch.optim.Adam(groups, lr=cfg.actor_lr, fused=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, fused=True)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)
         self.replay = OffPolicyReplay(cfg, od, ad, seed)
         self.gen = torch.Generator().manual_seed(seed + 2)  # action and target-action samples
 
     def act(self, obs: NDArray[np.float32], active: NDArray[np.bool_]) -> NDArray[Any]:
-        return self.replay.act(obs, self.spec, lambda x: self.actor.sample(x, self.gen)[0].numpy())
+        return self.replay.act(obs, self.spec, lambda x: self.actor.sample_action_numpy(x, self.gen))
 
     def observe(
         self, obs: NDArray[np.float32], actions: NDArray[Any], step: BatchStep, next_obs: Any
@@ -116,13 +121,14 @@ class Agent:
             a, logp = self.actor.sample(obs, self.gen)
             q_pi = self.critic(torch.cat([obs, a], -1)).min(0).values
             actor_loss = (alpha * logp - q_pi).mean()
-            optimize(self.actor_opt, actor_loss)
-
-        out = {"loss/critic": critic_loss.item(), "loss/actor": actor_loss.item(), "train/alpha": alpha.item()}
-        if cfg.autotune:
-            alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
-            optimize(self.alpha_opt, alpha_loss)
-            out["loss/alpha"] = alpha_loss.item()
+            out = {"loss/critic": critic_loss.item(), "loss/actor": actor_loss.item(), "train/alpha": alpha.item()}
+            loss = actor_loss
+            if cfg.autotune:
+                # the temperature's loss: alpha is a constant in the actor's, logp one in this
+                alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
+                out["loss/alpha"] = alpha_loss.item()
+                loss = actor_loss + alpha_loss
+            optimize(self.actor_opt, loss)
         soft_update(self.critic_target, self.critic, cfg.tau)
         return out
 

@@ -16,13 +16,13 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 from torch import Tensor, nn
-from torch.nn.utils import parameters_to_vector, vector_to_parameters
+from torch.nn.utils import parameters_to_vector
 
 from flightsim.envs.api import BatchStep, SpaceSpec
 from policies.base import check_discrete_ok, load_state, save_state
 from policies.buffers import OnPolicyRollout, RolloutBatch, minibatches
 from policies.config import check_rollout
-from policies.networks import GaussianActor, actor_critic, optimize, std_stats
+from policies.networks import FlatParameters, GaussianActor, actor_critic, std_stats
 
 
 @dataclass
@@ -95,6 +95,16 @@ def conjugate_gradient(fvp: Any, b: Tensor, iters: int, tol: float = 1e-10) -> T
     return x
 
 
+@torch.no_grad()
+def set_flat(params: list[nn.Parameter], flat: Tensor) -> None:
+    """Copy the vector ``flat`` into ``params`` in place (``vector_to_parameters`` rebinds ``.data``,
+    which would leave stale the numpy views that acting reads, see policies.networks)."""
+    i = 0
+    for p in params:
+        p.copy_(flat[i : i + p.numel()].view_as(p))
+        i += p.numel()
+
+
 class Agent:
     """TRPO over a B x N swarm. Shapes: obs (B, N, obs_dim); actions (B, N, act_dim) or (B, N) int."""
 
@@ -106,7 +116,8 @@ class Agent:
         self.spec, self.cfg = spec, cfg
         torch.manual_seed(seed)
         self.actor, self.critic = actor_critic(spec, cfg)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
+        self.critic_params = FlatParameters([self.critic])  # one fused Adam step (see FlatParameters)
+        self.critic_opt = torch.optim.Adam([self.critic_params.flat], lr=cfg.critic_lr, fused=True)
         self.rollout = OnPolicyRollout(spec, num_envs, num_agents, cfg)
         self.gen = torch.Generator().manual_seed(seed + 2)  # action samples and minibatch shuffles
         self.steps = 0
@@ -161,7 +172,7 @@ class Agent:
         accepted, kl_new, surr_new, frac = False, 0.0, surr_old, 1.0
         with torch.no_grad():
             for _ in range(cfg.backtrack_iters):
-                vector_to_parameters(old_params + frac * full_step, params)
+                set_flat(params, old_params + frac * full_step)
                 lp, _ = self.actor.log_prob(obs, act)
                 surr_new = (torch.exp(lp - old_logp) * adv).mean().item()
                 kl_new = self._kl(obs, old).item()
@@ -170,17 +181,18 @@ class Agent:
                     break
                 frac *= cfg.backtrack_coef
             if not accepted:
-                vector_to_parameters(old_params, params)
+                set_flat(params, old_params)
 
         # value regression
-        rows = obs.shape[0]
-        vf_total, vf_n = 0.0, 0
+        vf_losses = []
         for _ in range(cfg.n_critic_updates):
-            for idx in minibatches(rows, cfg.critic_minibatch_size, self.gen):
-                vf_loss = (self.critic(obs[idx]) - rets[idx]).square().mean()
-                optimize(self.critic_opt, vf_loss)
-                vf_total += vf_loss.item()
-                vf_n += 1
+            for obs_mb, ret_mb in minibatches((obs, rets), cfg.critic_minibatch_size, self.gen):
+                vf_loss = (self.critic(obs_mb) - ret_mb).square().mean()
+                self.critic_params.optimize(self.critic_opt, vf_loss)
+                vf_losses.append(vf_loss.detach())
+        # converted once at the end, summed in order as floats (the same mean as per-step .item())
+        vf_n = len(vf_losses)
+        vf_total = sum(torch.stack(vf_losses).tolist()) if vf_losses else 0.0
         self.updates += 1
         out = {
             "loss/policy": -surr_new if accepted else -surr_old,

@@ -143,6 +143,80 @@ def test_squashed_gaussian_logprob_matches_torch_distributions() -> None:
     torch.testing.assert_close(logp, ref, atol=2e-3, rtol=1e-3)
 
 
+@pytest.mark.parametrize("activation", ["relu", "tanh", "elu"])
+def test_numpy_acting_forwards_equal_torch(activation: str) -> None:
+    """The *_numpy methods used for acting are the torch functions up to float32 rounding, with the
+    same random draws (same generator state in, same state out)."""
+    from policies.networks import (
+        CategoricalActor,
+        DeterministicActor,
+        GaussianActor,
+        SquashedGaussianActor,
+        VCritic,
+    )
+
+    torch.manual_seed(0)
+    obs = torch.randn(7, 5) * 3
+    x = obs.numpy()
+
+    def gens() -> tuple[torch.Generator, torch.Generator]:
+        return torch.Generator().manual_seed(4), torch.Generator().manual_seed(4)
+
+    det = DeterministicActor(5, 2, (16, 8), activation)
+    np.testing.assert_allclose(det.forward_numpy(x), det(obs).detach().numpy(), rtol=1e-5, atol=1e-6)
+
+    sq = SquashedGaussianActor(5, 2, (16, 8), activation)
+    g1, g2 = gens()
+    np.testing.assert_allclose(sq.sample_action_numpy(x, g1), sq.sample(obs, g2)[0].detach().numpy(), atol=1e-5)
+    assert torch.equal(g1.get_state(), g2.get_state())
+
+    gauss = GaussianActor(5, 2, (16, 8), activation, log_std_init=-0.5, obs_norm=True)
+    gauss.norm.update(obs * 2 + 1)
+    g1, g2 = gens()
+    (a_np, lp_np), (a_t, lp_t) = gauss.sample_numpy(x, g1), gauss.sample(obs, g2)
+    np.testing.assert_allclose(a_np, a_t.detach().numpy(), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(lp_np, lp_t.detach().numpy(), rtol=1e-5, atol=1e-5)
+    assert torch.equal(g1.get_state(), g2.get_state())
+    critic = VCritic(5, (16, 8), activation, obs_norm=gauss.norm)
+    np.testing.assert_allclose(critic.forward_numpy(x), critic(obs).detach().numpy(), rtol=1e-5, atol=1e-6)
+
+    cat = CategoricalActor(5, 3, 4, (16, 8), activation)
+    g1, g2 = gens()
+    (a_np, lp_np), (a_t, lp_t) = cat.sample_numpy(x, g1), cat.sample(obs, g2)
+    np.testing.assert_array_equal(a_np, a_t.numpy())
+    np.testing.assert_allclose(lp_np, lp_t.detach().numpy(), rtol=1e-5, atol=1e-5)
+
+
+def test_numpy_forward_sees_parameter_updates() -> None:
+    """The numpy views share the parameters' memory, even after their storage is replaced."""
+    from policies.networks import DeterministicActor
+
+    actor = DeterministicActor(3, 1, (8,))
+    x = np.ones((1, 3), np.float32)
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.add_(0.5)
+    np.testing.assert_allclose(actor.forward_numpy(x), actor(torch.from_numpy(x)).detach().numpy(), rtol=1e-6)
+    for p in actor.parameters():
+        p.data = torch.zeros_like(p)
+    assert np.all(actor.forward_numpy(x) == 0.0)
+
+
+def test_replay_buffer_fields_are_views_of_one_storage() -> None:
+    buf = ReplayBuffer(10, {"o": ((2, 3), torch.float32), "a": ((1,), torch.float32), "r": ((), torch.float32)}, seed=0)
+    buf.add(o=np.arange(24, dtype=np.float32).reshape(4, 2, 3), a=np.ones((4, 1)), r=np.arange(4.0))
+    assert buf.storage.shape[1] == 2 * 3 + 1 + 1
+    d = buf.sample(6)
+    assert d["o"].shape == (6, 2, 3) and d["a"].shape == (6, 1) and d["r"].shape == (6,)
+    for i in range(6):  # each sampled row is one whole transition
+        k = int(d["r"][i])
+        assert torch.equal(d["o"][i], torch.arange(6 * k, 6 * k + 6, dtype=torch.float32).view(2, 3))
+    with pytest.raises(ValueError, match="share one dtype"):
+        ReplayBuffer(4, {"x": ((1,), torch.float32), "i": ((1,), torch.int64)})
+    with pytest.raises(ValueError, match="needs the fields"):
+        buf.add(o=np.zeros((1, 2, 3)), a=np.zeros((1, 1)))
+
+
 # --- learning on tiny envs with known optima ------------------------------------------------------
 
 FAST = {

@@ -79,18 +79,23 @@ CASES: dict[str, tuple[str, str, int, int, dict[str, Any]]] = {
 }
 
 # sha256 prefixes: (parameters, whole state + losses)
+# Regenerated after the throughput work (bench/train_throughput.py), which moved every case by
+# float32 rounding, by design: separate nn.Linear twin critics instead of the bmm ensemble (and
+# MADDPG's N-output head initialised as one Linear), numpy forwards when acting, fused Adam over one
+# flat parameter for PPO/TRPO, SAC's temperature in the actor's optimiser. Learning re-checked on
+# Pendulum-v1 (policies/results/pendulum_check.py).
 PINS: dict[str, tuple[str, str]] = {
-    "sac": ("2dac340609ccfa05", "877cecba3c7399f8"),
-    "sac_fixed_alpha": ("10e006dd4fd10cb2", "f14eda93a3ef6543"),
-    "ddpg": ("030e165e179ceaa8", "2a7c299900bd3dbd"),
-    "maddpg": ("d900f294895a0c1f", "3544ea95468f3864"),
-    "maddpg_joint": ("e6536bf5a4b7d6ae", "6e1e2a96d28e0b6c"),
-    "ppo": ("40611d765543460f", "82cf2a4e2e3cf8ab"),
-    "ppo_norm": ("125d66afa111b837", "e711e169eee45bb1"),
-    "ppo_discrete": ("d58c7c20fd9d075c", "c053c4c94713edb3"),
-    "trpo": ("74d97a376f13e2e7", "c075f364bf2015e4"),
-    "trpo_norm": ("9fa8b4fdb79c7c28", "a08fb616b4271ec6"),
-    "trpo_discrete": ("35abcffe32fc39c2", "afd861e1b1e223aa"),
+    "sac": ("5d8db7e6c0b417d3", "0976244e3670d595"),
+    "sac_fixed_alpha": ("a71612d7fc2bd79c", "b1f7e77a93a71f0a"),
+    "ddpg": ("3c6d72c221fb93fc", "0037baa76356069a"),
+    "maddpg": ("12b4f3d0920785dc", "30529d6dbd49384a"),
+    "maddpg_joint": ("a6d6efdd520b3716", "a962c44951df292b"),
+    "ppo": ("ea521dec804db623", "cc48a4ea00648541"),
+    "ppo_norm": ("c3b494e57c223afe", "83cd7d3e258db562"),
+    "ppo_discrete": ("0f74b34378d31bbb", "86331529730ac211"),
+    "trpo": ("f8eba5bcbcb4dace", "1aa0776b1b987a64"),
+    "trpo_norm": ("2ff79c44a8e44347", "ec2a41ead8d8e43c"),
+    "trpo_discrete": ("a7c11635356478b7", "f73a6bf492f9a08f"),
 }
 
 
