@@ -7,7 +7,8 @@ For each of ``--count`` vehicles (API links ``udpin://127.0.0.1:14540+i+K``), co
    arm and take off (Action); wait for AUTO.TAKEOFF to hand over to HOLD (AUTO.LOITER) at that height;
 3. upload a 4-waypoint mission (Mission: a 300 m square ahead of the pad) and start it; wait for the
    MISSION_ITEM_REACHED of the last item (seen raw through MavlinkDirect, and as mission progress);
-4. command RTL (Action) and check the vehicle then loiters around home: inside a ring about
+4. set RTL_RETURN_ALT (60 m + 15 m per vehicle index: the loiter circles of neighbouring homes
+   overlap), command RTL (Action) and check the vehicle then loiters around home: inside a ring about
    NAV_LOITER_RAD from home, near RTL_RETURN_ALT, for one full turn around home.
 
 Exit status 0 when every vehicle did all of that, 1 otherwise (a line per failure). Run it with::
@@ -231,7 +232,12 @@ class Flight:
 
     async def rtl_and_loiter(self) -> None:
         radius_m = await self.param.get_param_float("NAV_LOITER_RAD")
-        rtl_alt_m = await self.param.get_param_float("RTL_RETURN_ALT")
+        # the homes are 30 m apart and the loiter circles overlap: each vehicle returns at its own height
+        rtl_alt_m = 60.0 + 15.0 * self.index
+        await self.param.set_param_float("RTL_RETURN_ALT", rtl_alt_m)
+        got = await self.param.get_param_float("RTL_RETURN_ALT")
+        if abs(got - rtl_alt_m) > 1e-3:
+            raise RuntimeError(f"RTL_RETURN_ALT reads {got}, set {rtl_alt_m}")
         home = await self.telemetry.home()
         await self.action.return_to_launch()
         await poll(self.telemetry.flight_mode, lambda m: m == FlightMode.RETURN_TO_LAUNCH, 20 * self.scale,
