@@ -39,9 +39,13 @@ def start_sitl(scenario: Path, count: int, port_offset: int, *extra: str) -> sub
 
 
 def stop_sitl(proc: subprocess.Popen[str], timeout_s: float = 10.0) -> str:
-    """Stop a SITL started by :func:`start_sitl` (SIGINT, then kill) and return its output."""
+    """Stop a SITL started by :func:`start_sitl` (SIGTERM, then kill) and return its output.
+
+    SIGTERM, not SIGINT: ``swarm sitl`` stops cleanly on both, but a process started from a background
+    job of a non-interactive shell inherits SIGINT ignored (so CI scripts run with ``&`` would hang here).
+    """
     if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGTERM)
         try:
             proc.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
