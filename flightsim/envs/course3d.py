@@ -328,14 +328,14 @@ class Course3DCore:
         r[active] -= rew.time_penalty
 
         t = step.truth
-        if rew.progress_per_m > 0.0:
-            # progress towards the checkpoint that was the target during this step (before the update
-            # below may move it on), then the potential restarts from the new target
-            gained = self._target_dist_m - self._target_distance(t.pos_ned_m)
-            r[active] += rew.progress_per_m * gained[active]
-        for ev in self.course.update(t.time_s, t.pos_ned_m, active=active):
+        # progress towards the checkpoint that was the target during this step (before the update
+        # below may move it on); the potential then restarts from the new target of those that reached
+        dist_m = self._target_distance(t.pos_ned_m)
+        r[active] += rew.progress_per_m * (self._target_dist_m - dist_m)[active]
+        reached = self.course.update(t.time_s, t.pos_ned_m, active=active)
+        for ev in reached:
             r[ev.uav] += rew.goal if ev.is_goal else rew.checkpoint
-        self._target_dist_m = self._target_distance(t.pos_ned_m)
+        self._target_dist_m = self._target_distance(t.pos_ned_m) if reached else dist_m
         collided = np.zeros(self.n, dtype=bool)
         out = np.zeros(self.n, dtype=bool)
         for e in step.events:
