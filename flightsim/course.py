@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from flightsim.scenario import Scenario, aim_points_ned_m, goals, to3
+from flightsim.scenario import Scenario, aim_points_ned_m, goals
 
 FloatArray = NDArray[np.float64]
 
@@ -43,16 +43,14 @@ class CourseProgress:
     def __init__(self, scenario: Scenario, count: int | None = None) -> None:
         n = scenario.fleet.count if count is None else count
         self.count = n
-        cps = [to3(c.pos_ned_m) for c in scenario.course.checkpoints]
         rad = [c.radius_m for c in scenario.course.checkpoints]
         g = goals(scenario)[:n]
-        # targets[i, k]: the k-th target of UAV i (checkpoints shared, goals per UAV)
-        self.n_checkpoints = len(cps)
-        self.targets_ned_m = np.array([[*cps, to3(gi.pos_ned_m)] for gi in g]).reshape(n, len(cps) + 1, 3)
-        """(N, K + 1, 3) centre of each UAV's checkpoints and goal: reaching is judged against these."""
-        self.radii_m = np.array([[*rad, gi.radius_m] for gi in g]).reshape(n, len(cps) + 1)
-        self.aims_ned_m = aim_points_ned_m(scenario)[:n]
-        """(N, K + 1, 3) where each UAV aims: the centres shifted by its altitude layer (course.layer_spacing_m)."""
+        self.n_checkpoints = len(rad)
+        self.targets_ned_m = aim_points_ned_m(scenario)[:n]
+        """(N, K + 1, 3) UAV i's k-th target: the checkpoint's (or its goal's) centre shifted by the UAV's
+        altitude layer (course.layer_spacing_m; the centre itself without layers). A pilot flies to it and
+        reaching is judged against it, so a UAV never has to pass a point other than the one it aims at."""
+        self.radii_m = np.array([[*rad, gi.radius_m] for gi in g]).reshape(n, len(rad) + 1)
         self.timeout_s = scenario.course.checkpoint_timeout_s
         self.reset()
 
@@ -71,18 +69,10 @@ class CourseProgress:
         return np.asarray(self.next_index > self.n_checkpoints)
 
     def target(self) -> tuple[FloatArray, FloatArray]:
-        """(N, 3) aim point and (N,) radius of each UAV's current target (the goal once done).
-
-        The aim point is what a pilot flies to (the centre, or its altitude layer of it).
-        """
+        """(N, 3) point and (N,) radius of each UAV's current target (the goal once done), NED metres."""
         k = np.minimum(self.next_index, self.n_checkpoints)
         rows = np.arange(self.count)
-        return self.aims_ned_m[rows, k], self.radii_m[rows, k]
-
-    def center(self) -> FloatArray:
-        """(N, 3) centre of each UAV's current target, against which reaching is judged."""
-        k = np.minimum(self.next_index, self.n_checkpoints)
-        return self.targets_ned_m[np.arange(self.count), k]
+        return self.targets_ned_m[rows, k], self.radii_m[rows, k]
 
     def update(self, time_s: float, pos_ned_m: FloatArray, active: NDArray[np.bool_] | None = None) -> list[Reached]:
         """Advance with positions (N, 3) at time_s; returns what was reached since the last update.
@@ -100,8 +90,8 @@ class CourseProgress:
             live = act & ~self.done & ~self.timed_out
             if not live.any():
                 break
-            _, rad = self.target()
-            hit = live & (segment_point_distance(prev, pos, self.center()) <= rad)
+            tgt, rad = self.target()
+            hit = live & (segment_point_distance(prev, pos, tgt) <= rad)
             if not hit.any():
                 break
             for i in np.flatnonzero(hit):

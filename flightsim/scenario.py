@@ -207,8 +207,9 @@ class Course(_Model):
     layer_spacing_m: float = Field(default=0.0, ge=0.0)
     """3D only: altitude layers. UAV i of the fleet aims at each checkpoint's and goal's centre raised
     by ((fleet.count - 1) / 2 - i) * this, metres, so UAVs flying one policy do not all converge on one
-    point (rays barely see a 3 m airframe); a target still counts when the UAV passes within its radius
-    of the centre, so the layers must fit inside the smallest radius. 0: every UAV aims at the centre."""
+    point (rays barely see a 3 m airframe). A UAV reaches a target by passing within its radius of its
+    own layer's point; the layers must fit inside the smallest radius, so that point lies inside the
+    checkpoint's sphere. 0: every UAV flies to the centre."""
 
 
 # --- sensors, wind, timing -------------------------------------------------------------------
@@ -464,8 +465,8 @@ def layer_offsets_m(scn: Scenario) -> NDArray[np.float64]:
 def aim_points_ned_m(scn: Scenario) -> NDArray[np.float64]:
     """(fleet.count, K + 1, 3): where UAV i aims for each of the K checkpoints and its goal, NED metres.
 
-    The centres, shifted by each UAV's altitude layer (:func:`layer_offsets_m`); reaching is still
-    judged against the centres and radii.
+    The centres, shifted by each UAV's altitude layer (:func:`layer_offsets_m`); reaching is judged
+    against these points with the checkpoints' radii.
     """
     g = goals(scn)
     cps = [to3(c.pos_ned_m) for c in scn.course.checkpoints]

@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flightsim.course import CourseProgress
-from flightsim.scenario import Scenario, aim_points_ned_m, goals, start_poses, to3
+from flightsim.scenario import Scenario, start_poses, to3
 from ground_station.link import GcsLink, M
 from ground_station.metrics import Outcome, Trajectory
 
@@ -146,9 +146,8 @@ class GroundStation:
     # --- set-up ---
 
     def _mission(self, i: int) -> list[Any]:
-        # each item at UAV i's aim point (its altitude layer of the checkpoint), with the checkpoint's radius
-        rad = [c.radius_m for c in self.scn.course.checkpoints] + [goals(self.scn)[i].radius_m]
-        pts = list(zip(aim_points_ned_m(self.scn)[i], rad, strict=True))
+        # each item at UAV i's target (its altitude layer of the checkpoint), with the checkpoint's radius
+        pts = list(zip(self.course.targets_ned_m[i], self.course.radii_m[i], strict=True))
         items = []
         for seq, (p, r) in enumerate(pts):
             lat, lon, alt = lla_of_ned(self.scn.origin, p)

@@ -366,7 +366,7 @@ def test_error_object_fields(tmp_path: Path) -> None:
     assert info.value.file == str(f)
 
 
-def test_altitude_layers_shift_each_uavs_aim_points_and_reaching_uses_the_centre() -> None:
+def test_altitude_layers_shift_each_uavs_targets_and_reaching_uses_its_own_point() -> None:
     from flightsim.course import CourseProgress
     from flightsim.scenario import aim_points_ned_m, layer_offsets_m
 
@@ -378,17 +378,22 @@ def test_altitude_layers_shift_each_uavs_aim_points_and_reaching_uses_the_centre
     np.testing.assert_allclose(aims[:, 0], cp0 + np.outer(layer_offsets_m(scn), [0.0, 0.0, 1.0]))
     course = CourseProgress(scn)
     np.testing.assert_allclose(course.target()[0], aims[:, 0])
-    # judged against the centre, not the aim point: UAV 0 passes 35 m above and 20 m beside the centre
-    # (40.3 m from it, 20.6 m from its own aim point 30 m up): not reached; UAV 5 passes 35 m above the
-    # centre (65 m from its aim point 30 m down): reached; the others pass 45 m beside it: not reached
+    np.testing.assert_allclose(course.targets_ned_m, aims)
+    # judged against each UAV's own point, not the centre: UAV 0 passes 35 m above and 20 m beside the
+    # centre (40.3 m from it, 20.6 m from its own point 30 m up): reached; UAV 5 passes 35 m above the
+    # centre (within 40 m of it, but 65 m from its own point 30 m down): not reached; UAV 2 (6 m up)
+    # passes 39 m beside its point: reached; UAVs 1, 3 and 4 pass 41 m beside theirs: not reached
     start = np.tile(cp0 - [100.0, 0.0, 0.0], (6, 1))
     start[0] += [0.0, 20.0, -35.0]
     start[5] += [0.0, 0.0, -35.0]
-    start[1:5, 1] += 45.0
+    start[:, 2] += layer_offsets_m(scn) * np.isin(np.arange(6), [1, 2, 3, 4])
+    start[[1, 3, 4], 1] += 41.0
+    start[2, 1] += 39.0
     course.update(0.0, start)
     reached = course.update(1.0, start + [200.0, 0.0, 0.0])
-    assert [r.uav for r in reached] == [5]
-    np.testing.assert_allclose(course.target()[0][5], aims[5, 1])
+    assert [r.uav for r in reached] == [0, 2]
+    np.testing.assert_allclose(course.target()[0][0], aims[0, 1])
+    np.testing.assert_allclose(course.target()[0][5], aims[5, 0])
 
 
 def test_schema_reference_in_docs_is_current() -> None:
