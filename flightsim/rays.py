@@ -8,9 +8,9 @@ UAV's fan of rays is enclosed in an axis-aligned box that is collided with the w
 tree, and the obstacles that touch it are the candidates. Other UAVs within range (oriented
 boxes) are candidates too. Each candidate is then tested ray by ray against its bounding sphere
 (after a test against the cone that holds the whole fan), and exact distances come from the
-analytic ray-box, ray-cylinder and ray-sphere functions of :mod:`flightsim.geometry` for the
-(UAV, ray, target) items that pass, every item of one shape kind in one numpy batch. The ground
-(a plane) is analytic too.
+analytic ray-box, ray-cylinder and ray-sphere formulas of :mod:`flightsim.geometry` for the
+(UAV, ray, target) items that pass; the ground (a plane) is analytic too. That narrowphase is one
+compiled loop, :func:`flightsim.ray_kernel.cast_kernel`.
 
 By default the FCL query is cached per UAV (``cache_margin_m``): FCL finds the obstacles touching
 a cube of half-side range + margin around the ray origin, which holds every fan the UAV can cast
@@ -23,13 +23,13 @@ lowest obstacle index on both paths (then the ground, then the UAV with the high
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import fcl
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from flightsim import geometry
+from flightsim.ray_kernel import SHAPE_BOX, SHAPE_CYLINDER, SHAPE_SPHERE, cast_kernel
 from flightsim.world import World
 
 if TYPE_CHECKING:
@@ -126,7 +126,8 @@ class RayHits:
     """(N, R) obstacle index (World.obstacles) or UAV index of the hit; -1 for none and the ground."""
 
 
-_SHAPE_CODES = {"box": 0, "cylinder": 1, "sphere": 2}
+_SHAPE_CODES = {"box": SHAPE_BOX, "cylinder": SHAPE_CYLINDER, "sphere": SHAPE_SPHERE}
+_NO_PAIRS = np.zeros(0, dtype=np.intp)
 
 
 class RaySensor:
@@ -234,57 +235,37 @@ class RaySensor:
         m = len(self.world.obstacles)
         table = self._targets(n)
 
-        # candidate pairs (caster, target): target k < M is obstacle k, target M + j is UAV j
-        src: list[NDArray[np.intp]] = []
-        tgt: list[NDArray[np.intp]] = []
+        # candidate (UAV, obstacle) pairs from FCL; every other UAV is a candidate target (the cone and
+        # per-ray sphere tests of the kernel are the filter)
         if m and n:
             q, k = self._candidates(origin, rot) if self.cache_margin_m is None else self._cached_pairs(origin)
-            src.append(q)
-            tgt.append(k)
+        else:
+            q = k = _NO_PAIRS
         centers, rots = self._center, self._rot
-        if uav_pos_ned_m is not None and n > 1:
+        uav_targets = uav_pos_ned_m is not None and n > 1
+        if uav_targets:
             upos = np.asarray(uav_pos_ned_m, dtype=float).reshape(-1, 3)
             if uav_rot_ned_body is None:
                 raise ValueError("uav_rot_ned_body is required with uav_pos_ned_m")
             urot = np.asarray(uav_rot_ned_body, dtype=float).reshape(-1, 3, 3)
             if len(upos) != n or len(urot) != n:
                 raise ValueError(f"expected {n} UAV poses, got {len(upos)} and {len(urot)}")
-            # every other UAV is a candidate: the cone and per-ray sphere tests below are the filter
-            src.append(table.uav_src)
-            tgt.append(table.uav_tgt)
             centers, rots = np.concatenate((self._center, upos)), np.concatenate((self._rot, urot))
-
-        # candidate items (cell = caster * R + ray, distance, target); the ground is target M + N
-        cells: list[NDArray[np.intp]] = []
-        dists: list[FloatArray] = []
-        targets: list[NDArray[np.intp]] = []
-        if src:
-            s_item, ray_item, t_item = self._sphere_items(
-                origin, rot, np.concatenate(src), np.concatenate(tgt), centers, table.rho
-            )
-            if len(s_item):
-                dists.append(self._item_distances(origin[s_item], dirs[s_item, ray_item], t_item, centers, rots))
-                cells.append(s_item * r + ray_item)
-                targets.append(t_item)
         ground_down = self.world.ground_down_m
-        dz = dirs[..., 2]
-        # no ray reaches the ground within range: skip it (a hit beyond range would be a miss anyway)
-        if ground_down is not None and n and origin[:, 2].max() + range_m * dz.max() >= ground_down - 1e-6:
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t = (ground_down - origin[:, 2:3]) / dz
-            below = origin[:, 2:3] > ground_down  # the origin is under the ground
-            t_ground = np.where(below, 0.0, np.where((dz > 0.0) & (t >= 0.0), t, np.inf))
-            dists.append(t_ground.reshape(-1))
-            cells.append(table.all_cells)
-            targets.append(table.ground_targets)
-
-        # a ray whose nearest hit is beyond range (or that hits nothing) reports range, none, -1
-        best = np.full((n, r), range_m)
-        kind = np.zeros((n, r), dtype=np.int8)
-        index = np.full((n, r), -1, dtype=np.int32)
-        if dists:
-            _fold(best, kind, index, _joined(cells), _joined(dists), _joined(targets), table, range_m)
-        return RayHits(distance_m=best, hit_vec_ned_m=dirs * best[..., None], hit_kind=kind, hit_index=index)
+        best = np.full((n, r), np.inf)
+        best_t = np.full((n, r), -1, dtype=np.intp)
+        cast_kernel(
+            np.ascontiguousarray(origin), np.ascontiguousarray(rot), dirs, self.layout.dirs_body, q, k, uav_targets,
+            centers, rots, table.shape, table.half, self._radius_sq, self._half_height, table.rho, table.rho_range,
+            table.prio, self._axis_body, self._cone_cos, m, 0.0 if ground_down is None else float(ground_down),
+            ground_down is not None, range_m, best, best_t,
+        )  # fmt: skip
+        # a ray whose nearest hit is beyond range (or that hits nothing) reports range, none, -1: target
+        # -1 reads the tables' trailing entry
+        return RayHits(
+            distance_m=best, hit_vec_ned_m=dirs * best[..., None], hit_kind=table.kind[best_t],
+            hit_index=table.index[best_t],
+        )  # fmt: skip
 
     def cast_from_uavs(self, pos_ned_m: ArrayLike, rot_ned_body: ArrayLike) -> RayHits:
         """Cast from each UAV's nose with the UAVs themselves as targets (the usual sensor reading).
@@ -342,91 +323,22 @@ class RaySensor:
         """The per-target tables for N casting UAVs (M obstacles, then N UAVs, then the ground)."""
         if self._table is not None and self._table.n == n:
             return self._table
-        m, r = len(self.world.obstacles), self.layout.n_rays
+        m = len(self.world.obstacles)
         af = self.world.airframe
         rho = np.concatenate((self._rho, np.full(n, _sphere_reach(af.bounding_radius_m))))
         shape = np.concatenate((self._shape, np.zeros(n, dtype=np.int8)))  # a UAV is a box
-        # the UAVs' half sizes with the operation geometry.ray_box applies to their size (the same bits)
-        half = np.concatenate((self._half, np.broadcast_to(0.5 * af.size_body_m, (n, 3))))
-        kinds = np.concatenate(([HIT_OBSTACLE] * m, [HIT_UAV] * n, [HIT_GROUND])).astype(np.int8)
-        index = np.concatenate((np.arange(m), np.arange(n), [-1])).astype(np.int32)
+        # the UAVs' half sizes as geometry.ray_box computes them from their size
+        half = np.ascontiguousarray(np.concatenate((self._half, np.broadcast_to(0.5 * af.size_body_m, (n, 3)))))
+        # target -1 (no hit) reads the trailing entries: HIT_NONE, index -1
+        kinds = np.concatenate(([HIT_OBSTACLE] * m, [HIT_UAV] * n, [HIT_GROUND, HIT_NONE])).astype(np.int8)
+        index = np.concatenate((np.arange(m), np.arange(n), [-1, -1])).astype(np.int32)
         # exact ties: obstacles by index first, then the ground, then UAVs from the highest index
         prio = np.concatenate((np.arange(m), m + n - np.arange(n), [m])).astype(np.intp)
-        i, j = np.nonzero(~np.eye(n, dtype=bool))  # (caster, target) pairs of distinct UAVs
         self._table = _Targets(
             n=n, rho=rho, rho_range=rho + self.layout.range_m, shape=shape, half=half, kind=kinds, index=index,
-            prio=prio, all_cells=np.arange(n * r, dtype=np.intp), ground_targets=np.full(n * r, m + n, dtype=np.intp),
-            uav_src=i.astype(np.intp), uav_tgt=(j + m).astype(np.intp),
+            prio=prio,
         )  # fmt: skip
         return self._table
-
-    def _sphere_items(
-        self,
-        origin: FloatArray,
-        rot: FloatArray,
-        src: NDArray[np.intp],
-        tgt: NDArray[np.intp],
-        centers: FloatArray,
-        rho: FloatArray,
-    ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
-        """(caster, ray, target) items (K,) of the pairs src, tgt (P,) whose ray segment [0, range]
-        may meet the target's padded bounding sphere (a ray that misses it misses the target; a hit
-        beyond range is a miss anyway). In the caster's body frame: first whether the sphere can
-        meet the cone around the fan's axis that holds every ray, then ray by ray. Both tests only
-        drop items that cannot hit (they may keep some that do not)."""
-        table = self._table
-        assert table is not None
-        v = centers[tgt] - origin[src]  # (P, 3) caster origin -> target centre, NED
-        v_body = np.einsum("pk,pkj->pj", v, rot[src])  # R^T v
-        rr = rho[tgt]
-        lim = geometry._dot3(v, v) - rr * rr  # a ray passes within rr of the centre iff along^2 >= lim
-        if self._cone_cos > 0.0:
-            # angle(v, axis) <= alpha + asin(rr / |v|) iff v.axis >= cos(alpha) sqrt(|v|^2 - rr^2) - sin(alpha) rr;
-            # with rr for sin(alpha) rr the test is looser, and it passes where the sphere holds the origin
-            ax = v_body @ self._axis_body
-            keep = np.flatnonzero(ax >= self._cone_cos * np.sqrt(np.maximum(lim, 0.0)) - rr)
-            src, tgt, v_body, lim = src[keep], tgt[keep], v_body[keep], lim[keep]
-        along = v_body @ self._dirs_body_t  # (P', R) the centre's projection on each ray
-        ok = (along * along >= lim[:, None]) & (along <= table.rho_range[tgt][:, None])
-        p, ray = np.nonzero(ok)
-        return src[p], ray, tgt[p]
-
-    def _item_distances(
-        self, origin: FloatArray, dirs: FloatArray, t: NDArray[np.intp], centers: FloatArray, rots: FloatArray
-    ) -> FloatArray:
-        """Exact distances (K,) along rays dirs (K, 3) from origins (K, 3) to targets t (K,), metres.
-
-        centers (T, 3), rots (T, 3, 3): every target's centre and rotation (obstacles, then UAVs).
-        Bitwise geometry.ray_box / ray_cylinder / ray_sphere of each item. The items are grouped by
-        shape (boxes of obstacles and UAVs, cylinders, spheres: contiguous slices, no gathers), and
-        boxes and cylinders share one rotation into their frames, a (K, 1, 3) @ (K, 3, 3) matmul
-        whose rows are computed on their own (as one row of a ray fan is).
-        """
-        table = self._table
-        assert table is not None
-        shape = table.shape[t]
-        order = np.argsort(shape, kind="stable")
-        o, d, t = origin[order], dirs[order], t[order]
-        nb, nc, _ = np.bincount(shape, minlength=3).tolist()
-        nl = nb + nc  # boxes and cylinders: in their own frames
-        out = np.empty(len(t))
-        if nl:
-            tl = t[:nl]
-            rot = rots[tl]
-            # R^T (p - c) as geometry._to_local, on contiguous (K, 1, 3) rows
-            ol = np.asarray((o[:nl] - centers[tl]).reshape(-1, 1, 3) @ rot)[:, 0, :]
-            dl = np.asarray(d[:nl].reshape(-1, 1, 3) @ rot)[:, 0, :]
-            if nb:
-                out[:nb] = geometry.ray_box_local(ol[:nb], dl[:nb], table.half[t[:nb]])
-            if nc:
-                kc = t[nb:nl]
-                out[nb:nl] = geometry.ray_cylinder_local(ol[nb:], dl[nb:], self._radius_sq[kc], self._half_height[kc])
-        if nl < len(t):
-            ks = t[nl:]
-            out[nl:] = geometry.ray_sphere_rel(o[nl:] - self._center[ks], d[nl:], self._radius_sq[ks])
-        result = np.empty(len(t))
-        result[order] = out
-        return result
 
 
 @dataclass(frozen=True, eq=False)
@@ -443,55 +355,16 @@ class _Targets:
     half: FloatArray
     """(M + N, 3) half sizes of the boxes, metres (zeros for other shapes)."""
     kind: NDArray[np.int8]
-    """(M + N + 1,) hit kind of each target."""
+    """(M + N + 2,) hit kind of each target, the ground (M + N), then HIT_NONE (read by target -1)."""
     index: NDArray[np.int32]
-    """(M + N + 1,) hit index of each target (obstacle or UAV index, -1 for the ground)."""
+    """(M + N + 2,) hit index of each target (obstacle or UAV index; -1 for the ground and for none)."""
     prio: NDArray[np.intp]
     """(M + N + 1,) tie-break rank (lower wins) between exactly equal distances."""
-    all_cells: NDArray[np.intp]
-    """(N R,) every (UAV, ray) cell, for the ground items."""
-    ground_targets: NDArray[np.intp]
-    """(N R,) the ground's target index M + N, for the ground items."""
-    uav_src: NDArray[np.intp]
-    """(N (N - 1),) casting UAV i of every pair of distinct UAVs."""
-    uav_tgt: NDArray[np.intp]
-    """(N (N - 1),) target index M + j of the other UAV j of the same pairs."""
 
 
 def _sphere_reach(radius_m: FloatArray | float) -> FloatArray:
     """A bounding radius padded well beyond float rounding of the ray-sphere pre-test (1 mm)."""
     return np.asarray(np.asarray(radius_m, dtype=float) * (1.0 + 1e-9) + 1e-3)
-
-
-def _joined(parts: list[NDArray[Any]]) -> NDArray[Any]:
-    """np.concatenate(parts), without the copy when there is one part."""
-    return parts[0] if len(parts) == 1 else np.concatenate(parts)
-
-
-def _fold(
-    best: FloatArray,
-    kind: NDArray[np.int8],
-    index: NDArray[np.int32],
-    cells: NDArray[np.intp],
-    dist: FloatArray,
-    targets: NDArray[np.intp],
-    table: _Targets,
-    range_m: float,
-) -> None:
-    """Fold candidate distances dist (K,) of (cell (K,) = UAV * R + ray, target (K,)) into best, kind
-    and index (N, R) (still all misses): per cell the nearest, exact ties to the lowest table.prio;
-    a cell whose nearest is beyond range_m (or NaN) stays a miss."""
-    order = np.lexsort((table.prio[targets], dist, cells))  # by cell, then distance, then rank
-    c = cells[order]
-    first = np.empty(len(c), dtype=bool)
-    first[0] = True
-    np.not_equal(c[1:], c[:-1], out=first[1:])
-    win = order[first]
-    win = win[dist[win] <= range_m]
-    cw, tw = cells[win], targets[win]
-    best.reshape(-1)[cw] = dist[win]
-    kind.reshape(-1)[cw] = table.kind[tw]
-    index.reshape(-1)[cw] = table.index[tw]
 
 
 __all__ = ["HIT_GROUND", "HIT_NONE", "HIT_OBSTACLE", "HIT_UAV", "RayHits", "RayLayout", "RaySensor"]

@@ -474,25 +474,29 @@ def test_cache_margin_must_be_non_negative() -> None:
         RaySensor(World([], ground_alt_m=None), RayLayout.make(), cache_margin_m=-1.0)
 
 
-def test_batched_obstacle_distances_are_bitwise_the_public_functions() -> None:
-    """The sensor's batched narrowphase over (UAV, ray, target) items gives, item by item, the bits
-    of geometry.ray_box/cylinder/sphere on the whole fan of that UAV (one pair at a time)."""
+def test_compiled_item_distances_match_the_public_functions() -> None:
+    """The compiled narrowphase's distance of each (origin, ray, obstacle) item agrees with
+    geometry.ray_box/cylinder/sphere on the whole fan of that UAV (one pair at a time) to 1e-9 m,
+    misses (inf) and origins inside (0) included."""
     from flightsim import geometry
+    from flightsim.ray_kernel import _item_distance
 
     rng = np.random.default_rng(77)
     world = _random_world(rng, 30, 60.0)
     sensor = RaySensor(world, RayLayout.make(range_m=150.0))
-    sensor._targets(1)
+    table = sensor._targets(1)
     p, r = 40, sensor.layout.n_rays
     k = rng.integers(0, len(world.obstacles), p)
     origin = np.array([world.obstacles[j].center_ned_m for j in k]) + rng.normal(0.0, 12.0, (p, 3))
     dirs = np.stack([random_rotation(rng) @ sensor.layout.dirs_body.T for _ in range(p)]).transpose(0, 2, 1)
-    # every ray of every pair as one item, in a shuffled order
-    items = rng.permutation(p * r)
-    pair, ray = items // r, items % r
-    got_items = sensor._item_distances(origin[pair], dirs[pair, ray], k[pair], sensor._center, sensor._rot)
-    got = np.empty((p, r))
-    got[pair, ray] = got_items
+    got = np.array([
+        [
+            _item_distance(int(table.shape[k[i]]), origin[i], dirs[i, ray], sensor._center[k[i]], sensor._rot[k[i]],
+                           table.half[k[i]], float(sensor._radius_sq[k[i]]), float(sensor._half_height[k[i]]))
+            for ray in range(r)
+        ]
+        for i in range(p)
+    ])  # fmt: skip
     for i in range(p):
         ob = world.obstacles[k[i]]
         o = np.broadcast_to(origin[i], dirs[i].shape)[None]
@@ -506,8 +510,8 @@ def test_batched_obstacle_distances_are_bitwise_the_public_functions() -> None:
             )  # fmt: skip
         else:
             want = geometry.ray_sphere(o, dirs[i][None], ob.center_ned_m[None, None], np.array([[ob.radius_m]]))
-        np.testing.assert_array_equal(got[i], want[0], err_msg=f"pair {i} ({ob.shape})")
-    assert np.isfinite(got).sum() > 50  # many rays really hit
+        np.testing.assert_allclose(got[i], want[0], rtol=0.0, atol=1e-9, err_msg=f"pair {i} ({ob.shape})")
+    assert np.isfinite(got).sum() > 50 and (got == 0.0).sum() > 5  # many rays really hit, some from inside
 
 
 def _brute_force_hits(world: World, layout: RayLayout, pos: np.ndarray, rot: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -560,9 +564,10 @@ def _brute_force_hits(world: World, layout: RayLayout, pos: np.ndarray, rot: np.
 
 
 @pytest.mark.parametrize("cache_margin_m", [None, 30.0])
-def test_the_pre_tests_drop_no_hit_bit_for_bit(cache_margin_m: float | None) -> None:
+def test_the_pre_tests_drop_no_hit(cache_margin_m: float | None) -> None:
     """The broadphase, the cone test and the per-ray bounding-sphere test only drop rays that
-    cannot hit: the hits are bit for bit those of testing every ray against everything."""
+    cannot hit: the hits are those of testing every ray against everything with the public
+    functions (the same targets; distances to rounding)."""
     rng = np.random.default_rng(31)
     world = _random_world(rng, 40, 120.0)
     layout = RayLayout.make(range_m=120.0)
@@ -583,6 +588,9 @@ def test_the_pre_tests_drop_no_hit_bit_for_bit(cache_margin_m: float | None) -> 
         got = sensor.cast_from_uavs(pos, rot)
         want = _brute_force_hits(world, layout, pos, rot)
         for name, w in zip(("distance_m", "hit_vec_ned_m", "hit_kind", "hit_index"), want, strict=True):
-            np.testing.assert_array_equal(getattr(got, name), w, err_msg=name)
+            if name in ("hit_kind", "hit_index"):
+                np.testing.assert_array_equal(getattr(got, name), w, err_msg=name)
+            else:
+                np.testing.assert_allclose(getattr(got, name), w, rtol=0.0, atol=1e-9, err_msg=name)
         counts += np.bincount(got.hit_kind.ravel(), minlength=4)
     assert counts.min() > 20  # misses, obstacles, the ground and UAVs were all really hit
