@@ -1,6 +1,7 @@
 """Ship a trained run as the repo's policy for its environment and algorithm, with its training record.
 
     python scripts/ship_policy.py RUN_DIR [--checkpoint best|last] [--episodes 20]
+    python scripts/ship_policy.py --reevaluate policies/shipped/ENV/ALGO.onnx [--episodes K]
 
 Runs the project's own commands on the run folder that ``swarm train`` wrote: ``swarm export``
 (to policies/shipped/<env>/<algo>.onnx and its .onnx.json sidecar), then ``swarm evaluate`` on the
@@ -13,6 +14,9 @@ run's scenario over the given episodes (seeds 0..K-1), and writes beside the pol
   train/success_rate rows of metrics.csv: step, wall time, key, value).
 
 and rewrites ``policies/shipped/README.md``: one table of every shipped policy's record.
+``--reevaluate`` runs the evaluation of a policy already shipped again with the current code (after a
+change to its environment's rules, say) and replaces its record's evaluation, keeping the training
+record; the episodes default to the record's.
 ``swarm compare --reuse`` and ``make demo`` read these files; nothing needs training.
 """
 
@@ -47,21 +51,26 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="ship_policy.py", description=__doc__.split("\n\n")[0])
     p.add_argument("run_dir", type=Path, nargs="?", help="a run folder written by 'swarm train'")
     p.add_argument("--table", action="store_true", help="only rewrite the README table from the records")
+    p.add_argument("--reevaluate", type=Path, metavar="ONNX", help="evaluate a shipped policy again, update its record")
     p.add_argument("--checkpoint", choices=("best", "last"), default="best", help="which weights (default best)")
-    p.add_argument("--episodes", type=int, default=20, help="evaluation episodes (default 20)")
+    p.add_argument("--episodes", type=int, help="evaluation episodes (default 20; --reevaluate: the record's)")
     p.add_argument("--dest", type=Path, default=SHIPPED, help="shipped-policy folder (default policies/shipped)")
     args = p.parse_args(argv)
     if args.table:
         write_table(args.dest)
         return 0
+    if args.episodes is not None and args.episodes < 1:
+        print(f"ship_policy.py: --episodes: expected >= 1, got {args.episodes}", file=sys.stderr)
+        return 2
+    if args.reevaluate is not None:
+        return reevaluate(args.reevaluate, args.episodes, args.dest)
     if args.run_dir is None:
-        p.error("RUN_DIR is required (or --table)")
+        p.error("RUN_DIR is required (or --table, --reevaluate)")
+    if args.episodes is None:
+        args.episodes = 20
     meta_path = args.run_dir / "run.json"
     if not meta_path.is_file():
         print(f"ship_policy.py: {args.run_dir}: not a training run folder (no run.json)", file=sys.stderr)
-        return 2
-    if args.episodes < 1:
-        print(f"ship_policy.py: --episodes: expected >= 1, got {args.episodes}", file=sys.stderr)
         return 2
     meta = json.loads(meta_path.read_text())
     env, algo, scenario = meta["env"], meta["algo"], meta["scenario"]
@@ -69,17 +78,12 @@ def main(argv: list[str] | None = None) -> int:
     dest.mkdir(parents=True, exist_ok=True)
     onnx = dest / f"{algo}.onnx"
     swarm("export", str(args.run_dir), "--checkpoint", args.checkpoint, "--out", str(onnx))
-    with tempfile.TemporaryDirectory() as tmp:
-        ev_dir = Path(tmp) / "eval"
-        swarm("evaluate", "--policy", str(onnx), "--scenario", scenario, "--episodes", str(args.episodes),
-              "--seed", "0", "--out", str(ev_dir), "--quiet")
-        ev = json.loads((ev_dir / "metrics.json").read_text())
+    evaluation = evaluate(onnx, scenario, args.episodes)
     sidecar = json.loads((dest / f"{algo}.onnx.json").read_text())
     # the sidecar names the run folder on the machine that trained it: keep it relative to the repo when it can be
     rel = Path(sidecar["run_dir"])
     sidecar["run_dir"] = str(rel.relative_to(ROOT)) if rel.is_relative_to(ROOT) else rel.name
     (dest / f"{algo}.onnx.json").write_text(json.dumps(sidecar, indent=2) + "\n")
-    summary = {k: v for k, v in ev["summary"].items() if isinstance(v, dict)}
     record = {
         "env": env,
         "algo": algo,
@@ -98,12 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         "checkpoint": sidecar["checkpoint"],
         "checkpoint_step": sidecar["checkpoint_step"],
         "checkpoint_eval": sidecar.get("checkpoint_eval"),
-        "evaluation": {
-            "command": f"swarm evaluate --policy {onnx.relative_to(ROOT) if onnx.is_relative_to(ROOT) else onnx} "
-            f"--scenario {scenario} --episodes {args.episodes} --seed 0",
-            "episodes": args.episodes,
-            "summary": summary,
-        },
+        "evaluation": evaluation,
     }
     (dest / f"{algo}.record.json").write_text(json.dumps(record, indent=2) + "\n")
     curves = dest / f"{algo}.curves.csv"
@@ -116,10 +115,45 @@ def main(argv: list[str] | None = None) -> int:
         if (args.run_dir / extra).is_file():
             shutil.copyfile(args.run_dir / extra, dest / f"{algo}.{extra}")
     write_table(args.dest)
-    c, x = summary.get("completed", {}), summary.get("collision_rate", {})
-    print(f"shipped {onnx}: {c.get('mean', float('nan')):.2f} UAVs completed per episode, "
-          f"collision rate {x.get('mean', float('nan')):.1%} over {args.episodes} episodes")
+    _report(f"shipped {onnx}", evaluation)
     return 0
+
+
+def evaluate(onnx: Path, scenario: str, episodes: int) -> dict:
+    """``swarm evaluate`` of a policy over seeds 0..episodes-1: the record's evaluation entry."""
+    with tempfile.TemporaryDirectory() as tmp:
+        ev_dir = Path(tmp) / "eval"
+        swarm("evaluate", "--policy", str(onnx), "--scenario", scenario, "--episodes", str(episodes),
+              "--seed", "0", "--out", str(ev_dir), "--quiet")  # fmt: skip
+        ev = json.loads((ev_dir / "metrics.json").read_text())
+    return {
+        "command": f"swarm evaluate --policy {onnx.relative_to(ROOT) if onnx.is_relative_to(ROOT) else onnx} "
+        f"--scenario {scenario} --episodes {episodes} --seed 0",
+        "episodes": episodes,
+        "summary": {k: v for k, v in ev["summary"].items() if isinstance(v, dict)},
+    }
+
+
+def reevaluate(onnx: Path, episodes: int | None, dest: Path) -> int:
+    """Evaluate a shipped policy again and replace its record's evaluation (the training part stays)."""
+    onnx = onnx.resolve()
+    rec_path = onnx.with_name(onnx.name.removesuffix(".onnx") + ".record.json")
+    if not onnx.is_file() or not rec_path.is_file():
+        print(f"ship_policy.py: --reevaluate: {onnx}: not a shipped policy with a record beside it", file=sys.stderr)
+        return 2
+    record = json.loads(rec_path.read_text())
+    record["evaluation"] = evaluate(onnx, record["scenario"], episodes or int(record["evaluation"]["episodes"]))
+    rec_path.write_text(json.dumps(record, indent=2) + "\n")
+    write_table(dest)
+    _report(f"re-evaluated {onnx}", record["evaluation"])
+    return 0
+
+
+def _report(what: str, evaluation: dict) -> None:
+    s = evaluation["summary"]
+    c, x = s.get("completed", {}), s.get("collision_rate", {})
+    print(f"{what}: {c.get('mean', float('nan')):.2f} UAVs completed per episode, "
+          f"collision rate {x.get('mean', float('nan')):.1%} over {evaluation['episodes']} episodes")  # fmt: skip
 
 
 def _steps_trained(run_dir: Path) -> int:
