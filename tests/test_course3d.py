@@ -259,8 +259,17 @@ def test_progress_reward_is_k_times_the_distance_gained_and_restarts_at_each_che
 # --- flight --------------------------------------------------------------------------------------
 
 
+def calm_core() -> Course3DCore:
+    """One UAV on the shipped course with its turbulence removed: these are known answers of calm air."""
+    from flightsim.scenario import Wind, load_scenario
+
+    scn = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "course3d.toml")
+    assert scn.wind.turbulence_severity > 0  # the shipped course is turbulent; calm is this test's choice
+    return Course3DCore(scn.model_copy(update={"wind": Wind()}), count=1)
+
+
 def test_zero_action_holds_roughly_level_flight() -> None:
-    core = Course3DCore(count=1)
+    core = calm_core()
     rec = np.array(fly(core, [0.0, 0.0], 200))  # 20 s
     alt = -rec[:, 3]
     assert np.abs(alt - 100.0).max() < 3.0
@@ -271,7 +280,7 @@ def test_zero_action_holds_roughly_level_flight() -> None:
 
 @pytest.mark.parametrize("sign", [1.0, -1.0])
 def test_full_yaw_turns_at_the_coordinated_turn_rate(sign: float) -> None:
-    core = Course3DCore(count=1)
+    core = calm_core()
     rec = np.array(fly(core, [sign, 0.0], 160))  # 16 s; the last 8 s are the steady turn
     steady = rec[80:]
     rate = float(np.polyfit(steady[:, 0], np.unwrap(steady[:, 6]), 1)[0])
@@ -284,7 +293,7 @@ def test_full_yaw_turns_at_the_coordinated_turn_rate(sign: float) -> None:
 
 
 def test_pitch_command_moves_the_pitch_attitude_by_the_integrated_amount() -> None:
-    core = Course3DCore(count=1)
+    core = calm_core()
     fly(core, [0.0, 1.0], 5)  # +15 deg on the 4.4 deg trim
     rec = np.array(fly(core, [0.0, 0.0], 30))
     target = math.degrees(float(core.commander.pitch_target_rad[0]))
