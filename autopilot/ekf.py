@@ -2,7 +2,12 @@
 
 * :class:`AttitudeFilter`: a quaternion complementary (Mahony) filter. It integrates the gyro and
   corrects roll/pitch from the accelerometer's gravity direction, with the centripetal term of a
-  fixed-wing turn removed (omega x [V, 0, 0]); a gyro-bias integrator takes out the turn-on bias.
+  fixed-wing turn removed (omega x [V, 0, 0]) and the rate of change of speed along body x too
+  (from the navigation EKF's velocity), as DCM autopilots do: without it a dive that gains speed
+  reads as a nose-up tilt (~6 deg per 1 m/s^2), and the pitch loop, holding its setpoint on that
+  estimate, pitches ever steeper. (The speed's rate, not the acceleration vector's body-x part: a
+  low-passed vector lags the velocity's rotation in a turn, and its lagged centripetal part reads as
+  several m/s^2 along the path.) A gyro-bias integrator takes out the turn-on bias.
   No magnetometer is simulated: yaw starts from the pad heading and is corrected from the
   air-relative course (GPS velocity minus the EKF's wind), which is the heading in coordinated flight.
 * :class:`NavEkf`: a filterpy ``ExtendedKalmanFilter`` (state, covariance, prediction; the
@@ -92,9 +97,12 @@ class AttitudeFilter:
         airspeed_m_s: float,
         dt_s: float,
         course_air_rad: float | None = None,
+        speed_rate_m_s2: float = 0.0,
     ) -> None:
         """One step: gyro (3,) rad/s and specific force (3,) m/s^2 in body axes; airspeed m/s for
-        the centripetal compensation; course_air_rad: the air-relative course when known (yaw aid).
+        the centripetal compensation; course_air_rad: the air-relative course when known (yaw aid);
+        speed_rate_m_s2: the rate of change of the speed along the path, m/s^2 (taken out of the
+        body-x specific force).
 
         Plain float arithmetic: this runs for every vehicle at the control rate.
         """
@@ -107,8 +115,10 @@ class AttitudeFilter:
         d1 = 2 * (qy * qz + qw * qx)
         d2 = 1 - 2 * (qx * qx + qy * qy)
         v = max(0.0, airspeed_m_s)
-        # specific force minus the centripetal part omega x (V, 0, 0) = (0, r V, -q V)
-        fx, fy, fz = float(accel_m_s2[0]), float(accel_m_s2[1]) - r * v, float(accel_m_s2[2]) + q * v
+        # specific force minus the kinematic acceleration of flight along body x at airspeed V:
+        # (dV/dt, 0, 0) + omega x (V, 0, 0) = (dV/dt, r V, -q V)
+        fx = float(accel_m_s2[0]) - speed_rate_m_s2
+        fy, fz = float(accel_m_s2[1]) - r * v, float(accel_m_s2[2]) + q * v
         n = math.sqrt(fx * fx + fy * fy + fz * fz)
         cx = cy = cz = 0.0
         if 0.5 * G_M_S2 < n < 1.5 * G_M_S2:

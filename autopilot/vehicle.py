@@ -49,6 +49,8 @@ _DEG = math.pi / 180.0
 G_M_S2 = 9.80665
 ARM_FORCE_MAGIC = 21196.0
 EKF_RATE_DIVIDER = 2
+ACC_COMP_TAU_S = 0.3
+"""Time constant of the low-pass on the EKF speed's rate that the attitude filter compensates, s."""
 """The navigation EKF runs at control_hz / EKF_RATE_DIVIDER."""
 POSCTL_DEADZONE = 0.05
 """POSCTL: stick deflections (normalised) up to this count as centred."""
@@ -262,6 +264,8 @@ class Vehicle:
         self._ekf_vel = np.zeros(3)
         self._ekf_wind = np.zeros(3)
         self._ekf_time_s = 0.0
+        self._speed_rate = 0.0
+        """Low-passed rate of change of the EKF's speed |v|, m/s^2 (the attitude filter compensates it)."""
         self._last_airspeed = math.nan
         self.estimate = Estimate(
             pos_ned_m=self.pad_pos_ned_m.copy(),
@@ -455,6 +459,7 @@ class Vehicle:
         vel = np.array([math.cos(heading_rad), math.sin(heading_rad), 0.0]) * airspeed_m_s
         self.ekf.reset_at(pos_ned_m, vel)
         self._ekf_pos, self._ekf_vel, self._ekf_time_s = pos_ned_m.copy(), vel, self.time_s
+        self._speed_rate = 0.0
         self._acc_sum, self._acc_n, self._acc_dt = np.zeros(3), 0, 0.0
         self.attitude.q = quat_from_euler(0.0, 0.0, heading_rad)
         self.att.reset()
@@ -479,6 +484,7 @@ class Vehicle:
         roll, pitch, yaw = (float(x) for x in euler_rad)
         self.ekf.reset_at(pos, vel)
         self._ekf_pos, self._ekf_vel, self._ekf_time_s = pos.copy(), vel.copy(), self.time_s
+        self._speed_rate = 0.0
         self.attitude.q = quat_from_euler(roll, pitch, yaw)
         self.att.reset()
         self.tecs.reset()
@@ -509,7 +515,10 @@ class Vehicle:
         w = self._ekf_wind
         if self.in_air and math.hypot(v[0], v[1]) > 5.0 and airspeed > 8.0:
             course = math.atan2(v[1] - w[1], v[0] - w[0])
-        self.attitude.update(s.gyro_rad_s, s.accel_m_s2, airspeed if self.in_air else 0.0, dt_s, course)
+        self.attitude.update(
+            s.gyro_rad_s, s.accel_m_s2, airspeed if self.in_air else 0.0, dt_s, course,
+            self._speed_rate if self.in_air else 0.0,
+        )  # fmt: skip
         rot_q = self.attitude.q
         if not self.landed:
             # body specific force to NED plus gravity (R(q) f + g, written out: no 3x3 matrix per step)
@@ -542,6 +551,11 @@ class Vehicle:
                 self._last_airspeed = s.airspeed_m_s
                 if s.airspeed_m_s > 8.0 and self.time_s - self._launch_time_s > 3.0:
                     ekf.fuse_airspeed(s.airspeed_m_s)
+            dt_ekf = s.time_s - self._ekf_time_s
+            if dt_ekf > 0.0:
+                # the speed's rate, low-passed (ACC_COMP_TAU_S): GPS noise on a 20 Hz difference is large
+                a = (float(np.linalg.norm(ekf.vel_ned_m_s)) - float(np.linalg.norm(self._ekf_vel))) / dt_ekf
+                self._speed_rate += (a - self._speed_rate) * (dt_ekf / (ACC_COMP_TAU_S + dt_ekf))
             self._ekf_pos = ekf.pos_ned_m
             self._ekf_vel = ekf.vel_ned_m_s
             self._ekf_wind = ekf.wind_ned_m_s
