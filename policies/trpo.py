@@ -53,6 +53,8 @@ class Config:
     """Agent transitions per value gradient step."""
     normalize_advantage: bool = True
     """Standardise advantages over the rollout."""
+    ent_coef: float = 0.0
+    """Entropy bonus in the surrogate the step maximises (0: the plain TRPO surrogate), as PPO's ent_coef."""
     obs_norm: bool = False
     """Running observation normalisation (baked into the exported actor)."""
     scale_rewards: bool = False
@@ -153,8 +155,8 @@ class Agent:
             else:
                 old = (self.actor.logits(obs).clone(),)
 
-        logp, _ = self.actor.log_prob(obs, act)
-        surr = (torch.exp(logp - old_logp) * adv).mean()
+        logp, ent = self.actor.log_prob(obs, act)
+        surr = (torch.exp(logp - old_logp) * adv).mean() + cfg.ent_coef * ent.mean()
         g = parameters_to_vector(torch.autograd.grad(surr, params))
 
         kl0 = self._kl(obs, old)
@@ -173,8 +175,8 @@ class Agent:
         with torch.no_grad():
             for _ in range(cfg.backtrack_iters):
                 set_flat(params, old_params + frac * full_step)
-                lp, _ = self.actor.log_prob(obs, act)
-                surr_new = (torch.exp(lp - old_logp) * adv).mean().item()
+                lp, ent_new = self.actor.log_prob(obs, act)
+                surr_new = ((torch.exp(lp - old_logp) * adv).mean() + cfg.ent_coef * ent_new.mean()).item()
                 kl_new = self._kl(obs, old).item()
                 if kl_new <= cfg.max_kl and surr_new > surr_old:
                     accepted = True

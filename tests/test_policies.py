@@ -303,3 +303,28 @@ def test_maddpg_single_agent_equals_ddpg() -> None:
             obs = st.obs
         outs.append(torch.cat([p.detach().flatten() for p in ag.actor.parameters()]))
     torch.testing.assert_close(outs[0], outs[1])
+
+
+@pytest.mark.parametrize("ent_coef", [0.0, 0.01])
+def test_trpo_entropy_bonus_is_the_only_push_when_advantages_vanish(ent_coef: float) -> None:
+    """Zero advantages leave TRPO's plain surrogate flat: no step. With an entropy bonus the surrogate's
+    gradient is d(entropy)/d(log_std) alone, so the step widens the Gaussian and leaves its mean."""
+    from flightsim.envs.api import SpaceSpec
+    from policies.buffers import RolloutBatch
+
+    mod = algo_module("trpo")
+    cfg = dataclasses.replace(mod.Config(), ent_coef=ent_coef, rollout_size=64, hidden=(16, 16))
+    agent = mod.Agent(SpaceSpec(env="toy:bandit", obs_dim=2, act_dim=2, discrete=False), 1, 1, cfg, seed=0)
+    obs = torch.randn(64, 2, generator=torch.Generator().manual_seed(1))
+    with torch.no_grad():
+        mean0, log_std0 = (t.clone() for t in agent.actor.dist_params(obs))
+        act = mean0 + torch.exp(log_std0) * torch.randn(64, 2, generator=torch.Generator().manual_seed(2))
+        logp, _ = agent.actor.log_prob(obs, act)
+    agent.update(RolloutBatch(obs, act, logp, torch.zeros(64), torch.zeros(64)))
+    with torch.no_grad():
+        mean1, log_std1 = agent.actor.dist_params(obs)
+    torch.testing.assert_close(mean1, mean0)
+    if ent_coef == 0.0:
+        torch.testing.assert_close(log_std1, log_std0)
+    else:
+        assert (log_std1 > log_std0 + 1e-3).all()
