@@ -49,9 +49,9 @@ _DEG = math.pi / 180.0
 G_M_S2 = 9.80665
 ARM_FORCE_MAGIC = 21196.0
 EKF_RATE_DIVIDER = 2
+"""The navigation EKF runs at control_hz / EKF_RATE_DIVIDER."""
 ACC_COMP_TAU_S = 0.3
 """Time constant of the low-pass on the EKF speed's rate that the attitude filter compensates, s."""
-"""The navigation EKF runs at control_hz / EKF_RATE_DIVIDER."""
 POSCTL_DEADZONE = 0.05
 """POSCTL: stick deflections (normalised) up to this count as centred."""
 
@@ -554,7 +554,7 @@ class Vehicle:
             dt_ekf = s.time_s - self._ekf_time_s
             if dt_ekf > 0.0:
                 # the speed's rate, low-passed (ACC_COMP_TAU_S): GPS noise on a 20 Hz difference is large
-                a = (float(np.linalg.norm(ekf.vel_ned_m_s)) - float(np.linalg.norm(self._ekf_vel))) / dt_ekf
+                a = (math.hypot(*ekf.vel_ned_m_s.tolist()) - math.hypot(*self._ekf_vel.tolist())) / dt_ekf
                 self._speed_rate += (a - self._speed_rate) * (dt_ekf / (ACC_COMP_TAU_S + dt_ekf))
             self._ekf_pos = ekf.pos_ned_m
             self._ekf_vel = ekf.vel_ned_m_s

@@ -43,12 +43,8 @@ def _nmin(a: float, b: float) -> float:
 
 @numba.njit(cache=True, nogil=True)
 def _nmax(a: float, b: float) -> float:
-    """np.maximum of two floats (NaN propagates)."""
-    if a != a:
-        return a
-    if b != b:
-        return b
-    return a if a > b else b
+    """np.maximum of two floats (NaN propagates): max(a, b) = -min(-a, -b), negation being exact."""
+    return -_nmin(-a, -b)
 
 
 @numba.njit(cache=True, nogil=True)

@@ -177,8 +177,6 @@ class RaySensor:
         self._axis_body = axis / norm if norm > 1e-9 else np.array([1.0, 0.0, 0.0])
         cos_half = float((layout.dirs_body @ self._axis_body).min()) - 1e-9
         self._cone_cos = cos_half if cos_half > 1e-6 else 0.0
-        self._cone_sin = float(np.sqrt(1.0 - self._cone_cos**2)) + 1e-9
-        self._dirs_body_t = np.ascontiguousarray(layout.dirs_body.T)  # (3, R)
         self._fan_body = layout.fan_vertices_body_m()
         self._fan_body_t = np.ascontiguousarray(self._fan_body.T)  # (3, R + 1)
         self._n = -1

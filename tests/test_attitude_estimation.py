@@ -38,9 +38,10 @@ def _dive_pitch_estimate_deg(pitch_deg: float, speed_rate_m_s2: float, told: boo
 @pytest.mark.parametrize("pitch_deg,rate", [(-15.0, 2.0), (-25.0, 3.5), (10.0, -1.5)])
 def test_speed_rate_compensation_holds_the_true_pitch(pitch_deg: float, rate: float) -> None:
     assert _dive_pitch_estimate_deg(pitch_deg, rate, told=True) == pytest.approx(pitch_deg, abs=0.05)
-    # untold, the estimate settles where the measured 'down' points: atan2 of the extra body-x force
+    # untold, the estimate settles where the measured 'down' -f / |f| points: the pitch whose gravity
+    # direction (-sin, 0, cos) matches (-(dV/dt + g sin th), 0, g cos th)
     th = math.radians(pitch_deg)
-    settled = math.degrees(math.atan2(-(rate + G * math.sin(th)), G * math.cos(th))) * -1.0
+    settled = math.degrees(math.atan2(rate + G * math.sin(th), G * math.cos(th)))
     untold = _dive_pitch_estimate_deg(pitch_deg, rate, told=False)
     assert untold == pytest.approx(settled, abs=0.3)
     assert abs(untold - pitch_deg) > 5.0  # what the compensation is for
