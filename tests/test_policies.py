@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -284,8 +285,9 @@ def test_maddpg_trains_and_evaluates_at_swarm_sizes(tmp_path: Path, n: int) -> N
     assert out["eval_return"] is not None and np.isfinite(out["eval_return"])
 
 
-def test_maddpg_single_agent_equals_ddpg() -> None:
-    """With N = 1 the centralised critic is DDPG's critic: the same seed gives the same actor."""
+@pytest.mark.parametrize("critic", ["heads", "shared"])
+def test_maddpg_single_agent_equals_ddpg(critic: str) -> None:
+    """With N = 1 the centralised critic (either form) is DDPG's critic: the same seed gives the same actor."""
     from flightsim.envs.api import BatchStep
     from policies import ddpg, maddpg
     from policies.toy_envs import BanditEnv
@@ -294,6 +296,8 @@ def test_maddpg_single_agent_equals_ddpg() -> None:
     for mod in (ddpg, maddpg):
         env = BanditEnv(2, 1)
         cfg = mod.Config(batch_size=16, hidden=(16,), learning_starts=20, buffer_size=100, num_envs=2)
+        if mod is maddpg:
+            cfg = dataclasses.replace(cfg, critic=critic)
         ag = mod.Agent(env.spec, 2, 1, cfg, seed=5)
         obs = env.reset(seed=1)
         for _ in range(40):
@@ -303,6 +307,47 @@ def test_maddpg_single_agent_equals_ddpg() -> None:
             obs = st.obs
         outs.append(torch.cat([p.detach().flatten() for p in ag.actor.parameters()]))
     torch.testing.assert_close(outs[0], outs[1])
+
+
+def _maddpg(n: int, **overrides: object) -> Any:
+    from flightsim.envs.api import SpaceSpec
+
+    mod = algo_module("maddpg")
+    cfg = dataclasses.replace(mod.Config(), hidden=(8,), batch_size=4, buffer_size=16, **overrides)
+    return mod.Agent(SpaceSpec(env="toy:signal", obs_dim=2, act_dim=1, discrete=False), 1, n, cfg, seed=0)
+
+
+def test_maddpg_shared_critic_puts_each_agent_first() -> None:
+    """Q_i of the shared critic is its one network on agent i's rotated view: o_i, o_i+1, ..., then
+    a_i, a_i+1, ... (indices mod N), by hand for N = 3."""
+    ag = _maddpg(3, critic="shared")
+    g = torch.Generator().manual_seed(0)
+    obs, act = torch.randn(5, 3, 2, generator=g), torch.randn(5, 3, 1, generator=g)
+    q = ag._q(ag.critic, obs, act)
+    assert q.shape == (5, 3)
+    for i in range(3):
+        order = [i, (i + 1) % 3, (i + 2) % 3]
+        x = torch.cat([obs[:, order].reshape(5, -1), act[:, order].reshape(5, -1)], -1)
+        torch.testing.assert_close(q[:, i], ag.critic(x)[0], rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("critic", ["heads", "shared"])
+def test_maddpg_per_agent_actor_loss_moves_only_own_action(critic: str) -> None:
+    """'per_agent': agent i's Q in the actor loss takes the actor's action for agent i only, so
+    dQ_i/da_pi_j = 0 for j != i (and not 0 for j = i); 'joint' couples them."""
+    g = torch.Generator().manual_seed(1)
+    obs, act = torch.randn(2, 3, 2, generator=g), torch.randn(2, 3, 1, generator=g)
+    a_pi = torch.randn(2, 3, 1, generator=g)
+    for mode in ("per_agent", "joint"):
+        q_pi = _maddpg(3, critic=critic, actor_update=mode)._q_pi
+        jac = torch.autograd.functional.jacobian(lambda a, f=q_pi: f(obs, act, a), a_pi)  # (2, 3, 2, 3, 1)
+        per_agent = jac[:, :, :, :, 0].diagonal(dim1=0, dim2=2).permute(2, 0, 1)  # (batch, Q_i, a_j)
+        off = per_agent * (1.0 - torch.eye(3))
+        assert (per_agent.diagonal(dim1=1, dim2=2).abs() > 0).all()
+        if mode == "per_agent":
+            assert off.abs().max() == 0.0
+        else:
+            assert off.abs().max() > 1e-6
 
 
 @pytest.mark.parametrize("ent_coef", [0.0, 0.01])

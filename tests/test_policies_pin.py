@@ -48,6 +48,13 @@ CASES: dict[str, tuple[str, str, int, int, dict[str, Any]]] = {
         300,
         {"batch_size": 16, "hidden": (16,), "learning_starts": 50, "actor_update": "joint", "train_freq": 2},
     ),
+    "maddpg_shared": (
+        "maddpg",
+        "toy:signal",
+        2,
+        400,
+        {"batch_size": 32, "hidden": (32, 32), "learning_starts": 50, "critic": "shared"},
+    ),
     "ppo": ("ppo", "gym:Pendulum-v1", 2, 1200, {"rollout_size": 256, "minibatch_size": 64, "n_epochs": 3}),
     "ppo_norm": (
         "ppo",
@@ -90,6 +97,7 @@ PINS: dict[str, tuple[str, str]] = {
     "ddpg": ("3c6d72c221fb93fc", "0037baa76356069a"),
     "maddpg": ("12b4f3d0920785dc", "30529d6dbd49384a"),
     "maddpg_joint": ("a6d6efdd520b3716", "a962c44951df292b"),
+    "maddpg_shared": ("f4bb963ddd381084", "70bb4c561b9dcc38"),
     "ppo": ("ea521dec804db623", "cc48a4ea00648541"),
     "ppo_norm": ("c3b494e57c223afe", "83cd7d3e258db562"),
     "ppo_discrete": ("0f74b34378d31bbb", "86331529730ac211"),

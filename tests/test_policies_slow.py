@@ -33,7 +33,8 @@ def test_pendulum_known_answers(tmp_path: Path) -> None:
         assert res[algo]["mean_eval_return"] >= -250, (algo, res[algo])
 
 
-def test_maddpg_beats_independent_ddpg_on_signal(tmp_path: Path) -> None:
+@pytest.mark.parametrize("critic", ["heads", "shared"])
+def test_maddpg_beats_independent_ddpg_on_signal(tmp_path: Path, critic: str) -> None:
     scores = {}
     for algo in ("maddpg", "ddpg"):
         job = TrainSpec(
@@ -41,12 +42,12 @@ def test_maddpg_beats_independent_ddpg_on_signal(tmp_path: Path) -> None:
             algo=algo,
             steps=6000,
             out=tmp_path / algo,
-            overrides=SIGNAL,
+            overrides={**SIGNAL, "critic": critic} if algo == "maddpg" else SIGNAL,
             eval_every=6000,
             eval_episodes=200,
             tensorboard=False,
             progress=False,
         )
         scores[algo] = train(job)["eval_return"]
-    # optimum 0; ignoring the message -1/3; measured: maddpg -0.010, ddpg -0.260 (seed 0)
+    # optimum 0; ignoring the message -1/3; measured (seed 0): maddpg heads -0.010, shared -0.011; ddpg -0.260
     assert scores["maddpg"] > -0.1 and scores["maddpg"] > scores["ddpg"] + 0.1, scores
