@@ -33,21 +33,29 @@ def test_pendulum_known_answers(tmp_path: Path) -> None:
         assert res[algo]["mean_eval_return"] >= -250, (algo, res[algo])
 
 
+def _signal_score(tmp_path: Path, algo: str, overrides: dict[str, object]) -> float:
+    job = TrainSpec(
+        env="toy:signal",
+        algo=algo,
+        steps=6000,
+        out=tmp_path / algo,
+        overrides=overrides,
+        eval_every=6000,
+        eval_episodes=200,
+        tensorboard=False,
+        progress=False,
+    )
+    return float(train(job)["eval_return"])
+
+
+@pytest.fixture(scope="module")
+def ddpg_signal_score(tmp_path_factory: pytest.TempPathFactory) -> float:
+    """Independent DDPG on the signal task, trained once for both critic forms."""
+    return _signal_score(tmp_path_factory.mktemp("ddpg"), "ddpg", SIGNAL)
+
+
 @pytest.mark.parametrize("critic", ["heads", "shared"])
-def test_maddpg_beats_independent_ddpg_on_signal(tmp_path: Path, critic: str) -> None:
-    scores = {}
-    for algo in ("maddpg", "ddpg"):
-        job = TrainSpec(
-            env="toy:signal",
-            algo=algo,
-            steps=6000,
-            out=tmp_path / algo,
-            overrides={**SIGNAL, "critic": critic} if algo == "maddpg" else SIGNAL,
-            eval_every=6000,
-            eval_episodes=200,
-            tensorboard=False,
-            progress=False,
-        )
-        scores[algo] = train(job)["eval_return"]
+def test_maddpg_beats_independent_ddpg_on_signal(tmp_path: Path, critic: str, ddpg_signal_score: float) -> None:
+    maddpg = _signal_score(tmp_path, "maddpg", {**SIGNAL, "critic": critic})
     # optimum 0; ignoring the message -1/3; measured (seed 0): maddpg heads -0.010, shared -0.011; ddpg -0.260
-    assert scores["maddpg"] > -0.1 and scores["maddpg"] > scores["ddpg"] + 0.1, scores
+    assert maddpg > -0.1 and maddpg > ddpg_signal_score + 0.1, (maddpg, ddpg_signal_score)
