@@ -54,6 +54,8 @@ ACC_COMP_TAU_S = 0.3
 """Time constant of the low-pass on the EKF speed's rate that the attitude filter compensates, s."""
 POSCTL_DEADZONE = 0.05
 """POSCTL: stick deflections (normalised) up to this count as centred."""
+ABEAM_FACTOR = 2.0
+"""A waypoint passed abeam (beyond the line square to its leg) within this many acceptance radii counts as reached."""
 
 
 @dataclass
@@ -194,6 +196,8 @@ class Vehicle:
         self.mission: list[MissionItem] = []
         self.mission_current = 0
         self._mission_leg_start_ne: FloatArray | None = None
+        self._mission_was_past = False
+        """The last mission step found the vehicle past the current waypoint (for the abeam crossing)."""
         self.airspeed_sp_m_s = self.params["FW_AIRSPD_TRIM"]
         self._speed_override: float | None = None
         self.loiter_center_ne_m = self.pad_pos_ned_m[:2].copy()
@@ -346,6 +350,7 @@ class Vehicle:
             self._enter_loiter_here()
         elif mode == FlightMode.MISSION:
             self._mission_leg_start_ne = self.estimate.pos_ned_m[:2].copy()
+            self._mission_was_past = False
         elif mode == FlightMode.TAKEOFF:
             self._takeoff_then = FlightMode.LOITER
         elif mode == FlightMode.POSCTL:
@@ -437,6 +442,7 @@ class Vehicle:
             return False
         self.mission_current = seq
         self._mission_leg_start_ne = self.estimate.pos_ned_m[:2].copy()
+        self._mission_was_past = False
         self.events.mission_current_changed = True
         return True
 
@@ -771,17 +777,37 @@ class Vehicle:
             r = item.param3 if math.isfinite(item.param3) and abs(item.param3) >= 25 else self.params["NAV_LOITER_RAD"]
             self.loiter_radius_m = abs(r)
             return self.l1.loiter(pos_ne, vel_ne, tgt_ne, abs(r), clockwise=r > 0), float(-target[2])
-        acc_r = item.param2 if math.isfinite(item.param2) and item.param2 > 0 else self.params["NAV_ACC_RAD"]
+        alt_sp = float(-target[2])
+        acc_r = self.acceptance_radius_m(item.param2, float(np.hypot(*vel_ne)))
         dist = float(np.hypot(*(tgt_ne - pos_ne)))
         leg = tgt_ne - start
-        passed = float(leg @ (pos_ne - tgt_ne)) > 0.0 and float(np.hypot(*leg)) > 1.0 and dist < 3 * acc_r
-        if dist < acc_r or passed:
+        leg_m = float(np.hypot(*leg))
+        # past the waypoint: beyond the line through it square to the leg (from the leg's start)
+        past = leg_m > 1.0 and float(leg @ (pos_ne - tgt_ne)) > 0.0
+        crossed, self._mission_was_past = past and not self._mission_was_past, past
+        # fixed-wing acceptance (PX4): horizontally within the acceptance radius, or crossing abeam of
+        # it within ABEAM_FACTOR times that; and within NAV_FW_ALT_RAD of the waypoint's height
+        near = dist <= acc_r or (crossed and dist <= ABEAM_FACTOR * acc_r)
+        if near and abs(alt - alt_sp) <= self.params["NAV_FW_ALT_RAD"]:
             self.loiter_center_ne_m = tgt_ne.copy()
-            self.loiter_alt_m = float(-target[2])
+            self.loiter_alt_m = alt_sp
             self.loiter_radius_m = self.params["NAV_LOITER_RAD"]
             self._advance(reached=True)
             self._mission_leg_start_ne = tgt_ne.copy()
-        return self.l1.line(pos_ne, vel_ne, start, tgt_ne), float(-target[2])
+            self._mission_was_past = False
+            return self.l1.line(pos_ne, vel_ne, start, tgt_ne), alt_sp
+        if past:
+            # missed it (too far off, or not yet at its height): turn back and fly straight at it, as
+            # PX4's fixed-wing guidance does past a waypoint, instead of flying its line on for ever
+            return self.l1.line(pos_ne, vel_ne, pos_ne, tgt_ne), alt_sp
+        return self.l1.line(pos_ne, vel_ne, start, tgt_ne), alt_sp
+
+    def acceptance_radius_m(self, item_radius_m: float, ground_speed_m_s: float) -> float:
+        """Horizontal waypoint acceptance, m: the item's radius (param2; NAV_ACC_RAD when not > 0) or
+        the L1 distance at this ground speed (capped at 500 m), whichever is larger (PX4 fixed-wing:
+        Navigator::get_acceptance_radius takes the position controller's switch distance)."""
+        r = item_radius_m if math.isfinite(item_radius_m) and item_radius_m > 0 else self.params["NAV_ACC_RAD"]
+        return max(r, min(self.l1.l1_distance_m(ground_speed_m_s), 500.0))
 
     def _advance(self, reached: bool = False) -> None:
         if reached:
