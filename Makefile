@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: setup test lint typecheck unit demo simulate bench clean
+.PHONY: setup test lint typecheck unit demo simulate bench portable clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -39,6 +39,11 @@ simulate: setup
 
 bench: setup
 	$(BIN)/python bench/flightsim_step.py
+
+# the suite on torch's default kernels and MKL's other code paths, and the SITL / client tests
+# 5 times beside two busy processes (scripts/check_portable.sh; about an hour on 2 cores)
+portable: setup
+	PYTHON=$(BIN)/python scripts/check_portable.sh
 
 clean:
 	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache
