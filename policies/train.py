@@ -127,13 +127,24 @@ OUTCOME_GOAL, OUTCOME_COLLISION = 1, 2
 
 
 def evaluate(agent: Any, env: Any, episodes: int, seed: int) -> dict[str, float]:
-    """Deterministic actions for ``episodes`` episodes (copies that reset); mean return per agent.
-
-    Swarm envs also give eval/success_rate and eval/collision_rate: the share of agents whose
-    episode ended at their goal or in a collision.
-    """
+    """Deterministic actions of ``agent`` for ``episodes`` episodes: :func:`evaluate_policy` of its actor."""
     actor = agent.export_module()
-    spec: SpaceSpec = agent.spec
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return np.asarray(actor(torch.from_numpy(obs)).numpy())
+
+    return evaluate_policy(act, agent.spec, env, episodes, seed)
+
+
+def evaluate_policy(act: Any, spec: SpaceSpec, env: Any, episodes: int, seed: int) -> dict[str, float]:
+    """Run ``act`` for ``episodes`` episodes (copies that reset) of a BatchedEnv; mean return per agent.
+
+    act: (B*N, obs_dim) float32 observations -> (B*N, act_dim) actions as the actor gives them
+    (continuous in [-1, 1]; discrete as indices). Any policy can be scored this way (ours, or a
+    peer library's, as bench/time_to_success.py does). Swarm envs also give eval/success_rate and
+    eval/collision_rate: the share of agents whose episode ended at their goal or in a collision.
+    """
     obs = env.reset(seed=seed)
     b, n = obs.shape[:2]
     ret = np.zeros((b, n))
@@ -144,21 +155,20 @@ def evaluate(agent: Any, env: Any, episodes: int, seed: int) -> dict[str, float]
     hits: list[float] = []
     from policies.base import to_env_actions
 
-    with torch.no_grad():
-        while len(returns) < episodes:
-            a = actor(torch.from_numpy(obs.reshape(b * n, -1))).numpy()
-            st = env.step(to_env_actions(a, spec, b, n))
-            ret += np.where(st.active, st.rewards, 0.0)
-            length += 1
-            for i in np.flatnonzero(copies_reset(st.terminated, st.truncated, st.active)):
-                returns.append(float(ret[i].mean()))
-                lengths.append(float(length[i]))
-                if "outcome" in st.info:
-                    goals.append(float(np.mean(st.info["outcome"][i] == OUTCOME_GOAL)))
-                    hits.append(float(np.mean(st.info["outcome"][i] == OUTCOME_COLLISION)))
-                ret[i] = 0.0
-                length[i] = 0
-            obs = st.obs
+    while len(returns) < episodes:
+        a = np.asarray(act(np.ascontiguousarray(obs.reshape(b * n, -1), dtype=np.float32)))
+        st = env.step(to_env_actions(a, spec, b, n))
+        ret += np.where(st.active, st.rewards, 0.0)
+        length += 1
+        for i in np.flatnonzero(copies_reset(st.terminated, st.truncated, st.active)):
+            returns.append(float(ret[i].mean()))
+            lengths.append(float(length[i]))
+            if "outcome" in st.info:
+                goals.append(float(np.mean(st.info["outcome"][i] == OUTCOME_GOAL)))
+                hits.append(float(np.mean(st.info["outcome"][i] == OUTCOME_COLLISION)))
+            ret[i] = 0.0
+            length[i] = 0
+        obs = st.obs
     out = {
         "eval/return": float(np.mean(returns)),
         "eval/return_std": float(np.std(returns)),
