@@ -7,7 +7,9 @@ For N = 1, 6, 20 and 100 UAVs in a world of 200 obstacles it times
 and prints one JSON line per N with both figures, their ratio (b / a) and the real-time factor of
 (b). Target: ratio <= 1.5 at N = 20. Then one line of Course3D environment throughput (agent-steps/s
 of ``Course3DCore.step`` with random actions, resets included), which Swarm speed bounds.
-Usage: ``python bench/flightsim_step.py [--seconds S] [--counts N ...] [--env-steps K] [--interleaved]``.
+Usage: ``python bench/flightsim_step.py [--seconds S] [--counts N ...] [--env-steps K] [--interleaved]``;
+the smallest run (tests/test_bench.py): ``--seconds 0.25 --counts 1 --env-steps 5``. One JSON object
+per line on stdout.
 
 On a loaded machine the two figures of one line may be taken under different loads; with
 ``--interleaved`` they are taken in alternating control periods (raw JSBSim for one period, then one
@@ -16,13 +18,12 @@ On a loaded machine the two figures of one line may be taken under different loa
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import time
 from typing import Any
 
 import numpy as np
+from _cli import Parser, emit, non_negative_int, positive_float, positive_int
 
 from flightsim.scenario import parse_scenario
 from flightsim.swarm import Swarm
@@ -125,15 +126,19 @@ def time_course3d(count: int, steps: int, seed: int = 0) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per measurement")
-    parser.add_argument("--counts", type=int, nargs="+", default=[1, 6, 20, 100], help="fleet sizes")
-    parser.add_argument("--env-steps", type=int, default=300, help="Course3D decision steps (0: skip)")
-    parser.add_argument("--env-count", type=int, default=6, help="Course3D agents")
+    parser = Parser(description=__doc__.split("\n")[0])
+    parser.add_argument(
+        "--seconds", type=positive_float, default=10.0, help="simulated seconds per measurement (halved above 20 UAVs)"
+    )
+    parser.add_argument("--counts", type=positive_int, nargs="+", default=[1, 6, 20, 100], help="fleet sizes")
+    parser.add_argument("--env-steps", type=non_negative_int, default=300, help="Course3D decision steps (0: skip)")
+    parser.add_argument("--env-count", type=positive_int, default=6, help="Course3D agents")
     parser.add_argument(
         "--interleaved", action="store_true", help="alternate raw and Swarm per control period, CPU time"
     )
     args = parser.parse_args()
+    if args.seconds < 0.2:
+        parser.error(f"argument --seconds: expected at least 0.2 (halved above 20 UAVs), got {args.seconds:g}")
     for n in args.counts:
         scn = scenario(n)
         secs = args.seconds if n <= 20 else args.seconds / 2
@@ -143,16 +148,16 @@ def main() -> None:
             raw = time_raw(scn, secs)
             swarm, alive = time_swarm(scn, secs)
         clock = "cpu" if args.interleaved else "wall"
-        print(json.dumps({
+        emit({
             "uavs": n, "obstacles": len(scn.obstacles), "sim_seconds": secs, "interleaved": args.interleaved,
             f"raw_jsbsim_{clock}_per_sim_s": round(raw, 5), f"swarm_{clock}_per_sim_s": round(swarm, 5),
             "ratio_swarm_over_raw": round(swarm / raw, 3), "swarm_real_time_factor": round(1.0 / swarm, 2),
             "raw_real_time_factor": round(1.0 / raw, 2), "uavs_alive_at_end": alive,
-        }), flush=True)
+        })
     if args.env_steps > 0:
         rate = time_course3d(args.env_count, args.env_steps)
-        print(json.dumps({"env": "course3d", "agents": args.env_count, "steps": args.env_steps,
-                          "agent_steps_per_s": round(rate, 1)}), flush=True)
+        emit({"env": "course3d", "agents": args.env_count, "steps": args.env_steps,
+              "agent_steps_per_s": round(rate, 1)})
 
 
 if __name__ == "__main__":
