@@ -14,16 +14,18 @@ SAC/DDPG, one 2048-step rollout and its update for PPO/TRPO), each side continui
 even when it drifts. Prints one JSON object: steps/s per algorithm for ours and SB3 (total steps over total
 time of each side) and the ratio ours/SB3, plus the per-round ratios. ``--breakdown`` adds our
 microseconds per env step spent in act / env.step / observe (store) / update. Then, when
-``flightsim.envs.p2d`` exists, agent-transitions/s of each algorithm on P2D with 6 and 20 UAVs
-(skipped with a message otherwise).
+``flightsim.envs.p2d`` exists, agent-transitions/s of each algorithm (and MADDPG) on P2D with 6 and
+20 UAVs (``--p2d-counts``; skipped with a message otherwise).
+
+The JSON object is printed on one line of stdout (progress goes to stderr). The smallest run
+(tests/test_bench.py): ``--algos ddpg --off-steps 10 --off-chunk 10 --p2d-counts 6 --p2d-warmup 4
+--p2d-steps 4``, which times ten DDPG updates per side and one batched P2D step per algorithm.
 """
 
 from __future__ import annotations
 
-import argparse
 import glob
 import importlib.util
-import json
 import os
 import sys
 import time
@@ -36,7 +38,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from _cli import Parser, emit, note, positive_int  # noqa: E402
 
 from policies.base import algo_module, from_env_actions  # noqa: E402
 from policies.buffers import copies_reset, true_next_obs  # noqa: E402
@@ -179,52 +184,64 @@ def breakdown(algo: str, steps: int) -> dict[str, float]:
     return out
 
 
-def p2d_section(algos: list[str], steps: int) -> dict[str, Any]:
+def p2d_section(algos: list[str], steps: int, counts: list[int], warmup: int = 400) -> dict[str, Any]:
+    """Agent-transitions/s of each algorithm (and MADDPG) training on P2D, 4 copies, per fleet size
+    in ``counts``: ``warmup`` then ``steps`` env transitions per copy-batch (multiples of 4)."""
     if importlib.util.find_spec("flightsim.envs.p2d") is None:
-        print(
-            "p2d: flightsim.envs.p2d does not exist yet; skipping the P2D agent-transitions/s section", file=sys.stderr
-        )
+        note("p2d: flightsim.envs.p2d does not exist yet; skipping the P2D agent-transitions/s section")
         return {"skipped": "flightsim.envs.p2d not available"}
     from flightsim import envs
 
     out: dict[str, Any] = {}
-    for n in (6, 20):
-        files = sorted(glob.glob(f"scenarios/p2d/*_n{n}.toml")) or sorted(
-            glob.glob(f"scenarios/**/*n{n}*.toml", recursive=True)
+    for n in counts:
+        files = sorted(glob.glob(str(ROOT / f"scenarios/p2d/*_n{n}.toml"))) or sorted(
+            glob.glob(str(ROOT / f"scenarios/**/*n{n}*.toml"), recursive=True)
         )
         if not files:
-            print(f"p2d: no scenario with {n} UAVs found (scenarios/**/*n{n}*.toml); skipping", file=sys.stderr)
+            note(f"p2d: no scenario with {n} UAVs found (scenarios/**/*n{n}*.toml); skipping")
             out[f"n{n}"] = {"skipped": "no scenario"}
             continue
-        row: dict[str, Any] = {"scenario": files[0]}
+        row: dict[str, Any] = {"scenario": str(Path(files[0]).relative_to(ROOT))}
         for algo in [*algos, "maddpg"]:
             env = envs.make_batched("p2d", scenario=files[0], num_envs=4)
             cfg_values = {k: v for k, v in OURS.get(algo, OURS["ddpg"]).items()}
             cfg = build_config(algo_module(algo).Config, {**cfg_values, "num_envs": 4})
             agent = algo_module(algo).Agent(env.spec, env.num_envs, env.num_agents, cfg, 0)
-            _loop(agent, env, 400)  # warm-up
+            _loop(agent, env, warmup)
             t = time.perf_counter()
             _loop(agent, env, steps)
-            row[algo] = round(steps * env.num_agents / (time.perf_counter() - t), 1)
+            done = steps // env.num_envs * env.num_envs  # what _loop stepped
+            row[algo] = round(done * env.num_agents / (time.perf_counter() - t), 1)
             env.close()
         out[f"n{n}"] = row
     return out
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description="ours vs SB3 training throughput on Pendulum-v1")
-    ap.add_argument("--algos", default="sac,ddpg,ppo,trpo")
-    ap.add_argument("--off-steps", type=int, default=2000, help="timed steps for SAC/DDPG (each side)")
-    ap.add_argument("--on-steps", type=int, default=16384, help="timed steps for PPO/TRPO (each side)")
-    ap.add_argument("--off-chunk", type=int, default=100, help="steps per alternating chunk for SAC/DDPG")
+    ap = Parser(description="ours vs SB3 training throughput on Pendulum-v1")
+    ap.add_argument("--algos", default="sac,ddpg,ppo,trpo", help=f"comma-separated, of {','.join(OURS)}")
+    ap.add_argument("--off-steps", type=positive_int, default=2000, help="timed steps for SAC/DDPG (each side)")
+    ap.add_argument(
+        "--on-steps", type=positive_int, default=16384,
+        help="timed steps for PPO/TRPO (each side; whole 2048-step rollouts, at least one)",
+    )  # fmt: skip
+    ap.add_argument("--off-chunk", type=positive_int, default=100, help="steps per alternating chunk for SAC/DDPG")
     ap.add_argument("--breakdown", action="store_true", help="also time the parts of our loop (us per env step)")
     ap.add_argument(
-        "--p2d-steps", type=int, default=400, help="timed batched env steps (x4 copies) per algorithm on P2D"
-    )
+        "--p2d-steps", type=positive_int, default=400,
+        help="timed env steps per algorithm on P2D (4 copies a batch: a multiple of 4)",
+    )  # fmt: skip
+    ap.add_argument("--p2d-warmup", type=positive_int, default=400, help="untimed env steps per algorithm on P2D first")
+    ap.add_argument("--p2d-counts", type=positive_int, nargs="+", default=[6, 20], help="P2D fleet sizes")
     ap.add_argument("--no-p2d", action="store_true", help="skip the P2D section")
     args = ap.parse_args()
-    torch.set_num_threads(1)
     algos = args.algos.split(",")
+    unknown = [a for a in algos if a not in OURS]
+    if unknown:
+        ap.error(f"argument --algos: unknown {','.join(unknown)!r}; expected some of {','.join(OURS)}")
+    if args.p2d_steps < 4:
+        ap.error(f"argument --p2d-steps: expected at least 4 (one step of the 4 copies), got {args.p2d_steps}")
+    torch.set_num_threads(1)
     res: dict[str, Any] = {"env": "Pendulum-v1", "torch_threads": 1, "device": "cpu", "steps_per_s": {}}
     for algo in algos:
         off = algo in ("sac", "ddpg")
@@ -232,15 +249,15 @@ def main() -> int:
         res["steps_per_s"][algo] = compare(
             algo, args.off_steps if off else args.on_steps, args.off_chunk if off else 2048
         )
-        print(algo, res["steps_per_s"][algo], file=sys.stderr, flush=True)
+        note(f"{algo} {res['steps_per_s'][algo]}")
     if args.breakdown:
         res["ours_us_per_step"] = {}
         for algo in algos:
             res["ours_us_per_step"][algo] = breakdown(algo, 500 if algo in ("sac", "ddpg") else 4096)
-            print(algo, res["ours_us_per_step"][algo], file=sys.stderr, flush=True)
+            note(f"{algo} {res['ours_us_per_step'][algo]}")
     if not args.no_p2d:
-        res["p2d_agent_transitions_per_s"] = p2d_section(algos, args.p2d_steps)
-    print(json.dumps(res, indent=2))
+        res["p2d_agent_transitions_per_s"] = p2d_section(algos, args.p2d_steps, args.p2d_counts, args.p2d_warmup)
+    emit(res)
     return 0
 
 
