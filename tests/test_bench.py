@@ -72,6 +72,11 @@ CASES: dict[str, tuple[list[str], list[dict[str, Any]]]] = {
             for env, b in (("p2d", 1), ("p2d", 4), ("course3d", 1))
         ],
     ),
+    # one algorithm, a few seconds a side: both sides train, are evaluated and report (neither reaches 0.8)
+    "time_to_success.py": (
+        ["--algos", "ppo", "--budget-s", "6", "--eval-every", "400", "--eval-episodes", "1"],
+        [{"ppo.ours_s": POS, "ppo.peer_s": POS, "ppo.ratio": POS, "ppo.reached_ours": ANY, "ppo.reached_peer": ANY}],
+    ),
 }  # fmt: skip
 
 # SITL subprocess tests carry the 'slow' marker (pyproject's convention; make test still runs them)
