@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from threadpoolctl import threadpool_limits
 
 from flightsim.envs.api import SpaceSpec
 from policies.base import algo_module, from_env_actions
@@ -260,6 +261,10 @@ def agent_from_run(run_dir: Path, which: str = "last") -> tuple[Any, dict[str, A
 def train(job: TrainSpec) -> dict[str, Any]:
     """Run (or resume) one job; returns a summary (final step, last eval return, run folder)."""
     torch.set_num_threads(job.threads)
+    # numpy's BLAS too: acting runs the actor's forward in numpy (policies.networks), and OpenBLAS's
+    # own threads spin-wait on a busy machine (a 256x256 forward of 80 rows took 12.8 ms with 2
+    # threads beside other work, 1.4 ms with 1). Process-wide, as torch.set_num_threads is.
+    threadpool_limits(limits=job.threads, user_api="blas")
     if job.steps < 1:
         raise TrainError(f"--steps must be >= 1, got {job.steps}")
     mod = algo_module(job.algo)
