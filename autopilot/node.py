@@ -80,9 +80,13 @@ class VehicleNode:
         self.api = MavEndpoint(
             UdpLink((ports.host, ports.api_local), (rhost, ports.api_remote), f"uav{sysid} api"), sysid
         )
-        self.gcs = MavEndpoint(
-            UdpLink((ports.host, ports.gcs_local), (rhost, ports.gcs_remote), f"uav{sysid} gcs"), sysid
-        )
+        try:
+            self.gcs = MavEndpoint(
+                UdpLink((ports.host, ports.gcs_local), (rhost, ports.gcs_remote), f"uav{sysid} gcs"), sysid
+            )
+        except OSError:
+            self.api.link.close()
+            raise
         self.endpoints = [self.api, self.gcs]
         # stream phases differ by vehicle (phase = index / count): a swarm's messages spread over the steps
         # instead of every vehicle sending its 1 Hz messages in the same step (pacing jitter)

@@ -55,6 +55,7 @@ import numpy as np
 
 from autopilot.node import Ports, VehicleNode
 from autopilot.telemetry import RayFrame, ray_quaternions
+from autopilot.transport import bind_udp
 from autopilot.vehicle import SensorSample, TruthSample, Vehicle
 from flightsim.aircraft import Aircraft
 from flightsim.scenario import Scenario, start_poses, to3
@@ -166,9 +167,7 @@ class Sitl:
             self.lock_sock: socket.socket | None = None
             if cfg.lockstep:
                 port = cfg.lockstep_port if cfg.lockstep_port is not None else LOCKSTEP_BASE_PORT + cfg.port_offset
-                self.lock_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                self.lock_sock.bind((cfg.host, port))
-                self.lock_sock.setblocking(False)
+                self.lock_sock = bind_udp((cfg.host, port))
         except BaseException:
             self.close()
             raise

@@ -2,10 +2,11 @@
 
 The transport knows nothing of vehicles. A :class:`UdpLink` is a socket bound to a local address
 that sends to a remote address; like PX4's UDP links it switches its remote to whoever last sent
-to it (so a client that connects from another port is answered there). :class:`MavEndpoint` puts
-pymavlink's codec (``mavlink.MAVLink(file)``, which needs only ``write()``) on a link and turns
-received datagrams into messages; frames that do not parse (bad CRC, truncated, unknown id) come
-back counted and logged, never raised.
+to it (so a client that connects from another port is answered there). Ports are bound
+exclusively (:func:`bind_udp`: no SO_REUSEADDR): a port in use is a :class:`BindError` naming it.
+:class:`MavEndpoint` puts pymavlink's codec (``mavlink.MAVLink(file)``, which needs only
+``write()``) on a link and turns received datagrams into messages; frames that do not parse (bad
+CRC, truncated, unknown id) come back counted and logged, never raised.
 
 Sending: replies (:meth:`MavEndpoint.send`) leave at once, one datagram each. Telemetry is queued
 pre-encoded (:meth:`MavEndpoint.queue`, see autopilot.wire) and :meth:`MavEndpoint.flush` sends
@@ -16,6 +17,7 @@ frames from one datagram).
 
 from __future__ import annotations
 
+import errno
 import logging
 import socket
 import time
@@ -30,8 +32,36 @@ log = logging.getLogger(__name__)
 
 Address = tuple[str, int]
 _MAX_DATAGRAM = 65535
+RCVBUF_BYTES = 1 << 20
+"""Receive buffer asked for each link socket (a swarm's requests can arrive in bursts)."""
 MAX_BATCH_BYTES = 1400
 """Largest datagram of batched telemetry: under a 1500-byte Ethernet MTU (no IP fragments off loopback)."""
+
+
+class BindError(OSError):
+    """A UDP port could not be bound; ``address`` is the (host, port) that failed. Its text names
+    it: ``udp 127.0.0.1:14580: Address already in use``."""
+
+    def __init__(self, address: Address, cause: OSError) -> None:
+        super().__init__(cause.errno, f"udp {address[0]}:{address[1]}: {cause.strerror or cause}")
+        self.address = address
+        self.in_use = cause.errno == errno.EADDRINUSE
+
+
+def bind_udp(local: Address, rcvbuf_bytes: int | None = None) -> socket.socket:
+    """A non-blocking UDP socket bound to ``local``, exclusively: no SO_REUSEADDR, so a port that
+    another process (another SITL with the same port offset, a PX4 SITL) holds is an error
+    (:class:`BindError`) rather than two processes silently sharing it."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        if rcvbuf_bytes is not None:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf_bytes)
+        sock.bind(local)
+    except OSError as exc:
+        sock.close()
+        raise BindError(local, exc) from None
+    sock.setblocking(False)
+    return sock
 
 
 class UdpLink:
@@ -44,11 +74,7 @@ class UdpLink:
         self.remote: Address = remote
         """Where datagrams go: the configured remote until a peer has sent something."""
         self.peer_seen = False
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-        self.sock.bind(local)
-        self.sock.setblocking(False)
+        self.sock = bind_udp(local, RCVBUF_BYTES)
         self.tx_bytes = 0
         self.tx_errors = 0
 

@@ -93,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
         h.addFilter(_RateLimit())
 
     from autopilot.sitl import Sitl, SitlConfig, describe_mode
+    from autopilot.transport import BindError
 
     cfg = SitlConfig(
         count=args.count, speedup=args.speedup, lockstep=args.lockstep, port_offset=args.port_offset,
@@ -101,6 +102,14 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     try:
         sitl = Sitl(scn, cfg)
+    except BindError as exc:
+        host, port = exc.address
+        if exc.in_use:
+            raise UserError(
+                f"udp {host}:{port} is already in use (another swarm sitl or PX4 SITL with --port-offset "
+                f"{args.port_offset}?); stop it or choose another --port-offset"
+            ) from None
+        raise UserError(f"cannot bind udp {host}:{port}: {exc.strerror}") from None
     except OSError as exc:
         raise UserError(f"cannot open the UDP ports (offset {args.port_offset}): {exc.strerror or exc}") from None
     signal.signal(signal.SIGTERM, lambda *_: sitl.stop())
