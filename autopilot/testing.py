@@ -25,12 +25,15 @@ def open_scenario(path: Path, source: Path | None = None) -> Path:
     return path
 
 
-def start_sitl(scenario: Path, count: int, port_offset: int, *extra: str) -> subprocess.Popen[str]:
-    """``python -m swarmcli sitl`` as a subprocess; its output goes to a temporary file (a pipe that
-    nobody reads would fill up and block the simulation), returned by :func:`stop_sitl`."""
+def start_sitl(scenario: Path | None, count: int | None, port_offset: int, *extra: str) -> subprocess.Popen[str]:
+    """``python -m swarmcli sitl`` as a subprocess (scenario None: none given, the empty world; count
+    None: no --count); its output goes to a temporary file (a pipe that nobody reads would fill up
+    and block the simulation), returned by :func:`stop_sitl`."""
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    cmd = [sys.executable, "-m", "swarmcli", "sitl", str(scenario), "--count", str(count)]
+    cmd = [sys.executable, "-m", "swarmcli", "sitl"]
+    cmd += [] if scenario is None else [str(scenario)]
+    cmd += [] if count is None else ["--count", str(count)]
     cmd += ["--port-offset", str(port_offset), *extra]
     log = tempfile.TemporaryFile(mode="w+")  # noqa: SIM115 - closed by stop_sitl
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, text=True)

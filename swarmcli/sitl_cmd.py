@@ -1,4 +1,7 @@
-"""``swarm sitl``: N JSBSim UAVs of a scenario as MAVLink 2 vehicles on UDP (PX4 SITL port layout)."""
+"""``swarm sitl``: N JSBSim UAVs of a scenario as MAVLink 2 vehicles on UDP (PX4 SITL port layout).
+
+Without a scenario it flies ``scenarios/empty.toml`` with one vehicle: PX4 SITL's default (``make
+px4_sitl``), an empty world at PX4's default home (47.397742 N, 8.545594 E, 488 m AMSL)."""
 
 from __future__ import annotations
 
@@ -7,6 +10,7 @@ import logging
 import math
 import signal
 import sys
+from pathlib import Path
 from typing import Any
 
 from swarmcli.errors import UserError
@@ -21,8 +25,15 @@ def add_parser(sub: Any) -> None:
         "local 18570+i -> 14550. Every socket binds to loopback unless --host says otherwise. Ctrl-C stops it. "
         "See docs/sitl.md.",
     )
-    p.add_argument("scenario", metavar="SCENARIO", help="scenario .toml file (3D)")
-    p.add_argument("--count", type=int, default=None, metavar="N", help="fly the first N UAVs (default: the fleet)")
+    p.add_argument(
+        "scenario", metavar="SCENARIO", nargs="?", default=None,
+        help="scenario .toml file (3D); default: scenarios/empty.toml with one vehicle (PX4 SITL's empty world at its "
+        "default home, 47.397742 N 8.545594 E 488 m AMSL)",
+    )  # fmt: skip
+    p.add_argument(
+        "--count", type=int, default=None, metavar="N",
+        help="fly the first N UAVs (default: the fleet; 1 without a SCENARIO)",
+    )  # fmt: skip
     pace = p.add_mutually_exclusive_group()
     pace.add_argument("--speedup", type=float, default=1.0, metavar="X", help="run X times faster than real time")
     pace.add_argument(
@@ -65,8 +76,17 @@ class _RateLimit(logging.Filter):
         return n <= 5
 
 
+EMPTY_WORLD = Path(__file__).resolve().parents[1] / "scenarios" / "empty.toml"
+"""The scenario of ``swarm sitl`` without one: PX4 SITL's empty world at its default home."""
+
+
 def run(args: argparse.Namespace) -> int:
     from flightsim.scenario import ScenarioError, load_scenario
+
+    if args.scenario is None:  # as `make px4_sitl`: one vehicle in an empty world at PX4's default home
+        args.scenario = str(EMPTY_WORLD)
+        if args.count is None:
+            args.count = 1
 
     try:
         scn = load_scenario(args.scenario)

@@ -89,3 +89,10 @@ def test_a_second_sitl_on_the_same_ports_is_refused(tmp_path: Path) -> None:
         assert first.poll() is None
     finally:
         stop_sitl(first)
+
+
+def test_no_scenario_flies_one_vehicle_in_the_empty_world() -> None:
+    r = _run("--port-offset", str(OFFSET), "--lockstep", "--duration", "1")
+    assert r.returncode == 0, r.stderr
+    assert "swarm sitl: empty, 1 vehicles" in r.stdout
+    assert f"{14580 + OFFSET} -> {14540 + OFFSET}" in r.stdout and f"{14581 + OFFSET}" not in r.stdout

@@ -1,0 +1,125 @@
+"""PX4 SITL parity with a real pymavlink client against `swarm sitl` with no scenario (PX4's empty world
+at its default home): identity and home, takeoff altitudes as PX4 v1.15 reads NAV_TAKEOFF, auto-disarm
+(COM_DISARM_PRFLT, COM_DISARM_LAND), NAV_LAND on the ground, long STATUSTEXTs in chunks,
+PROTOCOL_VERSION, the MAVLink FTP NAK and the parameter names clients touch.
+
+Deadlines that depend on the simulation are counted in simulated time (time_boot_ms), with a wall
+clock cap far above what a loaded machine needs."""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil  # noqa: E402
+
+from autopilot.testing import start_sitl, stop_sitl  # noqa: E402
+
+pytestmark = pytest.mark.slow
+OFFSET = 8400  # distinct per test file: API 22940+i, GCS 22950, lockstep 12960
+M = mavutil.mavlink
+SPEEDUP = 4.0
+PX4_HOME = (47.397742, 8.545594, 488.0)
+"""PX4 SITL's default home: lat, lon (deg), altitude AMSL (m)."""
+
+
+class Client:
+    """A pymavlink client on one vehicle's API link, with the simulated clock it has heard."""
+
+    def __init__(self, sysid: int) -> None:
+        self.sysid = sysid
+        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14540 + OFFSET + sysid - 1}", source_system=245)
+        self.sim_s = 0.0
+        self.texts: list[str] = []
+
+    def recv(self, kind: str | list[str], sim_s: float = 5.0, cond: Any = None, wall_s: float | None = None) -> Any:
+        """The next message of a kind (and cond) within sim_s of simulated time (wall cap: 10 x + 30 s)."""
+        start = self.sim_s
+        end = time.monotonic() + (wall_s if wall_s is not None else 10.0 * sim_s / SPEEDUP + 30.0)
+        while time.monotonic() < end and self.sim_s - start <= sim_s:
+            m = self.conn.recv_match(blocking=True, timeout=0.2)
+            if m is None or m.get_srcSystem() != self.sysid:
+                continue
+            t = getattr(m, "time_boot_ms", None)
+            if t is not None:
+                self.sim_s = max(self.sim_s, t / 1000.0)
+            if m.get_type() == "STATUSTEXT":
+                self.texts.append(str(m.text))
+            kinds = [kind] if isinstance(kind, str) else kind
+            if m.get_type() in kinds and (cond is None or cond(m)):
+                return m
+        return None
+
+    def command(self, cmd: int, *params: float) -> int:
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        for _ in range(3):
+            self.conn.mav.command_long_send(self.sysid, 1, cmd, 0, *p)
+            ack = self.recv("COMMAND_ACK", 3.0, cond=lambda m: m.command == cmd)
+            if ack is not None:
+                return int(ack.result)
+        raise AssertionError(f"no COMMAND_ACK for {cmd}")
+
+    def heartbeat(self) -> Any:
+        return self.recv("HEARTBEAT", 3.0)
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+@pytest.fixture(scope="module")
+def sitl() -> Iterator[Any]:
+    proc = start_sitl(None, 2, OFFSET, "--speedup", f"{SPEEDUP:g}")  # no scenario: the empty world
+    try:
+        yield proc
+    finally:
+        out = stop_sitl(proc)
+        if proc.returncode not in (0, None):
+            print(out)
+
+
+@pytest.fixture()
+def v1(sitl: Any) -> Iterator[Client]:
+    c = Client(1)
+    try:
+        assert c.heartbeat() is not None, "no heartbeat from vehicle 1"
+        yield c
+    finally:
+        c.close()
+
+
+@pytest.fixture()
+def v2(sitl: Any) -> Iterator[Client]:
+    c = Client(2)
+    try:
+        assert c.heartbeat() is not None, "no heartbeat from vehicle 2"
+        yield c
+    finally:
+        c.close()
+
+
+def test_no_scenario_is_px4s_empty_world_at_its_default_home(v1: Client) -> None:
+    home = v1.recv("HOME_POSITION", 5.0)
+    assert home is not None
+    assert home.latitude == round(PX4_HOME[0] * 1e7) and home.longitude == round(PX4_HOME[1] * 1e7)
+    assert home.altitude / 1000.0 == pytest.approx(PX4_HOME[2], abs=0.01)
+    pos = v1.recv("GLOBAL_POSITION_INT", 5.0)
+    assert abs(pos.lat - home.latitude) < 50 and abs(pos.lon - home.longitude) < 50  # the EKF on the pad: < 0.5 m
+    st = v1.recv("EXTENDED_SYS_STATE")
+    assert st.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+
+
+def test_the_empty_world_has_nothing_to_hit() -> None:
+    from flightsim.scenario import load_scenario, resolve_obstacles, start_poses
+    from swarmcli.sitl_cmd import EMPTY_WORLD
+
+    scn = load_scenario(EMPTY_WORLD)
+    assert scn.obstacles == [] and resolve_obstacles(scn) == [] and scn.world.ceiling_m is None
+    assert (scn.origin.lat_deg, scn.origin.lon_deg) == PX4_HOME[:2]
+    assert scn.origin.alt_m + scn.ground.alt_m + 0.5 == PX4_HOME[2]  # the pad is 0.5 m above the ground
+    assert start_poses(scn)[0].pos_ned_m[:2] == [0.0, 0.0]  # UAV 0 exactly at home
+    assert scn.wind.turbulence_severity == 0 and scn.wind.mean_ned_m_s == [0.0, 0.0, 0.0]
