@@ -173,7 +173,7 @@ class MissionProtocol:
         log.warning("mission upload aborted: %s", why)
         if self._upload_send is not None:
             self._ack(self._upload_send, self._upload_peer, result)
-        self.notify(f"mission upload failed: {why}"[:50], M.MAV_SEVERITY_WARNING)
+        self.notify(f"mission upload failed: {why}", M.MAV_SEVERITY_WARNING)
         self._upload = None
 
     def tick(self) -> None:

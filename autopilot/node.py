@@ -9,7 +9,8 @@ apply is logged and dropped, never raised into the simulation loop.
 
 State changes leave at once, besides their streams: a HEARTBEAT when the mode or the armed state
 changed, MISSION_CURRENT when the current mission item changed (MISSION_SET_CURRENT, an upload, or
-the vehicle advancing), MISSION_ITEM_REACHED and STATUSTEXTs. :meth:`VehicleNode.publish` runs after
+the vehicle advancing), MISSION_ITEM_REACHED and STATUSTEXTs (a long text in chunks,
+autopilot.statustext). :meth:`VehicleNode.publish` runs after
 every step and, for what the input changed, after the input is handled (the SITL calls it between
 steps too), so a client sees a change in the step it happens: PX4 sends MISSION_CURRENT at once on a
 change, and a heartbeat at once lets a ground station see a mode change at the time it happened
@@ -32,6 +33,7 @@ from autopilot.commands import Command, CommandHandler
 from autopilot.mission import MissionProtocol
 from autopilot.modes import mode_from_custom_mode
 from autopilot.params import ParamProtocol
+from autopilot.statustext import StatusTexts
 from autopilot.telemetry import BUILDERS, DEFAULT_RATES_HZ, GCS_DEFAULT_RATES_HZ, Streams
 from autopilot.transport import MavEndpoint, UdpLink
 from autopilot.vehicle import Vehicle
@@ -100,6 +102,7 @@ class VehicleNode:
         self.mission = MissionProtocol(
             lambda: vehicle.mission, vehicle.set_mission, vehicle.set_mission_current, self._notify
         )
+        self.status_texts = StatusTexts()
         self._hb_state = (vehicle.mode, vehicle.armed)
         """(mode, armed) of the last HEARTBEAT sent: a change sends one at once."""
 
@@ -245,7 +248,7 @@ class VehicleNode:
         cache: dict[int, list[Encoded]] = {}
         extra: list[Encoded] = []
         for sev, text in ev.texts:
-            extra.append(encode(M.MAVLink_statustext_message(sev, text.encode("ascii", errors="replace")[:50], 0, 0)))
+            extra += [encode(m) for m in self.status_texts.messages(sev, text)]
         for seq in ev.reached:
             extra.append(encode(M.MAVLink_mission_item_reached_message(seq)))
         if ev.mission_current_changed:

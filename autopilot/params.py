@@ -183,7 +183,7 @@ class ParamProtocol:
             err = self.store.set(name, self.store.decode(name, float(msg.param_value), int(msg.param_type)))
             if err is not None:
                 log.warning("PARAM_SET rejected: %s", err)
-                self.notify(f"param set rejected: {err}"[:50], mavlink.MAV_SEVERITY_WARNING)
+                self.notify(f"param set rejected: {err}", mavlink.MAV_SEVERITY_WARNING)
             # the reply carries the value now in force (the old one when rejected), as PX4 does
             send(self.value_msg(name))
             return True

@@ -283,7 +283,7 @@ class Vehicle:
     def say(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
         """Queue a STATUSTEXT (and log it)."""
         log.info("vehicle %d: %s", self.sysid, text)
-        self.events.texts.append((severity, text[:50]))
+        self.events.texts.append((severity, text))  # long texts go out in chunks (autopilot.statustext)
 
     @property
     def in_air(self) -> bool:
@@ -450,7 +450,7 @@ class Vehicle:
         self.say(f"Collision with {detail}: crashed", M.MAV_SEVERITY_CRITICAL)
 
     def on_out_of_bounds(self, detail: str) -> None:
-        self.say(f"Geofence: left the world {detail}"[:50], M.MAV_SEVERITY_WARNING)
+        self.say(f"Geofence: left the world {detail}", M.MAV_SEVERITY_WARNING)
 
     def on_launched(self, pos_ned_m: FloatArray, heading_rad: float, airspeed_m_s: float) -> None:
         """The sim launched the airframe: re-seat the estimator on the release pose."""

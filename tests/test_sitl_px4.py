@@ -123,3 +123,13 @@ def test_the_empty_world_has_nothing_to_hit() -> None:
     assert scn.origin.alt_m + scn.ground.alt_m + 0.5 == PX4_HOME[2]  # the pad is 0.5 m above the ground
     assert start_poses(scn)[0].pos_ned_m[:2] == [0.0, 0.0]  # UAV 0 exactly at home
     assert scn.wind.turbulence_severity == 0 and scn.wind.mean_ned_m_s == [0.0, 0.0, 0.0]
+
+
+def test_a_long_statustext_arrives_whole_in_chunks(v2: Client) -> None:
+    """The rejection of an out-of-range PARAM_SET is 58 characters: two chunks, one id, nothing cut."""
+    v2.conn.mav.param_set_send(2, 1, b"FW_AIRSPD_TRIM", 1e9, M.MAV_PARAM_TYPE_REAL32)
+    first = v2.recv("STATUSTEXT", 5.0, cond=lambda m: m.text.startswith("param set rejected"))
+    assert first is not None and first.id != 0 and first.chunk_seq == 0 and len(first.text) == 50
+    second = v2.recv("STATUSTEXT", 5.0, cond=lambda m: m.id == first.id and m.chunk_seq == 1)
+    assert second is not None
+    assert first.text + second.text == "param set rejected: FW_AIRSPD_TRIM: 1e+09 outside [14, 30]"

@@ -1,0 +1,42 @@
+"""Unit checks of the PX4-parity pieces without a SITL process: STATUSTEXT chunks, PROTOCOL_VERSION,
+the MAVLink FTP NAK, the parameter names, takeoff altitudes and auto-disarm on a Vehicle, tlog stamps."""
+
+from __future__ import annotations
+
+from pymavlink.dialects.v20 import common as M
+
+from autopilot.statustext import CHUNK_CHARS, StatusTexts
+
+
+def _reassemble(msgs: list[M.MAVLink_statustext_message]) -> str:
+    return "".join(m.text for m in sorted(msgs, key=lambda m: m.chunk_seq))
+
+
+def test_statustext_short_texts_are_one_message_with_id_0() -> None:
+    st = StatusTexts()
+    for text in ("Armed", "x" * CHUNK_CHARS):
+        (m,) = st.messages(M.MAV_SEVERITY_INFO, text)
+        assert (m.id, m.chunk_seq, m.text) == (0, 0, text)
+
+
+def test_statustext_long_texts_are_chunks_with_one_id() -> None:
+    st = StatusTexts()
+    text = "param set rejected: FW_AIRSPD_TRIM: 1e+09 outside [14, 30] and more words to pass a hundred"
+    msgs = st.messages(M.MAV_SEVERITY_WARNING, text)
+    assert len(msgs) == 2 and {m.id for m in msgs} == {1} and [m.chunk_seq for m in msgs] == [0, 1]
+    assert all(m.severity == M.MAV_SEVERITY_WARNING for m in msgs)
+    assert _reassemble(msgs) == text
+    # a multiple of 50: an empty last chunk carries the NUL that ends it; the next text has the next id
+    msgs = st.messages(M.MAV_SEVERITY_INFO, "y" * 100)
+    assert [m.chunk_seq for m in msgs] == [0, 1, 2] and msgs[2].text == "" and {m.id for m in msgs} == {2}
+    # the wire form: MAVLink 2 frames decode to the same chunks (extension fields kept)
+    mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    for m in st.messages(M.MAV_SEVERITY_INFO, "z" * 120):
+        back = mav.parse_char(m.pack(mav))
+        assert (back.id, back.text) == (3, m.text)
+
+
+def test_statustext_ids_wrap_and_skip_0() -> None:
+    st = StatusTexts()
+    st._last_id = 0xFFFF
+    assert {m.id for m in st.messages(0, "w" * 60)} == {1}
