@@ -16,7 +16,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.modes import FlightMode, mode_from_custom
-from autopilot.telemetry import BUILDERS, ON_REQUEST, Streams
+from autopilot.telemetry import BUILDERS, ON_REQUEST, PROTOCOL_VERSION_ID, Streams
 from autopilot.vehicle import ARM_FORCE_MAGIC, Vehicle
 
 log = logging.getLogger(__name__)
@@ -130,6 +130,8 @@ class CommandHandler:
             return self._request_message(int(p[0]), send)
         if c == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return self._request_message(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, send)
+        if c == M.MAV_CMD_REQUEST_PROTOCOL_VERSION:  # deprecated for REQUEST_MESSAGE 300; PX4 still answers it
+            return self._request_message(PROTOCOL_VERSION_ID, send)
         log.info("vehicle %d: unsupported command %d", v.sysid, c)
         return int(M.MAV_RESULT_UNSUPPORTED)
 

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.wire import Encoded, packer
+from autopilot.wire import Encoded, packer, truncate
 
 if TYPE_CHECKING:
     from autopilot.vehicle import Vehicle
@@ -321,6 +321,23 @@ def autopilot_version(v: Vehicle) -> Any:
     )  # fmt: skip
 
 
+PROTOCOL_VERSION_ID = 300
+"""PROTOCOL_VERSION's message id. The message left the MAVLink XML in 2025 (deprecated; pymavlink
+2.4.50's dialects lack it) but PX4 v1.15/v1.16 still answer MAV_CMD_REQUEST_PROTOCOL_VERSION and
+REQUEST_MESSAGE 300 with it, and QGroundControl asks: it is packed here from its definition."""
+PROTOCOL_VERSION_CRC_EXTRA = 217
+"""CRC extra of PROTOCOL_VERSION (uint16 version, min_version, max_version; uint8[8] spec_version_hash,
+library_version_hash), computed as mavgen does (tests/test_px4_units.py checks it)."""
+_PROTOCOL_VERSION = struct.Struct("<HHH8s8s")
+
+
+def protocol_version(v: Vehicle) -> Encoded:
+    """PROTOCOL_VERSION (MAVLink 2 only): speaks 2.0, accepts 1.0..2.0, as PX4 on a MAVLink 2 link; the
+    spec and library git hashes are zero (no MAVLink C library to take them from)."""
+    payload = _PROTOCOL_VERSION.pack(200, 100, 200, bytes(8), bytes(8))
+    return truncate(PROTOCOL_VERSION_ID, PROTOCOL_VERSION_CRC_EXTRA, payload)
+
+
 Builder = Callable[["Vehicle"], Any]
 """Returns a pymavlink message, an autopilot.wire.Encoded, a list of either, or None (nothing to send)."""
 
@@ -345,6 +362,7 @@ BUILDERS: dict[int, Builder] = {
 
 ON_REQUEST: dict[int, Builder] = {
     M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
+    PROTOCOL_VERSION_ID: protocol_version,
 }
 """Messages sent only on REQUEST_MESSAGE."""
 

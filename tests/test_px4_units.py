@@ -40,3 +40,21 @@ def test_statustext_ids_wrap_and_skip_0() -> None:
     st = StatusTexts()
     st._last_id = 0xFFFF
     assert {m.id for m in st.messages(0, "w" * 60)} == {1}
+
+
+def test_protocol_version_crc_extra_is_mavgens() -> None:
+    """PROTOCOL_VERSION (gone from pymavlink's dialects) packed by hand: the CRC extra as mavgen computes it."""
+    from pymavlink.generator.mavcrc import x25crc
+
+    from autopilot.telemetry import PROTOCOL_VERSION_CRC_EXTRA, protocol_version
+
+    crc = x25crc()
+    crc.accumulate_str("PROTOCOL_VERSION ")
+    for typ, name, n in (("uint16_t", "version", 0), ("uint16_t", "min_version", 0), ("uint16_t", "max_version", 0),
+                         ("uint8_t", "spec_version_hash", 8), ("uint8_t", "library_version_hash", 8)):  # fmt: skip
+        crc.accumulate_str(f"{typ} {name} ")
+        if n:
+            crc.accumulate([n])
+    assert (crc.crc & 0xFF) ^ (crc.crc >> 8) == PROTOCOL_VERSION_CRC_EXTRA
+    msg_id, _, payload = protocol_version(None)  # type: ignore[arg-type]
+    assert msg_id == 300 and payload == bytes([200, 0, 100, 0, 200])  # MAVLink 2 cuts the zero hashes

@@ -8,7 +8,10 @@ clock cap far above what a loaded machine needs."""
 
 from __future__ import annotations
 
+import contextlib
 import os
+import socket
+import struct
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -39,15 +42,16 @@ class Client:
 
     def recv(self, kind: str | list[str], sim_s: float = 5.0, cond: Any = None, wall_s: float | None = None) -> Any:
         """The next message of a kind (and cond) within sim_s of simulated time (wall cap: 10 x + 30 s)."""
-        start = self.sim_s
+        start = self.sim_s if self.sim_s > 0.0 else None  # None: no clock heard yet, it starts at the first
         end = time.monotonic() + (wall_s if wall_s is not None else 10.0 * sim_s / SPEEDUP + 30.0)
-        while time.monotonic() < end and self.sim_s - start <= sim_s:
+        while time.monotonic() < end and (start is None or self.sim_s - start <= sim_s):
             m = self.conn.recv_match(blocking=True, timeout=0.2)
             if m is None or m.get_srcSystem() != self.sysid:
                 continue
             t = getattr(m, "time_boot_ms", None)
             if t is not None:
                 self.sim_s = max(self.sim_s, t / 1000.0)
+                start = self.sim_s if start is None else start
             if m.get_type() == "STATUSTEXT":
                 self.texts.append(str(m.text))
             kinds = [kind] if isinstance(kind, str) else kind
@@ -133,3 +137,54 @@ def test_a_long_statustext_arrives_whole_in_chunks(v2: Client) -> None:
     second = v2.recv("STATUSTEXT", 5.0, cond=lambda m: m.id == first.id and m.chunk_seq == 1)
     assert second is not None
     assert first.text + second.text == "param set rejected: FW_AIRSPD_TRIM: 1e+09 outside [14, 30]"
+
+
+def _v2_frames(data: bytes) -> list[tuple[int, bytes, bytes]]:
+    """(msgid, payload, whole frame) of each unsigned MAVLink 2 frame in a datagram."""
+    out, k = [], 0
+    while k + 12 <= len(data) and data[k] == 0xFD:
+        n = data[k + 1]
+        f = data[k : k + 12 + n]
+        out.append((f[7] | f[8] << 8 | f[9] << 16, f[10 : 10 + n], f))
+        k += 12 + n + (13 if data[k + 2] & 1 else 0)
+    return out
+
+
+def test_protocol_version_on_request(sitl: Any) -> None:
+    """MAV_CMD_REQUEST_PROTOCOL_VERSION and REQUEST_MESSAGE 300 both: ACCEPTED and a PROTOCOL_VERSION
+    (2.0, accepting 1.0..2.0). pymavlink 2.4.50 no longer knows message 300, so the frames are read raw:
+    id 300 with a valid CRC (extra 217)."""
+    from autopilot.telemetry import PROTOCOL_VERSION_CRC_EXTRA
+    from autopilot.wire import frame
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 14540 + OFFSET))  # vehicle 1's API remote
+    sock.settimeout(0.5)
+    mav = M.MAVLink(None, srcSystem=245, srcComponent=190)
+    try:
+        peer = None
+        end = time.monotonic() + 60
+        while peer is None and time.monotonic() < end:
+            with contextlib.suppress(TimeoutError):
+                _, peer = sock.recvfrom(65536)
+        assert peer is not None, "nothing from vehicle 1"
+        for cmd, p1 in ((M.MAV_CMD_REQUEST_PROTOCOL_VERSION, 1.0),
+                        (M.MAV_CMD_REQUEST_MESSAGE, 300.0)):  # fmt: skip
+            sock.sendto(M.MAVLink_command_long_message(1, 1, cmd, 0, p1, 0, 0, 0, 0, 0, 0).pack(mav), peer)
+            pv = acked = None
+            end = time.monotonic() + 30
+            while (pv is None or acked is None) and time.monotonic() < end:
+                with contextlib.suppress(TimeoutError):
+                    data, _ = sock.recvfrom(65536)
+                    for msgid, payload, f in _v2_frames(data):
+                        if msgid == 300:
+                            seq, sysid, compid = f[4], f[5], f[6]
+                            assert frame((300, PROTOCOL_VERSION_CRC_EXTRA, payload), seq, sysid, compid) == f
+                            pv = struct.unpack("<HHH", payload.ljust(22, b"\0")[:6])
+                        elif msgid == M.MAVLINK_MSG_ID_COMMAND_ACK:
+                            ack = M.MAVLink(None).parse_char(f)
+                            if ack.command == cmd:
+                                acked = ack.result
+            assert acked == M.MAV_RESULT_ACCEPTED and pv == (200, 100, 200), (cmd, acked, pv)
+    finally:
+        sock.close()
