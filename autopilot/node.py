@@ -2,7 +2,7 @@
 
 A :class:`VehicleNode` owns a :class:`~autopilot.vehicle.Vehicle` and two
 :class:`~autopilot.transport.MavEndpoint` (PX4 SITL layout: API link local 14580+i -> 14540+i, GCS
-link local 18570+i -> 14550). Received messages go to the command, mission and parameter
+link local 18570+i -> 14550). Received messages go to the command, mission, parameter and FTP
 microservices and to the offboard / manual / time-sync handlers; each link has its own telemetry
 schedule. Messages addressed to another system are ignored; anything that fails to decode or to
 apply is logged and dropped, never raised into the simulation loop.
@@ -30,6 +30,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.commands import Command, CommandHandler
+from autopilot.ftp import FtpServer
 from autopilot.mission import MissionProtocol
 from autopilot.modes import mode_from_custom_mode
 from autopilot.params import ParamProtocol
@@ -102,6 +103,7 @@ class VehicleNode:
         self.mission = MissionProtocol(
             lambda: vehicle.mission, vehicle.set_mission, vehicle.set_mission_current, self._notify
         )
+        self.ftp = FtpServer()
         self.status_texts = StatusTexts()
         self._hb_state = (vehicle.mode, vehicle.armed)
         """(mode, armed) of the last HEARTBEAT sent: a change sends one at once."""
@@ -162,7 +164,7 @@ class VehicleNode:
                 log.info("vehicle %d: command %d -> result %d", v.sysid, cmd.command, result)
             ep.send(M.MAVLink_command_ack_message(cmd.command, result, 0, 0, cmd.source[0], cmd.source[1]))
             return
-        if self.params.handle(msg, send) or self.mission.handle(msg, send):
+        if self.params.handle(msg, send) or self.mission.handle(msg, send) or self.ftp.handle(msg, send):
             return
         if t == "SET_MODE":
             mode = mode_from_custom_mode(int(msg.custom_mode))

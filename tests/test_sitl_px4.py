@@ -12,8 +12,11 @@ import contextlib
 import os
 import socket
 import struct
+import subprocess
+import sys
 import time
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -21,6 +24,7 @@ import pytest
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
+from autopilot.params import load_param_defs  # noqa: E402
 from autopilot.testing import start_sitl, stop_sitl  # noqa: E402
 
 pytestmark = pytest.mark.slow
@@ -188,3 +192,35 @@ def test_protocol_version_on_request(sitl: Any) -> None:
             assert acked == M.MAV_RESULT_ACCEPTED and pv == (200, 100, 200), (cmd, acked, pv)
     finally:
         sock.close()
+
+
+def test_mavproxy_parameter_download_falls_back_from_ftp_at_once(sitl: Any, tmp_path: Path) -> None:
+    """MAVProxy tries MAVLink FTP (@PARAM/param.pck) first: one NAK ("ftp open failed", no FTP retry),
+    then PARAM_REQUEST_LIST, and the whole list arrives (before: ~10 s of FTP retries, then the list)."""
+    mavproxy = Path(sys.executable).with_name("mavproxy.py")
+    if not mavproxy.exists():
+        pytest.skip("MAVProxy is not installed")
+    n = len(load_param_defs())
+    mp = subprocess.Popen(
+        [sys.executable, str(mavproxy), f"--master=udpin:127.0.0.1:{14550 + OFFSET}", "--target-system=1",
+         "--non-interactive", "--no-state", "--default-modules=ftp,param", "--cmd=ftp set debug 1"],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    lines: list[str] = []
+    try:
+        assert mp.stdout is not None
+        end = time.monotonic() + 90
+        while time.monotonic() < end:
+            line = mp.stdout.readline()
+            if not line:
+                break
+            lines.append(line.rstrip())
+            if "Received" in line and "parameters" in line:
+                break
+    finally:
+        mp.kill()
+        mp.wait()
+    out = "\n".join(lines)
+    assert f"Received {n} parameters" in out, out
+    assert "ftp open failed" in out and "FTP: retry request" not in out and "timed out" not in out, out
+    assert out.index("ftp open failed") < out.index(f"Received {n} parameters")
