@@ -219,6 +219,12 @@ class Vehicle:
         """The latest ray distances (set by the sim)."""
         self.last_gps: tuple[FloatArray, FloatArray] | None = None
         """The latest raw GPS fix (pos NED m, vel NED m/s)."""
+        self._armed_s = 0.0
+        """When the vehicle was last armed (simulated s): COM_DISARM_PRFLT counts from it."""
+        self._taken_off_since_arming = False
+        self._landed_s: float | None = None
+        """When the vehicle last touched down (simulated s), for COM_DISARM_LAND; None: not since arming."""
+        self.params.set("MAV_SYS_ID", self.sysid)  # each vehicle's own id (an id over 250 keeps the default)
         self._build_estimator()
         self._apply_params()
         self.params.on_change(lambda _n, _v: self._apply_params())
@@ -317,6 +323,7 @@ class Vehicle:
             self.say("Arming denied: switch to a flight mode first", M.MAV_SEVERITY_WARNING)
             return int(M.MAV_RESULT_DENIED)
         self.armed = True
+        self._armed_s, self._taken_off_since_arming, self._landed_s = self.time_s, self.in_air, None
         self.say("Armed")
         return int(M.MAV_RESULT_ACCEPTED)
 
@@ -358,15 +365,26 @@ class Vehicle:
         return int(M.MAV_RESULT_ACCEPTED)
 
     def takeoff(self, alt_above_home_m: float | None = None) -> int:
-        """NAV_TAKEOFF: launch (if parked) and climb to alt_above_home_m (default MIS_TAKEOFF_ALT)."""
+        """NAV_TAKEOFF: launch (if parked) and climb to alt_above_home_m, as PX4 v1.15's navigator
+        (Takeoff::set_takeoff_position): None (param7 NaN) is MIS_TAKEOFF_ALT above the current height;
+        a target below the vehicle is not descended to ("Already higher than takeoff altitude"; on the
+        pad: the vehicle climbs out to the launch's release height SIM_LAUNCH_ALT and loiters there).
+        Above MIS_TAKEOFF_ALT's max: DENIED."""
         if not self.armed:
             self.say("Takeoff denied: disarmed", M.MAV_SEVERITY_WARNING)
             return int(M.MAV_RESULT_DENIED)
-        alt = self.params["MIS_TAKEOFF_ALT"] if alt_above_home_m is None else alt_above_home_m
-        d = self.params.defs["MIS_TAKEOFF_ALT"]
-        if not d.min <= alt <= d.max:
-            self.say(f"Takeoff denied: altitude {alt:.0f} m out of range", M.MAV_SEVERITY_WARNING)
+        here = float(-self.estimate.pos_ned_m[2]) - self.home_alt_m if self.in_air else 0.0
+        if alt_above_home_m is None:
+            alt = here + self.params["MIS_TAKEOFF_ALT"]
+            self.say(f"Using default takeoff altitude: {self.params['MIS_TAKEOFF_ALT']:.1f} m")
+        else:
+            alt = alt_above_home_m
+        if not alt <= self.params.defs["MIS_TAKEOFF_ALT"].max:
+            self.say(f"Takeoff denied: altitude {alt:.0f} m above home out of range", M.MAV_SEVERITY_WARNING)
             return int(M.MAV_RESULT_DENIED)
+        if alt < here:
+            self.say("Already higher than takeoff altitude", M.MAV_SEVERITY_CRITICAL)
+            alt = here
         self.takeoff_alt_m = alt
         self.set_mode(FlightMode.TAKEOFF)
         return int(M.MAV_RESULT_ACCEPTED)
@@ -377,9 +395,14 @@ class Vehicle:
         return self.set_mode(FlightMode.RTL)
 
     def land(self) -> int:
-        if self.landed:
+        """NAV_LAND: AUTO.LAND here; on the ground too (PX4 v1.15 accepts it there: the mode changes,
+        the vehicle stays put)."""
+        if self.crashed:
             return int(M.MAV_RESULT_DENIED)
-        return self.set_mode(FlightMode.LAND)
+        self.say("Landing at current position")
+        result = self.set_mode(FlightMode.LAND)
+        self.landing = self.landing and self.in_air  # on the ground: nothing to land
+        return result
 
     def reposition(self, lat_deg: float, lon_deg: float, alt_amsl_m: float, radius_m: float, speed_m_s: float) -> int:
         """DO_REPOSITION: loiter at the given point (NaN keeps the current value of that field)."""
@@ -455,6 +478,7 @@ class Vehicle:
     def on_launched(self, pos_ned_m: FloatArray, heading_rad: float, airspeed_m_s: float) -> None:
         """The sim launched the airframe: re-seat the estimator on the release pose."""
         self.landed = False
+        self._taken_off_since_arming, self._landed_s = True, None
         self._launch_time_s = self.time_s
         vel = np.array([math.cos(heading_rad), math.sin(heading_rad), 0.0]) * airspeed_m_s
         self.ekf.reset_at(pos_ned_m, vel)
@@ -478,6 +502,7 @@ class Vehicle:
         """
         self.landed = False
         self.armed = True
+        self._taken_off_since_arming = True
         self.mode = FlightMode.POSCTL
         pos = np.asarray(pos_ned_m, dtype=float).copy()
         vel = np.asarray(vel_ned_m_s, dtype=float).copy()
@@ -498,12 +523,28 @@ class Vehicle:
         self.say("Air start: armed, in the air, POSCTL")
 
     def on_parked(self) -> None:
+        """Touchdown: parked where it is; it disarms COM_DISARM_LAND later (:meth:`_auto_disarm`)."""
         self.landed = True
         self.landing = False
-        self.armed = False
+        self._landed_s = self.time_s
         self.say("Landing detected")
-        self.say("Disarmed")
         self.mode = FlightMode.LOITER
+
+    def _auto_disarm(self) -> None:
+        """PX4 v1.15's Commander::handleAutoDisarm: armed on the ground without a takeoff for
+        COM_DISARM_PRFLT s, or COM_DISARM_LAND s after a touchdown (not while landed amid a mission)."""
+        if not self.armed or self.in_air:
+            return
+        p = self.params
+        if self._taken_off_since_arming:
+            amid_mission = self.mode == FlightMode.MISSION and self.mission_current < len(self.mission)
+            t = p["COM_DISARM_LAND"]
+            if t > 0 and not amid_mission and self._landed_s is not None and self.time_s - self._landed_s >= t:
+                self.armed = False
+                self.say("Disarmed by landing")
+        elif p["COM_DISARM_PRFLT"] > 0 and self.time_s - self._armed_s >= p["COM_DISARM_PRFLT"]:
+            self.armed = False
+            self.say("Disarmed by auto preflight disarming")
 
     # --- the control step ---------------------------------------------------------------------
 
@@ -586,6 +627,7 @@ class Vehicle:
                 wind_ned_m_s=self.estimate.wind_ned_m_s,
                 accel_body_m_s2=truth.accel_body_m_s2.copy(),
             )
+        self._auto_disarm()
         self._failsafes()
         controls = self._fly(dt_s)
         self.controls = controls
@@ -657,13 +699,14 @@ class Vehicle:
             a = self.pad_pos_ned_m[:2]
             b = a + 5000.0 * np.array([math.cos(self.pad_heading_rad), math.sin(self.pad_heading_rad)])
             accel = self.l1.line(pos_ne, vel_ne, a, b)
-            alt_sp = self.home_alt_m + self.takeoff_alt_m
+            # a target under the hand launch's release height: hold that height (PX4 climbs out, then loiters)
+            alt_sp = self.home_alt_m + max(self.takeoff_alt_m, self.params["SIM_LAUNCH_ALT"])
             pitch_min = self.params["FW_TKO_PITCH_MIN"] * _DEG if alt < alt_sp - 10.0 else None
             roll_lim = min(roll_lim, 15 * _DEG)
             if alt > alt_sp - 3.0:
                 self.say("Takeoff finished")
                 self.set_mode(self._takeoff_then)
-                self.loiter_alt_m = alt_sp
+                self.loiter_alt_m = max(alt_sp, alt)  # a target under the climb-out: loiter there (not lower)
         elif mode == FlightMode.MISSION:
             accel, alt_sp = self._fly_mission(pos_ne, vel_ne, alt)
         elif mode == FlightMode.RTL:

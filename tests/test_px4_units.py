@@ -3,9 +3,17 @@ the MAVLink FTP NAK, the parameter names, takeoff altitudes and auto-disarm on a
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
+import pytest
 from pymavlink.dialects.v20 import common as M
 
+from autopilot.modes import FlightMode
+from autopilot.params import load_param_defs
 from autopilot.statustext import CHUNK_CHARS, StatusTexts
+from autopilot.vehicle import SensorSample, Vehicle
+from flightsim.geodesy import GeodeticOrigin
 
 
 def _reassemble(msgs: list[M.MAVLink_statustext_message]) -> str:
@@ -95,3 +103,123 @@ def test_ftp_server_answers_the_sender_only_for_component_1() -> None:
         if answered:
             assert (sent[0].target_system, sent[0].target_component) == (255, 190)
     assert not FtpServer().handle(M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3), sent.append)
+
+
+# --- takeoff, landing and auto-disarm on a Vehicle (PX4 v1.15's navigator and commander) -----------
+
+G = 9.80665
+HOME_AMSL_M = 488.0
+
+
+def _vehicle(index: int = 0) -> Vehicle:
+    origin = GeodeticOrigin(lat_deg=47.397742, lon_deg=8.545594, alt_m=HOME_AMSL_M - 0.5)
+    v = Vehicle(index, origin, np.array([0.0, 0.0, -0.5]), 0.0, 0.0)
+    v.events.texts.clear()
+    return v
+
+
+def _run_to(v: Vehicle, t_s: float, dt_s: float = 0.025) -> None:
+    """Control steps of a vehicle resting on the ground until simulated time t_s."""
+    while v.time_s < t_s - 1e-9:
+        s = SensorSample(round(v.time_s + dt_s, 6), np.zeros(3), np.array([0.0, 0.0, -G]), 0.5, 0.0)
+        v.update(s, None, dt_s)
+
+
+def _texts(v: Vehicle) -> list[str]:
+    return [t for _, t in v.events.texts]
+
+
+def _takeoff_cmd(v: Vehicle, z: float, frame: int | None = None) -> int:
+    """NAV_TAKEOFF as COMMAND_LONG (frame None: param7 AMSL) or COMMAND_INT in ``frame``."""
+    from autopilot.commands import Command, CommandHandler
+    from autopilot.telemetry import Streams
+
+    nan = math.nan
+    f = int(M.MAV_FRAME_GLOBAL) if frame is None else frame
+    cmd = Command(int(M.MAV_CMD_NAV_TAKEOFF), (0.0, 0.0, 0.0, nan, nan, nan, z), f, (245, 190))
+    return CommandHandler(v).handle(cmd, Streams({}), lambda _m: None)
+
+
+def test_takeoff_param7_is_amsl_as_px4_reads_it() -> None:
+    """MAVProxy's `takeoff 40` is COMMAND_LONG param7 = 40: 40 m AMSL, below the pad at 488 m. PX4 v1.15
+    accepts it, says "Already higher than takeoff altitude" and does not descend: a target of the pad."""
+    v = _vehicle()
+    assert v.arm() == M.MAV_RESULT_ACCEPTED
+    assert _takeoff_cmd(v, 40.0) == M.MAV_RESULT_ACCEPTED
+    assert v.mode == FlightMode.TAKEOFF and v.takeoff_alt_m == pytest.approx(0.0)
+    assert "Already higher than takeoff altitude" in _texts(v)
+    # AMSL above home: taken as it is
+    assert _takeoff_cmd(v, HOME_AMSL_M + 80.0) == M.MAV_RESULT_ACCEPTED and v.takeoff_alt_m == pytest.approx(80.0)
+    # above MIS_TAKEOFF_ALT's max above home: DENIED
+    assert _takeoff_cmd(v, HOME_AMSL_M + 900.0) == M.MAV_RESULT_DENIED and v.takeoff_alt_m == pytest.approx(80.0)
+
+
+def test_takeoff_nan_is_mis_takeoff_alt_and_relative_frames_are_above_home() -> None:
+    v = _vehicle()
+    v.arm()
+    v.params.set("MIS_TAKEOFF_ALT", 35.0)
+    assert _takeoff_cmd(v, math.nan) == M.MAV_RESULT_ACCEPTED and v.takeoff_alt_m == pytest.approx(35.0)
+    assert "Using default takeoff altitude: 35.0 m" in _texts(v)
+    for frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+        assert _takeoff_cmd(v, 40.0, int(frame)) == M.MAV_RESULT_ACCEPTED and v.takeoff_alt_m == pytest.approx(40.0)
+    assert _takeoff_cmd(v, HOME_AMSL_M + 60.0, int(M.MAV_FRAME_GLOBAL_INT)) == M.MAV_RESULT_ACCEPTED
+    assert v.takeoff_alt_m == pytest.approx(60.0)
+    disarmed = _vehicle()
+    assert _takeoff_cmd(disarmed, math.nan) == M.MAV_RESULT_DENIED and disarmed.mode == FlightMode.LOITER
+
+
+def test_armed_on_the_ground_without_takeoff_disarms_after_com_disarm_prflt() -> None:
+    v = _vehicle()
+    v.arm()
+    _run_to(v, 9.9)
+    assert v.armed
+    _run_to(v, 10.05)
+    assert not v.armed and "Disarmed by auto preflight disarming" in _texts(v)
+    # re-armed later: the timeout counts from the new arming; <= 0 never disarms
+    v.params.set("COM_DISARM_PRFLT", 4.0)
+    v.arm()
+    _run_to(v, 13.9)
+    assert v.armed
+    _run_to(v, 14.1)
+    assert not v.armed
+    v.params.set("COM_DISARM_PRFLT", -1.0)
+    v.arm()
+    _run_to(v, 60.0)
+    assert v.armed
+
+
+def test_a_landed_vehicle_disarms_com_disarm_land_after_touchdown() -> None:
+    v = _vehicle()
+    v.arm()
+    v.on_launched(np.array([0.0, 0.0, -12.5]), 0.0, 23.0)
+    v.time_s = 30.0  # a flight, then touchdown: the sim parks the airframe
+    v.on_parked()
+    assert v.armed and v.landed
+    _run_to(v, 31.9)
+    assert v.armed  # COM_DISARM_LAND = 2 s; the preflight timeout no longer applies after a takeoff
+    _run_to(v, 32.05)
+    assert not v.armed and _texts(v)[-1] == "Disarmed by landing"
+    w = _vehicle()
+    w.params.set("COM_DISARM_LAND", -1.0)
+    w.arm()
+    w.on_launched(np.array([0.0, 0.0, -12.5]), 0.0, 23.0)
+    w.on_parked()
+    _run_to(w, 40.0)
+    assert w.armed  # disabled: stays armed on the ground, as PX4
+
+
+def test_nav_land_on_the_ground_is_accepted_as_px4() -> None:
+    v = _vehicle()
+    assert v.land() == M.MAV_RESULT_ACCEPTED
+    assert v.mode == FlightMode.LAND and v.landed and not v.landing
+    assert "Landing at current position" in _texts(v)
+
+
+def test_each_vehicle_reports_its_own_mav_sys_id_and_the_client_parameters_exist() -> None:
+    assert _vehicle(2).params["MAV_SYS_ID"] == 3
+    defs = load_param_defs()
+    for name in ("SYS_AUTOSTART", "MAV_SYS_ID", "NAV_RCL_ACT", "GF_ACTION", "COM_DISARM_PRFLT", "COM_DISARM_LAND",
+                 "NAV_ACC_RAD", "NAV_LOITER_RAD", "NAV_FW_ALT_RAD", "MIS_TAKEOFF_ALT", "COM_RC_IN_MODE"):  # fmt: skip
+        d = defs[name]
+        assert d.px4 and d.description, name
+    assert defs["SYS_AUTOSTART"].default == 1030 and defs["COM_DISARM_PRFLT"].default == 10.0

@@ -240,12 +240,14 @@ def test_gcs_link_loss_action_land_to_touchdown(vehicles: list[Vehicle]) -> None
         assert v.wait_mode("LAND", 10)
         st = v.recv("EXTENDED_SYS_STATE", 5.0)
         assert st is not None and st.landed_state == M.MAV_LANDED_STATE_LANDING
-        # AUTO.LAND glides down to touchdown, then the vehicle disarms on the ground
+        # AUTO.LAND glides down to touchdown, then the vehicle disarms on the ground (COM_DISARM_LAND, 2 s later)
         st = v.recv("EXTENDED_SYS_STATE", 90.0, cond=lambda m: m.landed_state == M.MAV_LANDED_STATE_ON_GROUND)
         assert st is not None, v.texts
-        hb = v.recv("HEARTBEAT", 5.0)
-        assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+        hb = v.recv("HEARTBEAT", 15.0, cond=lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+        assert hb is not None, v.texts
         assert any("Landing detected" in t for t in v.texts)
+        landed_text = "Disarmed by landing"  # in the datagram of the heartbeat, after it
+        assert landed_text in v.texts or v.recv("STATUSTEXT", 5.0, cond=lambda m: m.text == landed_text), v.texts
         pos = v.recv("GLOBAL_POSITION_INT", 5.0)
         assert abs(pos.relative_alt) < 5000  # on the ground near home height, mm
     finally:

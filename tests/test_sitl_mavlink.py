@@ -209,7 +209,8 @@ def _mode(conn: Any, sysid: int = 1) -> str:
 def test_mode_changes_takeoff_and_flight(sitl: Any) -> None:
     assert command(sitl, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
     nan = float("nan")
-    assert command(sitl, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, 0.0) == M.MAV_RESULT_DENIED  # 0 m AMSL
+    # param7 is AMSL (PX4): 1388 m is ~900 m above home, over MIS_TAKEOFF_ALT's max (500 m)
+    assert command(sitl, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, 1388.0) == M.MAV_RESULT_DENIED
     assert command(sitl, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan) == M.MAV_RESULT_ACCEPTED
     assert _mode(sitl) == "TAKEOFF"
     # climbs to MIS_TAKEOFF_ALT (50 m) and loiters; the estimate is reported, not truth

@@ -224,3 +224,53 @@ def test_mavproxy_parameter_download_falls_back_from_ftp_at_once(sitl: Any, tmp_
     assert f"Received {n} parameters" in out, out
     assert "ftp open failed" in out and "FTP: retry request" not in out and "timed out" not in out, out
     assert out.index("ftp open failed") < out.index(f"Received {n} parameters")
+
+
+def _mode(m: Any) -> str:
+    return str(mavutil.mode_string_v10(m))
+
+
+def test_mavproxy_takeoff_40_is_40_m_amsl_as_on_px4(v1: Client) -> None:
+    """MAVProxy's `takeoff 40` sends COMMAND_LONG NAV_TAKEOFF with params 1-6 = 0 and param7 = 40
+    (MAVProxy/modules/mavproxy_cmdlong.py): PX4 reads 40 m AMSL, below home (488 m): accepted, "Already
+    higher than takeoff altitude", no descent. The hand launch releases at SIM_LAUNCH_ALT (12 m) and the
+    vehicle loiters there, in the empty world, without touching anything."""
+    # MAVProxy (an earlier test) sent GCS heartbeats and went silent: no GCS-loss RTL in this flight
+    v1.conn.mav.param_set_send(1, 1, b"NAV_DLL_ACT", struct.unpack("<f", struct.pack("<i", 0))[0],
+                               M.MAV_PARAM_TYPE_INT32)  # fmt: skip
+    assert v1.recv("PARAM_VALUE", 5.0, cond=lambda m: m.param_id == "NAV_DLL_ACT") is not None
+    assert v1.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    assert v1.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 40.0) == M.MAV_RESULT_ACCEPTED
+    assert v1.recv("STATUSTEXT", 5.0, cond=lambda m: m.text == "Already higher than takeoff altitude") is not None
+    hb = v1.recv("HEARTBEAT", 30.0, cond=lambda m: _mode(m) == "LOITER" and "Takeoff finished" in v1.texts)
+    assert hb is not None and hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, v1.texts
+    heights = []
+    t_end = v1.sim_s + 30.0
+    while v1.sim_s < t_end:
+        pos = v1.recv("GLOBAL_POSITION_INT", 5.0)
+        assert pos is not None
+        heights.append(pos.relative_alt / 1000.0)
+    assert min(heights) > 6.0 and max(heights) < 25.0, (min(heights), max(heights))
+    assert not [t for t in v1.texts if "Collision" in t], v1.texts
+    st = v1.recv("EXTENDED_SYS_STATE", 5.0)
+    assert st.landed_state == M.MAV_LANDED_STATE_IN_AIR
+
+
+def test_auto_disarm_after_com_disarm_prflt_in_simulated_time(v2: Client) -> None:
+    """Armed on the pad without a takeoff: disarmed COM_DISARM_PRFLT (set to 3 s) of simulated time after
+    arming, with PX4's text; the vehicle stays where it is."""
+    v2.conn.mav.param_set_send(2, 1, b"COM_DISARM_PRFLT", 3.0, M.MAV_PARAM_TYPE_REAL32)
+    pv = v2.recv("PARAM_VALUE", 5.0, cond=lambda m: m.param_id == "COM_DISARM_PRFLT")
+    assert pv is not None and pv.param_value == pytest.approx(3.0)
+    assert v2.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    armed_s = v2.sim_s
+    hb = v2.recv("HEARTBEAT", 10.0, cond=lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert hb is not None
+    assert 2.5 <= v2.sim_s - armed_s <= 4.5  # the heartbeat at once on the change, timed by the streams around it
+    assert v2.recv("STATUSTEXT", 3.0, cond=lambda m: m.text == "Disarmed by auto preflight disarming") or (
+        "Disarmed by auto preflight disarming" in v2.texts
+    )
+    # NAV_LAND on the ground: accepted as PX4 does (AUTO.LAND, nothing moves)
+    assert v2.command(M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED
+    assert v2.recv("HEARTBEAT", 3.0, cond=lambda m: _mode(m) == "LAND") is not None
+    assert v2.recv("EXTENDED_SYS_STATE", 3.0).landed_state == M.MAV_LANDED_STATE_ON_GROUND
