@@ -3,7 +3,8 @@
 Every vehicle's GCS link sends to this port from its own address (18570 + i + K), so the socket
 keeps one parser per peer address (frames of several vehicles never mix in one parser) and sends
 to a vehicle at the address its messages came from (a vehicle link "answers whoever last sent to
-it"). Every frame received or sent goes to the tlog, when one is attached. Identity: sysid 255,
+it"). Every frame received or sent goes to the tlog, when one is attached, stamped with the
+simulated time heard from the vehicles (:attr:`GcsLink.sim_time_s`; ground_station.tlog). Identity: sysid 255,
 compid MAV_COMP_ID_MISSIONPLANNER (190), heartbeats of type GCS (the vehicles' GCS-loss failsafe
 counts them).
 """
@@ -50,6 +51,8 @@ class GcsLink:
         self._out.robust_parsing = True
         self.received = 0
         self.bad_frames = 0
+        self.sim_time_s = 0.0
+        """The vehicles' simulated time as heard (the latest time_boot_ms), s: the tlog's clock."""
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -73,14 +76,18 @@ class GcsLink:
             except M.MAVError:
                 self.bad_frames += 1
                 continue
-            for m in msgs:
-                if m.get_type() == "BAD_DATA":
-                    self.bad_frames += 1
-                    continue
+            good = [m for m in msgs if m.get_type() != "BAD_DATA"]
+            self.bad_frames += len(msgs) - len(good)
+            # the datagram's simulated time: a vehicle sends one step's frames in one datagram, so the
+            # latest time_boot_ms in it dates them all (a HEARTBEAT, an ACK carry no time of their own)
+            stamps = [t for m in good if (t := getattr(m, "time_boot_ms", None)) is not None]
+            if stamps:
+                self.sim_time_s = max(self.sim_time_s, max(stamps) / 1000.0)
+            for m in good:
                 sysid = m.get_srcSystem()
                 self.addr_of[sysid] = addr
                 if self.tlog is not None:
-                    self.tlog.write(m.get_msgbuf())
+                    self.tlog.write_sim(m.get_msgbuf(), self.sim_time_s)
                 out.append(Received(sysid, m))
         self.received += len(out)
         return out
@@ -93,7 +100,7 @@ class GcsLink:
         buf = msg.pack(self._out)
         self._out.seq = (self._out.seq + 1) % 256
         if self.tlog is not None:
-            self.tlog.write(buf)
+            self.tlog.write_sim(buf, self.sim_time_s)
         with contextlib.suppress(OSError):
             self.sock.sendto(buf, addr)
         return True

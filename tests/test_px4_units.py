@@ -4,6 +4,7 @@ the MAVLink FTP NAK, the parameter names, takeoff altitudes and auto-disarm on a
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -223,3 +224,32 @@ def test_each_vehicle_reports_its_own_mav_sys_id_and_the_client_parameters_exist
         d = defs[name]
         assert d.px4 and d.description, name
     assert defs["SYS_AUTOSTART"].default == 1030 and defs["COM_DISARM_PRFLT"].default == 10.0
+
+
+# --- tlogs on simulated time ----------------------------------------------------------------------
+
+
+def test_tlog_stamps_are_simulated_time_and_wall_time_is_a_system_time_record(tmp_path: Path) -> None:
+    import time
+
+    from pymavlink import mavutil
+
+    from ground_station.tlog import TlogWriter
+
+    mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    before_us = int(time.time() * 1e6)
+    with TlogWriter(tmp_path / "f.tlog") as t:
+        for sim_s in (0.0, 0.5, 1.0, 1.5, 2.25):  # written at once (wall time ~0), dated 0 .. 2.25 s simulated
+            t.write_sim(M.MAVLink_attitude_message(int(sim_s * 1000), 0, 0, 0, 0, 0, 0).pack(mav), sim_s)
+        base = t.base_unix_us
+    assert before_us <= base <= int(time.time() * 1e6)
+    log = mavutil.mavlink_connection(str(tmp_path / "f.tlog"))
+    seen = []
+    while (m := log.recv_match()) is not None:
+        seen.append((m.get_type(), round(m._timestamp - base * 1e-6, 6), m))
+    att = [(t, m.time_boot_ms) for kind, t, m in seen if kind == "ATTITUDE"]
+    assert att == [(0.0, 0), (0.5, 500), (1.0, 1000), (1.5, 1500), (2.25, 2250)]
+    rec = [(t, m) for kind, t, m in seen if kind == "SYSTEM_TIME"]
+    assert [t for t, _ in rec] == [0.0, 1.0, 2.25]  # at the start, then once per simulated second
+    assert all(m.get_srcSystem() == 255 and m.time_boot_ms == round(t * 1000) for t, m in rec)
+    assert all(abs(m.time_unix_usec - base) < 5e6 for _, m in rec)  # the wall clock: all within moments

@@ -274,3 +274,68 @@ def test_auto_disarm_after_com_disarm_prflt_in_simulated_time(v2: Client) -> Non
     assert v2.command(M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED
     assert v2.recv("HEARTBEAT", 3.0, cond=lambda m: _mode(m) == "LAND") is not None
     assert v2.recv("EXTENDED_SYS_STATE", 3.0).landed_state == M.MAV_LANDED_STATE_ON_GROUND
+
+
+TLOG_OFFSET = 8420
+
+
+def test_tlog_durations_are_simulated_time_at_speedup_2(tmp_path: Path) -> None:
+    """The ground station's tlog of a `swarm sitl --speedup 2` run (vehicle in LOITER, 20 s simulated in
+    MANUAL, then LOITER again): pymavlink's mavflightmodes.py and mavlogdump.py see 20 s of MANUAL and
+    the simulated span, not the ~10 s of wall time. The switches are timed on the vehicle's clock."""
+    from ground_station.link import GcsLink
+    from ground_station.tlog import TlogWriter
+
+    path = tmp_path / "flight.tlog"
+    proc = start_sitl(None, 1, TLOG_OFFSET, "--speedup", "2")
+    tlog = TlogWriter(path)
+    link = GcsLink(TLOG_OFFSET, tlog=tlog)
+    switches: list[float] = []
+    try:
+        plan = [(2.0, 1), (22.0, 4), (25.0, None)]  # (simulated s, PX4 main mode: 1 MANUAL, 4 AUTO(.LOITER))
+        end = time.monotonic() + 120
+        while plan and time.monotonic() < end:
+            link.receive()
+            if 1 not in link.addr_of:
+                time.sleep(0.01)
+                continue
+            at, main = plan[0]
+            if link.sim_time_s >= at:
+                plan.pop(0)
+                if main is not None:
+                    link.set_mode(1, main, 3 if main == 4 else 0)
+                    switches.append(link.sim_time_s)
+            link.heartbeat()
+            time.sleep(0.02)
+        assert not plan, f"the SITL did not reach the plan: {link.sim_time_s:.1f} s simulated"
+        wall_s = time.monotonic() - (end - 120)
+    finally:
+        link.close()
+        tlog.close()
+        stop_sitl(proc)
+    tools = Path(sys.executable).parent
+    modes = subprocess.run([sys.executable, str(tools / "mavflightmodes.py"), str(path)],
+                           capture_output=True, text=True, timeout=120).stdout  # fmt: skip
+    changes = []  # (mode, whole-second stamp) as mavflightmodes prints them
+    for line in modes.splitlines():
+        if "MAV.flightmode=" in line:
+            name = line.split("MAV.flightmode=")[1].split()[0]
+            changes.append((name, int(line.split("MAV.timestamp=")[1].split()[0])))
+    manual_at = next(t for name, t in changes if name == "MANUAL")
+    loiter_at = next(t for name, t in changes if name == "LOITER" and t > manual_at)
+    assert abs((loiter_at - manual_at) - (switches[1] - switches[0])) <= 1.0, (switches, modes)
+    per_mode = modes.split("Time per mode:")[1]
+    manual_line = next(line for line in per_mode.splitlines() if line.startswith("MANUAL"))
+    assert manual_line.split()[1] in ("0:00:19", "0:00:20", "0:00:21"), (manual_line, wall_s)
+    dump = subprocess.run([sys.executable, str(tools / "mavlogdump.py"), "--types", "HEARTBEAT", "--source-system",
+                           "1", str(path)], capture_output=True, text=True, timeout=120).stdout  # fmt: skip
+    stamps = [line.split(": HEARTBEAT")[0] for line in dump.splitlines() if ": HEARTBEAT" in line]
+    span = _dump_time(stamps[-1]) - _dump_time(stamps[0])
+    assert 22.0 <= span <= 27.0, (span, wall_s)  # simulated; ~half of it passed on the wall clock at 2x
+
+
+def _dump_time(stamp: str) -> float:
+    """mavlogdump's 'YYYY-mm-dd HH:MM:SS.ss' as seconds."""
+    import datetime
+
+    return datetime.datetime.strptime(stamp.strip(), "%Y-%m-%d %H:%M:%S.%f").timestamp()
