@@ -2,14 +2,15 @@
 
 A :class:`VehicleNode` owns a :class:`~autopilot.vehicle.Vehicle` and two
 :class:`~autopilot.transport.MavEndpoint` (PX4 SITL layout: API link local 14580+i -> 14540+i, GCS
-link local 18570+i -> 14550). Received messages go to the command, mission and parameter
+link local 18570+i -> 14550). Received messages go to the command, mission, parameter and FTP
 microservices and to the offboard / manual / time-sync handlers; each link has its own telemetry
 schedule. Messages addressed to another system are ignored; anything that fails to decode or to
 apply is logged and dropped, never raised into the simulation loop.
 
 State changes leave at once, besides their streams: a HEARTBEAT when the mode or the armed state
 changed, MISSION_CURRENT when the current mission item changed (MISSION_SET_CURRENT, an upload, or
-the vehicle advancing), MISSION_ITEM_REACHED and STATUSTEXTs. :meth:`VehicleNode.publish` runs after
+the vehicle advancing), MISSION_ITEM_REACHED and STATUSTEXTs (a long text in chunks,
+autopilot.statustext). :meth:`VehicleNode.publish` runs after
 every step and, for what the input changed, after the input is handled (the SITL calls it between
 steps too), so a client sees a change in the step it happens: PX4 sends MISSION_CURRENT at once on a
 change, and a heartbeat at once lets a ground station see a mode change at the time it happened
@@ -29,9 +30,11 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.commands import Command, CommandHandler
+from autopilot.ftp import FtpServer
 from autopilot.mission import MissionProtocol
 from autopilot.modes import mode_from_custom_mode
 from autopilot.params import ParamProtocol
+from autopilot.statustext import StatusTexts
 from autopilot.telemetry import BUILDERS, DEFAULT_RATES_HZ, GCS_DEFAULT_RATES_HZ, Streams
 from autopilot.transport import MavEndpoint, UdpLink
 from autopilot.vehicle import Vehicle
@@ -80,9 +83,13 @@ class VehicleNode:
         self.api = MavEndpoint(
             UdpLink((ports.host, ports.api_local), (rhost, ports.api_remote), f"uav{sysid} api"), sysid
         )
-        self.gcs = MavEndpoint(
-            UdpLink((ports.host, ports.gcs_local), (rhost, ports.gcs_remote), f"uav{sysid} gcs"), sysid
-        )
+        try:
+            self.gcs = MavEndpoint(
+                UdpLink((ports.host, ports.gcs_local), (rhost, ports.gcs_remote), f"uav{sysid} gcs"), sysid
+            )
+        except OSError:
+            self.api.link.close()
+            raise
         self.endpoints = [self.api, self.gcs]
         # stream phases differ by vehicle (phase = index / count): a swarm's messages spread over the steps
         # instead of every vehicle sending its 1 Hz messages in the same step (pacing jitter)
@@ -96,6 +103,8 @@ class VehicleNode:
         self.mission = MissionProtocol(
             lambda: vehicle.mission, vehicle.set_mission, vehicle.set_mission_current, self._notify
         )
+        self.ftp = FtpServer()
+        self.status_texts = StatusTexts()
         self._hb_state = (vehicle.mode, vehicle.armed)
         """(mode, armed) of the last HEARTBEAT sent: a change sends one at once."""
 
@@ -155,7 +164,7 @@ class VehicleNode:
                 log.info("vehicle %d: command %d -> result %d", v.sysid, cmd.command, result)
             ep.send(M.MAVLink_command_ack_message(cmd.command, result, 0, 0, cmd.source[0], cmd.source[1]))
             return
-        if self.params.handle(msg, send) or self.mission.handle(msg, send):
+        if self.params.handle(msg, send) or self.mission.handle(msg, send) or self.ftp.handle(msg, send):
             return
         if t == "SET_MODE":
             mode = mode_from_custom_mode(int(msg.custom_mode))
@@ -241,7 +250,7 @@ class VehicleNode:
         cache: dict[int, list[Encoded]] = {}
         extra: list[Encoded] = []
         for sev, text in ev.texts:
-            extra.append(encode(M.MAVLink_statustext_message(sev, text.encode("ascii", errors="replace")[:50], 0, 0)))
+            extra += [encode(m) for m in self.status_texts.messages(sev, text)]
         for seq in ev.reached:
             extra.append(encode(M.MAVLink_mission_item_reached_message(seq)))
         if ev.mission_current_changed:

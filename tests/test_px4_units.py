@@ -1,0 +1,255 @@
+"""Unit checks of the PX4-parity pieces without a SITL process: STATUSTEXT chunks, PROTOCOL_VERSION,
+the MAVLink FTP NAK, the parameter names, takeoff altitudes and auto-disarm on a Vehicle, tlog stamps."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as M
+
+from autopilot.modes import FlightMode
+from autopilot.params import load_param_defs
+from autopilot.statustext import CHUNK_CHARS, StatusTexts
+from autopilot.vehicle import SensorSample, Vehicle
+from flightsim.geodesy import GeodeticOrigin
+
+
+def _reassemble(msgs: list[M.MAVLink_statustext_message]) -> str:
+    return "".join(m.text for m in sorted(msgs, key=lambda m: m.chunk_seq))
+
+
+def test_statustext_short_texts_are_one_message_with_id_0() -> None:
+    st = StatusTexts()
+    for text in ("Armed", "x" * CHUNK_CHARS):
+        (m,) = st.messages(M.MAV_SEVERITY_INFO, text)
+        assert (m.id, m.chunk_seq, m.text) == (0, 0, text)
+
+
+def test_statustext_long_texts_are_chunks_with_one_id() -> None:
+    st = StatusTexts()
+    text = "param set rejected: FW_AIRSPD_TRIM: 1e+09 outside [14, 30] and more words to pass a hundred"
+    msgs = st.messages(M.MAV_SEVERITY_WARNING, text)
+    assert len(msgs) == 2 and {m.id for m in msgs} == {1} and [m.chunk_seq for m in msgs] == [0, 1]
+    assert all(m.severity == M.MAV_SEVERITY_WARNING for m in msgs)
+    assert _reassemble(msgs) == text
+    # a multiple of 50: an empty last chunk carries the NUL that ends it; the next text has the next id
+    msgs = st.messages(M.MAV_SEVERITY_INFO, "y" * 100)
+    assert [m.chunk_seq for m in msgs] == [0, 1, 2] and msgs[2].text == "" and {m.id for m in msgs} == {2}
+    # the wire form: MAVLink 2 frames decode to the same chunks (extension fields kept)
+    mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    for m in st.messages(M.MAV_SEVERITY_INFO, "z" * 120):
+        back = mav.parse_char(m.pack(mav))
+        assert (back.id, back.text) == (3, m.text)
+
+
+def test_statustext_ids_wrap_and_skip_0() -> None:
+    st = StatusTexts()
+    st._last_id = 0xFFFF
+    assert {m.id for m in st.messages(0, "w" * 60)} == {1}
+
+
+def test_protocol_version_crc_extra_is_mavgens() -> None:
+    """PROTOCOL_VERSION (gone from pymavlink's dialects) packed by hand: the CRC extra as mavgen computes it."""
+    from pymavlink.generator.mavcrc import x25crc
+
+    from autopilot.telemetry import PROTOCOL_VERSION_CRC_EXTRA, protocol_version
+
+    crc = x25crc()
+    crc.accumulate_str("PROTOCOL_VERSION ")
+    for typ, name, n in (("uint16_t", "version", 0), ("uint16_t", "min_version", 0), ("uint16_t", "max_version", 0),
+                         ("uint8_t", "spec_version_hash", 8), ("uint8_t", "library_version_hash", 8)):  # fmt: skip
+        crc.accumulate_str(f"{typ} {name} ")
+        if n:
+            crc.accumulate([n])
+    assert (crc.crc & 0xFF) ^ (crc.crc >> 8) == PROTOCOL_VERSION_CRC_EXTRA
+    msg_id, _, payload = protocol_version(None)  # type: ignore[arg-type]
+    assert msg_id == 300 and payload == bytes([200, 0, 100, 0, 200])  # MAVLink 2 cuts the zero hashes
+
+
+def test_ftp_requests_get_one_clean_answer_each() -> None:
+    """Each FTP request: seq + 1, the session and the request's opcode echoed; a NAK carries its error code."""
+    from autopilot import ftp
+
+    def req(opcode: int, seq: int = 41, session: int = 3, data: bytes = b"") -> bytes:
+        return ftp.HEADER.pack(seq, session, opcode, len(data), 0, 0, 0, 0) + data
+
+    cases = {ftp.OP_OPEN_FILE_RO: ftp.ERR_FILE_NOT_FOUND, ftp.OP_LIST_DIRECTORY: ftp.ERR_FILE_NOT_FOUND,
+             ftp.OP_BURST_READ_FILE: ftp.ERR_INVALID_SESSION, ftp.OP_CREATE_FILE: ftp.ERR_FILE_PROTECTED,
+             99: ftp.ERR_UNKNOWN_COMMAND}  # fmt: skip
+    for opcode, err in cases.items():
+        out = ftp.reply_payload(req(opcode, data=b"@PARAM/param.pck"))
+        assert out is not None and len(out) == ftp.PAYLOAD_BYTES
+        seq, session, op, size, req_op, *_ = ftp.HEADER.unpack_from(out)
+        assert (seq, session, op, size, req_op, out[ftp.HEADER.size]) == (42, 3, ftp.OP_NAK, 1, opcode, err)
+    ack = ftp.reply_payload(req(ftp.OP_TERMINATE_SESSION, seq=0xFFFF))
+    assert ack is not None and ftp.HEADER.unpack_from(ack)[:5] == (0, 3, ftp.OP_ACK, 0, ftp.OP_TERMINATE_SESSION)
+    assert ftp.reply_payload(b"\x01\x02") is None  # too short to be a request
+    assert ftp.reply_payload(req(ftp.OP_NAK)) is None  # a reply is never answered
+
+
+def test_ftp_server_answers_the_sender_only_for_component_1() -> None:
+    from autopilot.ftp import HEADER, OP_OPEN_FILE_RO, FtpServer
+
+    sent: list[M.MAVLink_file_transfer_protocol_message] = []
+    payload = list((HEADER.pack(7, 0, OP_OPEN_FILE_RO, 0, 0, 0, 0, 0)).ljust(251, b"\0"))
+    for target_component, answered in ((1, True), (0, True), (100, False)):
+        msg = M.MAVLink_file_transfer_protocol_message(0, 1, target_component, payload)
+        msg._header = M.MAVLink_header(msg.id, srcSystem=255, srcComponent=190)
+        sent.clear()
+        assert FtpServer().handle(msg, sent.append)
+        assert bool(sent) == answered
+        if answered:
+            assert (sent[0].target_system, sent[0].target_component) == (255, 190)
+    assert not FtpServer().handle(M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3), sent.append)
+
+
+# --- takeoff, landing and auto-disarm on a Vehicle (PX4 v1.15's navigator and commander) -----------
+
+G = 9.80665
+HOME_AMSL_M = 488.0
+
+
+def _vehicle(index: int = 0) -> Vehicle:
+    origin = GeodeticOrigin(lat_deg=47.397742, lon_deg=8.545594, alt_m=HOME_AMSL_M - 0.5)
+    v = Vehicle(index, origin, np.array([0.0, 0.0, -0.5]), 0.0, 0.0)
+    v.events.texts.clear()
+    return v
+
+
+def _run_to(v: Vehicle, t_s: float, dt_s: float = 0.025) -> None:
+    """Control steps of a vehicle resting on the ground until simulated time t_s."""
+    while v.time_s < t_s - 1e-9:
+        s = SensorSample(round(v.time_s + dt_s, 6), np.zeros(3), np.array([0.0, 0.0, -G]), 0.5, 0.0)
+        v.update(s, None, dt_s)
+
+
+def _texts(v: Vehicle) -> list[str]:
+    return [t for _, t in v.events.texts]
+
+
+def _takeoff_cmd(v: Vehicle, z: float, frame: int | None = None) -> int:
+    """NAV_TAKEOFF as COMMAND_LONG (frame None: param7 AMSL) or COMMAND_INT in ``frame``."""
+    from autopilot.commands import Command, CommandHandler
+    from autopilot.telemetry import Streams
+
+    nan = math.nan
+    f = int(M.MAV_FRAME_GLOBAL) if frame is None else frame
+    cmd = Command(int(M.MAV_CMD_NAV_TAKEOFF), (0.0, 0.0, 0.0, nan, nan, nan, z), f, (245, 190))
+    return CommandHandler(v).handle(cmd, Streams({}), lambda _m: None)
+
+
+def test_takeoff_param7_is_amsl_as_px4_reads_it() -> None:
+    """MAVProxy's `takeoff 40` is COMMAND_LONG param7 = 40: 40 m AMSL, below the pad at 488 m. PX4 v1.15
+    accepts it, says "Already higher than takeoff altitude" and does not descend: a target of the pad."""
+    v = _vehicle()
+    assert v.arm() == M.MAV_RESULT_ACCEPTED
+    assert _takeoff_cmd(v, 40.0) == M.MAV_RESULT_ACCEPTED
+    assert v.mode == FlightMode.TAKEOFF and v.takeoff_alt_m == pytest.approx(0.0)
+    assert "Already higher than takeoff altitude" in _texts(v)
+    # AMSL above home: taken as it is
+    assert _takeoff_cmd(v, HOME_AMSL_M + 80.0) == M.MAV_RESULT_ACCEPTED and v.takeoff_alt_m == pytest.approx(80.0)
+    # above MIS_TAKEOFF_ALT's max above home: DENIED
+    assert _takeoff_cmd(v, HOME_AMSL_M + 900.0) == M.MAV_RESULT_DENIED and v.takeoff_alt_m == pytest.approx(80.0)
+
+
+def test_takeoff_nan_is_mis_takeoff_alt_and_relative_frames_are_above_home() -> None:
+    v = _vehicle()
+    v.arm()
+    v.params.set("MIS_TAKEOFF_ALT", 35.0)
+    assert _takeoff_cmd(v, math.nan) == M.MAV_RESULT_ACCEPTED and v.takeoff_alt_m == pytest.approx(35.0)
+    assert "Using default takeoff altitude: 35.0 m" in _texts(v)
+    for frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+        assert _takeoff_cmd(v, 40.0, int(frame)) == M.MAV_RESULT_ACCEPTED and v.takeoff_alt_m == pytest.approx(40.0)
+    assert _takeoff_cmd(v, HOME_AMSL_M + 60.0, int(M.MAV_FRAME_GLOBAL_INT)) == M.MAV_RESULT_ACCEPTED
+    assert v.takeoff_alt_m == pytest.approx(60.0)
+    disarmed = _vehicle()
+    assert _takeoff_cmd(disarmed, math.nan) == M.MAV_RESULT_DENIED and disarmed.mode == FlightMode.LOITER
+
+
+def test_armed_on_the_ground_without_takeoff_disarms_after_com_disarm_prflt() -> None:
+    v = _vehicle()
+    v.arm()
+    _run_to(v, 9.9)
+    assert v.armed
+    _run_to(v, 10.05)
+    assert not v.armed and "Disarmed by auto preflight disarming" in _texts(v)
+    # re-armed later: the timeout counts from the new arming; <= 0 never disarms
+    v.params.set("COM_DISARM_PRFLT", 4.0)
+    v.arm()
+    _run_to(v, 13.9)
+    assert v.armed
+    _run_to(v, 14.1)
+    assert not v.armed
+    v.params.set("COM_DISARM_PRFLT", -1.0)
+    v.arm()
+    _run_to(v, 60.0)
+    assert v.armed
+
+
+def test_a_landed_vehicle_disarms_com_disarm_land_after_touchdown() -> None:
+    v = _vehicle()
+    v.arm()
+    v.on_launched(np.array([0.0, 0.0, -12.5]), 0.0, 23.0)
+    v.time_s = 30.0  # a flight, then touchdown: the sim parks the airframe
+    v.on_parked()
+    assert v.armed and v.landed
+    _run_to(v, 31.9)
+    assert v.armed  # COM_DISARM_LAND = 2 s; the preflight timeout no longer applies after a takeoff
+    _run_to(v, 32.05)
+    assert not v.armed and _texts(v)[-1] == "Disarmed by landing"
+    w = _vehicle()
+    w.params.set("COM_DISARM_LAND", -1.0)
+    w.arm()
+    w.on_launched(np.array([0.0, 0.0, -12.5]), 0.0, 23.0)
+    w.on_parked()
+    _run_to(w, 40.0)
+    assert w.armed  # disabled: stays armed on the ground, as PX4
+
+
+def test_nav_land_on_the_ground_is_accepted_as_px4() -> None:
+    v = _vehicle()
+    assert v.land() == M.MAV_RESULT_ACCEPTED
+    assert v.mode == FlightMode.LAND and v.landed and not v.landing
+    assert "Landing at current position" in _texts(v)
+
+
+def test_each_vehicle_reports_its_own_mav_sys_id_and_the_client_parameters_exist() -> None:
+    assert _vehicle(2).params["MAV_SYS_ID"] == 3
+    defs = load_param_defs()
+    for name in ("SYS_AUTOSTART", "MAV_SYS_ID", "NAV_RCL_ACT", "GF_ACTION", "COM_DISARM_PRFLT", "COM_DISARM_LAND",
+                 "NAV_ACC_RAD", "NAV_LOITER_RAD", "NAV_FW_ALT_RAD", "MIS_TAKEOFF_ALT", "COM_RC_IN_MODE"):  # fmt: skip
+        d = defs[name]
+        assert d.px4 and d.description, name
+    assert defs["SYS_AUTOSTART"].default == 1030 and defs["COM_DISARM_PRFLT"].default == 10.0
+
+
+# --- tlogs on simulated time ----------------------------------------------------------------------
+
+
+def test_tlog_stamps_are_simulated_time_and_wall_time_is_a_system_time_record(tmp_path: Path) -> None:
+    import time
+
+    from pymavlink import mavutil
+
+    from ground_station.tlog import TlogWriter
+
+    mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    before_us = int(time.time() * 1e6)
+    with TlogWriter(tmp_path / "f.tlog") as t:
+        for sim_s in (0.0, 0.5, 1.0, 1.5, 2.25):  # written at once (wall time ~0), dated 0 .. 2.25 s simulated
+            t.write_sim(M.MAVLink_attitude_message(int(sim_s * 1000), 0, 0, 0, 0, 0, 0).pack(mav), sim_s)
+        base = t.base_unix_us
+    assert before_us <= base <= int(time.time() * 1e6)
+    log = mavutil.mavlink_connection(str(tmp_path / "f.tlog"))
+    seen = []
+    while (m := log.recv_match()) is not None:
+        seen.append((m.get_type(), round(m._timestamp - base * 1e-6, 6), m))
+    att = [(t, m.time_boot_ms) for kind, t, m in seen if kind == "ATTITUDE"]
+    assert att == [(0.0, 0), (0.5, 500), (1.0, 1000), (1.5, 1500), (2.25, 2250)]
+    rec = [(t, m) for kind, t, m in seen if kind == "SYSTEM_TIME"]
+    assert [t for t, _ in rec] == [0.0, 1.0, 2.25]  # at the start, then once per simulated second
+    assert all(m.get_srcSystem() == 255 and m.time_boot_ms == round(t * 1000) for t, m in rec)
+    assert all(abs(m.time_unix_usec - base) < 5e6 for _, m in rec)  # the wall clock: all within moments
