@@ -158,6 +158,10 @@ class Flight:
         """Set MIS_TAKEOFF_ALT, arm, take off; returns the takeoff height above home, m."""
         alt_m = 40.0 + 15.0 * self.index
         await self.param.set_param_float("MIS_TAKEOFF_ALT", alt_m)
+        # armed on the pad, PX4 disarms itself after COM_DISARM_PRFLT (10 s) without a takeoff: at
+        # --speedup 6 that is 1.7 s of wall time, which a starved client can lose between arm and
+        # takeoff; the longest wait PX4 allows
+        await self.param.set_param_float("COM_DISARM_PRFLT", 20.0)
         got = await self.param.get_param_float("MIS_TAKEOFF_ALT")
         if abs(got - alt_m) > 1e-3:
             raise RuntimeError(f"MIS_TAKEOFF_ALT reads {got}, set {alt_m}")
