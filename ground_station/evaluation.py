@@ -217,13 +217,14 @@ def evaluate(
 def _p2d_runner(
     scn: Any, policy: Policy, count: int | None, max_steps: int | None
 ) -> tuple[Callable[[int], EpisodeRecord], list[FloatArray]]:
-    from flightsim.envs.p2d import P2DParallelEnv, rollout
+    from flightsim.envs.p2d import P2DParallelEnv, env_options_for, rollout
 
     spec = _spec_of(policy)
-    discrete = bool(spec.get("discrete", False))
-    opts: dict[str, Any] = {"discrete": discrete}
-    if discrete:
-        opts["n_choices"] = int(spec.get("n_choices") or 5)
+    # the action form the policy was trained with: heading-only or [heading, speed] changes
+    try:
+        opts: dict[str, Any] = env_options_for(spec) if spec else {}
+    except ValueError as exc:
+        raise SpecMismatch(f"policy does not fit p2d on {scn.name!r}: {exc}") from None
     env = P2DParallelEnv(scn, count=count, max_steps=max_steps, record=True, **opts)
     _check_policy(policy, env.spec, scn.name)
     refs = [env.reference_path(i)[0] for i in range(env.map.n_agents)]

@@ -573,6 +573,8 @@ def _run_train(unit: Unit, work: Path) -> tuple[dict[str, bytes], dict[str, Any]
             log_every=max(unit.steps // 50, 1),
             tensorboard=False,
             progress=False,
+            # the study's train units still fly the paper's protocol (train on map 1): it is a test map
+            allow_test_map=True,
         )
     )
     onnx = run_dir / "policy.onnx"

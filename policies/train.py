@@ -70,14 +70,22 @@ def make_env(env: str, num_envs: int, scenario: str | None = None, options: dict
     if env in SWARM_ENVS:
         from flightsim import envs
 
-        if scenario is None:
-            raise TrainError(f"--env {env} needs --scenario FILE")
-        if not Path(scenario).is_file():
+        procedural = options.get("worlds") == "procedural"
+        if procedural and env != "p2d":
+            raise TrainError(f"--env {env}: procedural worlds exist for p2d only")
+        if procedural and scenario is not None:
+            raise TrainError("procedural worlds are drawn every episode: pass no --scenario")
+        if scenario is None and not procedural:
+            alt = " (or --worlds procedural)" if env == "p2d" else ""
+            raise TrainError(f"--env {env} needs --scenario FILE{alt}")
+        if scenario is not None and not Path(scenario).is_file():
             raise TrainError(f"scenario file not found: {scenario}")
         try:
             return envs.make_batched(env, scenario=scenario, num_envs=num_envs, **options)
         except ModuleNotFoundError as exc:
             raise TrainError(f"environment {env!r} is not available in this checkout ({exc})") from None
+        except (ValueError, TypeError) as exc:
+            raise TrainError(f"--env {env}: {exc}") from None
     raise TrainError(
         f"unknown environment {env!r}; expected one of: {', '.join(SWARM_ENVS)}, gym:<Gymnasium id>, "
         "toy:bandit, toy:bandit-discrete, toy:signal"
@@ -114,6 +122,29 @@ class TrainSpec:
     threads: int = 1
     """torch intra-op threads (1 by default: reproducible and fair on shared machines)."""
     resume: bool = False
+    allow_test_map: bool = False
+    """Train on a P2D test map (the paper's ten, the held-out ones) anyway; refused otherwise."""
+
+
+def check_not_test_map(env: str, scenario: str | None) -> None:
+    """TrainError when ``scenario`` is a P2D test map (known by its occupancy, whatever the file is called)."""
+    if env != "p2d" or scenario is None or not Path(scenario).is_file():
+        return
+    from flightsim.envs.p2d_worlds import test_map_name
+    from flightsim.scenario import ScenarioError, load_scenario
+
+    try:
+        scn = load_scenario(scenario)
+    except ScenarioError:
+        return  # the environment reports it
+    if scn.world.grid is None:
+        return
+    name = test_map_name(scn.world.grid.occupancy())
+    if name is not None:
+        raise TrainError(
+            f"--scenario {scenario} is {name}, a test map (policies are judged on it): train with "
+            "--worlds procedural, or pass --allow-test-map to train on it anyway"
+        )
 
 
 def _spec_dict(spec: SpaceSpec) -> dict[str, Any]:
@@ -124,6 +155,14 @@ def _spec_dict(spec: SpaceSpec) -> dict[str, Any]:
 
 # outcome codes shared by P2D and Course3D (info["outcome"] of copies that reset)
 OUTCOME_GOAL, OUTCOME_COLLISION = 1, 2
+
+
+def _flew(info: dict[str, Any], i: Any, n: int) -> Any:
+    """(N,) the agents of copy i that were in the episode that just ended: outcome 0 never flew
+    (UAVs beyond a procedural P2D world's swarm size); all of them for envs without outcomes."""
+    if "outcome" not in info:
+        return np.ones(n, dtype=bool)
+    return np.asarray(info["outcome"][i]) > 0
 
 
 def evaluate(agent: Any, env: Any, episodes: int, seed: int) -> dict[str, float]:
@@ -151,11 +190,12 @@ def evaluate(agent: Any, env: Any, episodes: int, seed: int) -> dict[str, float]
             ret += np.where(st.active, st.rewards, 0.0)
             length += 1
             for i in np.flatnonzero(copies_reset(st.terminated, st.truncated, st.active)):
-                returns.append(float(ret[i].mean()))
+                flew = _flew(st.info, i, n)
+                returns.append(float(ret[i][flew].mean()))
                 lengths.append(float(length[i]))
                 if "outcome" in st.info:
-                    goals.append(float(np.mean(st.info["outcome"][i] == OUTCOME_GOAL)))
-                    hits.append(float(np.mean(st.info["outcome"][i] == OUTCOME_COLLISION)))
+                    goals.append(float(np.mean(st.info["outcome"][i][flew] == OUTCOME_GOAL)))
+                    hits.append(float(np.mean(st.info["outcome"][i][flew] == OUTCOME_COLLISION)))
                 ret[i] = 0.0
                 length[i] = 0
             obs = st.obs
@@ -261,6 +301,7 @@ def train(job: TrainSpec) -> dict[str, Any]:
         for k in ("env", "algo", "seed", "scenario"):
             setattr(job, k, meta[k])
         job.env_options = meta.get("env_options", {})
+        job.allow_test_map = bool(meta.get("allow_test_map", False))
         cfg_values = meta["config"]
         from policies.config import build_config
 
@@ -277,6 +318,8 @@ def train(job: TrainSpec) -> dict[str, Any]:
 
     if hasattr(cfg, "total_steps"):
         cfg.total_steps = job.steps  # for learning-rate schedules
+    if not job.allow_test_map:
+        check_not_test_map(job.env, job.scenario)
     env = make_env(job.env, cfg.num_envs, job.scenario, job.env_options)
     eval_env = make_env(job.env, 1, job.scenario, job.env_options)
     spec: SpaceSpec = env.spec
@@ -291,6 +334,7 @@ def train(job: TrainSpec) -> dict[str, Any]:
         "seed": job.seed,
         "scenario": job.scenario,
         "env_options": job.env_options,
+        "allow_test_map": job.allow_test_map,
         "num_envs": b,
         "num_agents": n,
         "spec": _spec_dict(spec),
@@ -383,9 +427,10 @@ def train(job: TrainSpec) -> dict[str, Any]:
             ep_ret += np.where(st.active, st.rewards, 0.0)
             ep_len += 1
             for i in np.flatnonzero(reset):
-                recent.append(float(ep_ret[i].mean()))
+                flew = _flew(st.info, i, n)
+                recent.append(float(ep_ret[i][flew].mean()))
                 if "outcome" in st.info:
-                    recent_goal.append(float(np.mean(st.info["outcome"][i] == OUTCOME_GOAL)))
+                    recent_goal.append(float(np.mean(st.info["outcome"][i][flew] == OUTCOME_GOAL)))
                 ep_ret[i] = 0.0
                 ep_len[i] = 0
             obs = st.obs

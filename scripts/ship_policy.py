@@ -55,6 +55,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--checkpoint", choices=("best", "last"), default="best", help="which weights (default best)")
     p.add_argument("--episodes", type=int, help="evaluation episodes (default 20; --reevaluate: the record's)")
     p.add_argument("--dest", type=Path, default=SHIPPED, help="shipped-policy folder (default policies/shipped)")
+    p.add_argument("--eval-scenario", metavar="FILE", default=None,
+                   help="scenario of the record's evaluation for a run without one (procedural P2D worlds; "
+                   "default scenarios/p2d/map01_n6.toml)")  # fmt: skip
     args = p.parse_args(argv)
     if args.table:
         write_table(args.dest)
@@ -73,7 +76,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ship_policy.py: {args.run_dir}: not a training run folder (no run.json)", file=sys.stderr)
         return 2
     meta = json.loads(meta_path.read_text())
-    env, algo, scenario = meta["env"], meta["algo"], meta["scenario"]
+    env, algo, train_scenario = meta["env"], meta["algo"], meta["scenario"]
+    # the record's evaluation flies the training scenario, or (procedural worlds) a test map
+    scenario = train_scenario or args.eval_scenario or "scenarios/p2d/map01_n6.toml"
     dest = args.dest / env
     dest.mkdir(parents=True, exist_ok=True)
     onnx = dest / f"{algo}.onnx"
@@ -93,10 +98,8 @@ def main(argv: list[str] | None = None) -> int:
         "steps_trained": _steps_trained(args.run_dir),
         "num_envs": meta["num_envs"],
         "num_agents": meta["num_agents"],
-        "train_command": (
-            f"swarm train --env {env} --algo {algo} --scenario {scenario} --steps {meta['steps']} --seed {meta['seed']}"
-            + "".join(f" --set {k}={json.dumps(v)}" for k, v in sorted(_overrides(meta).items()))
-        ),
+        "train_worlds": meta.get("env_options", {}).get("worlds", "scenario"),
+        "train_command": _train_command(meta),
         "config": meta["config"],
         "config_source": meta.get("config_source", ""),
         "checkpoint": sidecar["checkpoint"],
@@ -191,6 +194,19 @@ def write_table(dest: Path) -> None:
         "|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
     )
     (dest / "README.md").write_text(text)
+
+
+def _train_command(meta: dict) -> str:
+    """The ``swarm train`` command line that makes the run again (env options and --set overrides included)."""
+    opts = dict(meta.get("env_options", {}))
+    worlds = opts.pop("worlds", None)
+    cmd = f"swarm train --env {meta['env']} --algo {meta['algo']}"
+    cmd += f" --scenario {meta['scenario']}" if meta.get("scenario") else ""
+    cmd += f" --worlds {worlds}" if worlds else ""
+    cmd += f" --steps {meta['steps']} --seed {meta['seed']}"
+    cmd += " --allow-test-map" if meta.get("allow_test_map") else ""
+    cmd += "".join(f" --env-opt {k}={json.dumps(v)}" for k, v in sorted(opts.items()))
+    return cmd + "".join(f" --set {k}={json.dumps(v)}" for k, v in sorted(_overrides(meta).items()))
 
 
 def _overrides(meta: dict) -> dict:

@@ -22,14 +22,30 @@ def add_parser(sub: Any) -> None:
     p = sub.add_parser(
         "train",
         help="train an RL policy (ddpg, sac, ppo, trpo, maddpg) and write a run folder",
-        description="Train one algorithm on an environment: 'p2d' or 'course3d' with --scenario, "
+        description="Train one algorithm on an environment: 'p2d' (with --scenario or --worlds procedural) or "
+        "'course3d' with --scenario, "
         "'gym:<Gymnasium id>' (e.g. gym:Pendulum-v1) or a toy check env (toy:bandit, toy:bandit-discrete, "
         "toy:signal). Defaults come from policies/presets/ (the paper's Table 2); --set overrides them. "
         "Steps count env steps summed over the copies stepped together, as Stable-Baselines3 counts them.",
     )
     p.add_argument("--env", metavar="ENV", help="p2d, course3d, gym:<id> or toy:<name>")
     p.add_argument("--algo", metavar="ALGO", help=f"one of: {', '.join(ALGOS)}")
-    p.add_argument("--scenario", metavar="FILE", help="scenario .toml (required for p2d and course3d)")
+    p.add_argument(
+        "--scenario", metavar="FILE", help="scenario .toml (required for course3d, and for p2d without --worlds)"
+    )
+    p.add_argument(
+        "--worlds",
+        choices=("scenario", "procedural"),
+        default=None,
+        help="p2d: 'procedural' draws a new solvable world (obstacles, swarm size, starts, goals) every episode "
+        "of every copy instead of flying one --scenario (flightsim/envs/presets/p2d_worlds.toml; the test maps "
+        "are never drawn)",
+    )
+    p.add_argument(
+        "--allow-test-map",
+        action="store_true",
+        help="train on a P2D test map anyway (the paper's ten maps and scenarios/p2d/heldout are refused)",
+    )
     p.add_argument("--steps", metavar="N", type=int, help="total env steps to train for (with --resume: the new total)")
     p.add_argument("--seed", metavar="S", type=int, default=0, help="random seed (default 0)")
     p.add_argument(
@@ -72,9 +88,11 @@ def _kv(items: list[str], what: str) -> dict[str, Any]:
     return out
 
 
-def _run_name(env: str, scenario: str | None) -> str:
+def _run_name(env: str, scenario: str | None, worlds: str | None = None) -> str:
     if scenario:
         return Path(scenario).stem
+    if worlds == "procedural":
+        return f"{env}-procedural"
     return re.sub(r"[^A-Za-z0-9_.-]+", "-", env)
 
 
@@ -87,8 +105,8 @@ def run(args: argparse.Namespace) -> int:
         meta = json.loads((args.resume / "run.json").read_text())
         steps = args.steps if args.steps is not None else int(meta["steps"])
         env, algo, out = meta["env"], meta["algo"], args.resume
-        if args.overrides or args.env_opt:
-            raise UserError("--set and --env-opt cannot change a resumed run (its config is in run.json)")
+        if args.overrides or args.env_opt or args.worlds:
+            raise UserError("--set, --env-opt and --worlds cannot change a resumed run (its config is in run.json)")
     else:
         if not args.env:
             raise UserError("--env is required (p2d, course3d, gym:<id> or toy:<name>)")
@@ -113,8 +131,14 @@ def run(args: argparse.Namespace) -> int:
 
     overrides = _kv(args.overrides, "--set")
     env_opts = _kv(args.env_opt, "--env-opt")
+    if args.worlds is not None and args.resume is None:
+        if env != "p2d":
+            raise UserError(f"--worlds: procedural worlds exist for --env p2d only, not {env}")
+        if args.worlds == "procedural" and args.scenario is not None:
+            raise UserError("--worlds procedural draws its own worlds: drop --scenario")
+        env_opts["worlds"] = args.worlds
     if out is None:
-        out = new_run_dir(_run_name(env, args.scenario), algo, args.seed)
+        out = new_run_dir(_run_name(env, args.scenario, env_opts.get("worlds")), algo, args.seed)
     job = TrainSpec(
         env=env,
         algo=algo,
@@ -131,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         threads=args.threads,
         resume=args.resume is not None,
+        allow_test_map=args.allow_test_map,
     )
     try:
         summary = train(job)

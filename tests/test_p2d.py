@@ -40,8 +40,14 @@ QUIET: dict[str, Any] = {"start_jitter_m": 0.0, "heading_jitter_deg": 0.0}
 ONLY_TERMINAL: dict[str, Any] = {**QUIET, "reward_progress_per_m": 0.0, "reward_clearance": 0.0, "reward_turn": 0.0}
 
 
-def tiny(rows: list[str], starts: list[tuple[float, float, float]], goals: list[tuple[float, float]]) -> Scenario:
-    """A hand-built map: cells of 1 m, north 0..len(rows), 0.5 m per step, one step per second."""
+def tiny(
+    rows: list[str],
+    starts: list[tuple[float, float, float]],
+    goals: list[tuple[float, float]],
+    control_hz: float = 1.0,
+    airspeed_m_s: float = 0.5,
+) -> Scenario:
+    """A hand-built map: cells of 1 m, north 0..len(rows), 0.5 m/s, one step per second (by default)."""
     return parse_scenario(
         {
             "name": "tiny",
@@ -54,12 +60,12 @@ def tiny(rows: list[str], starts: list[tuple[float, float, float]], goals: list[
             },
             "fleet": {
                 "count": len(starts),
-                "airspeed_m_s": 0.5,
+                "airspeed_m_s": airspeed_m_s,
                 "min_separation_m": 1.0,
                 "starts": [{"pos_ned_m": [n, e], "heading_deg": h} for n, e, h in starts],
             },
             "course": {"goals": [{"pos_ned_m": [n, e], "radius_m": 1.0} for n, e in goals]},
-            "timing": {"physics_hz": 10.0, "control_hz": 1.0, "episode_limit_s": 100.0},
+            "timing": {"physics_hz": 10.0, "control_hz": control_hz, "episode_limit_s": 100.0},
         }
     )
 
@@ -67,8 +73,9 @@ def tiny(rows: list[str], starts: list[tuple[float, float, float]], goals: list[
 OPEN9 = ["." * 9] * 9
 
 
-def act(env: P2DParallelEnv, turn: float = 0.0) -> dict[str, np.ndarray]:
-    return {a: np.array([turn], dtype=np.float32) for a in env.agents}
+def act(env: P2DParallelEnv, turn: float = 0.0, dv: float = 0.0) -> dict[str, np.ndarray]:
+    """Every live UAV: heading change ``turn`` (and speed change ``dv`` with the speed action)."""
+    return {a: np.array([turn, dv][: env.spec.act_dim], dtype=np.float32) for a in env.agents}
 
 
 # --- parameters ------------------------------------------------------------------------------
@@ -244,6 +251,82 @@ def test_time_limit_truncates() -> None:
     assert env.agents == []
 
 
+# --- the speed action ------------------------------------------------------------------------
+
+
+def test_speed_change_clamps_at_the_limits_and_the_rate() -> None:
+    env = P2DParallelEnv(tiny(OPEN9, [(1.5, 4.5, 0.0)], [(8.5, 8.5)]), **ONLY_TERMINAL)
+    p = env.params
+    assert env.spec.act_dim == 2 and env.spec.act_names == ("heading_change", "speed_change")
+    assert (p.min_speed_m_s, p.max_speed_m_s, p.max_speed_change_m_s) == (0.2, 0.5, 0.1)
+    env.reset(seed=0)
+    assert env.speeds_m_s[0] == 0.5  # the scenario's airspeed
+    seen = []
+    for dv in (1.0, -1.0, -1.0, -3.0, -1.0, -1.0, 0.5, 1.0):  # -3 is clipped to -1
+        env.step(act(env, 0.0, dv))
+        seen.append(float(env.speeds_m_s[0]))
+    assert seen == pytest.approx([0.5, 0.4, 0.3, 0.2, 0.2, 0.2, 0.25, 0.35])
+
+
+def test_distance_per_step_is_speed_over_control_rate() -> None:
+    # two decisions per second: a step is speed / 2 metres
+    env = P2DParallelEnv(tiny(OPEN9, [(1.5, 4.5, 0.0)], [(8.5, 8.5)], control_hz=2.0), **ONLY_TERMINAL)
+    env.reset(seed=0)
+    prev = env.positions_m[0]
+    for dv, speed in ((0.0, 0.5), (-1.0, 0.4), (-1.0, 0.3)):
+        env.step(act(env, 0.0, dv))
+        now = env.positions_m[0]
+        assert np.linalg.norm(now - prev) == pytest.approx(speed / 2.0)
+        prev = now
+    trajs = env.trajectories()
+    # the metrics' average velocity is the speed flown: (0.25 + 0.2 + 0.15) m over 1.5 s
+    assert run_metrics(trajs).uavs[0].av_m_s == pytest.approx(0.6 / 1.5)
+
+
+def test_observed_velocity_scales_with_speed() -> None:
+    env = P2DParallelEnv(tiny(OPEN9, [(1.5, 4.5, 90.0)], [(8.5, 8.5)]), **ONLY_TERMINAL)
+    obs, _ = env.reset(seed=0)
+    assert obs["uav_0"][-2:] == pytest.approx([0.0, 1.0], abs=1e-7)  # east at the fastest speed
+    obs, *_ = env.step(act(env, 0.0, -1.0))  # 0.4 m/s of 0.5
+    assert obs["uav_0"][-2:] == pytest.approx([0.0, 0.8], abs=1e-6)
+    assert env.observation_space("uav_0").contains(obs["uav_0"])
+
+
+def test_speed_change_penalty() -> None:
+    env = P2DParallelEnv(tiny(OPEN9, [(1.5, 4.5, 0.0)], [(8.5, 8.5)]), **{**ONLY_TERMINAL, "reward_speed_change": 0.5})
+    env.reset(seed=0)
+    _, rew, *_ = env.step(act(env, 0.0, -0.5))
+    assert rew["uav_0"] == pytest.approx(env.params.reward_step - 0.5 * 0.25)
+
+
+def test_heading_only_form_flies_the_scenario_speed() -> None:
+    env = P2DParallelEnv(tiny(OPEN9, [(1.5, 4.5, 0.0)], [(8.5, 8.5)], airspeed_m_s=0.3), speed_action=False, **QUIET)
+    assert env.spec.act_dim == 1 and env.spec.act_names == ("heading_change",)
+    assert env.action_space("uav_0").shape == (1,)
+    obs, _ = env.reset(seed=0)
+    assert obs["uav_0"][-2:] == pytest.approx([1.0, 0.0])  # divided by its only speed
+    env.step(act(env, 0.0))
+    assert env.positions_m[0] == pytest.approx([1.8, 4.5])
+    with pytest.raises(ValueError, match="action of 2 value"):
+        env.step({"uav_0": np.zeros(2, np.float32)})
+    assert p2d_mod.env_options_for(env.spec) == {"discrete": False, "speed_action": False}
+    speed = P2DParallelEnv(tiny(OPEN9, [(1.5, 4.5, 0.0)], [(8.5, 8.5)]), discrete=True, n_choices=3)
+    assert p2d_mod.env_options_for(speed.spec) == {"discrete": True, "speed_action": True, "n_choices": 3}
+    with pytest.raises(ValueError, match="not a P2D action spec"):
+        p2d_mod.env_options_for({"act_dim": 3})
+
+
+def test_speed_settings_are_checked() -> None:
+    scn = tiny(OPEN9, [(1.5, 4.5, 0.0)], [(8.5, 8.5)], airspeed_m_s=0.6)
+    with pytest.raises(ValueError, match=r"scenario 'tiny': fleet.airspeed_m_s 0.6 .* outside"):
+        P2DParallelEnv(scn)
+    P2DParallelEnv(scn, speed_action=False)  # the heading-only form flies any airspeed...
+    with pytest.raises(ValueError, match="could pass through an obstacle"):  # ...that cannot skip a cell
+        P2DParallelEnv(tiny(OPEN9, [(1.5, 4.5, 0.0)], [(8.5, 8.5)], airspeed_m_s=1.3), speed_action=False)
+    with pytest.raises(ValueError, match="min_speed_m_s <= max_speed_m_s"):
+        default_params().replace(min_speed_m_s=0.6)
+
+
 # --- APIs ------------------------------------------------------------------------------------
 
 
@@ -259,11 +342,20 @@ def test_parallel_api(discrete: bool) -> None:
 def test_discrete_choices() -> None:
     assert discrete_to_turn(np.array([0, 1, 2]), 3).tolist() == [-1.0, 0.0, 1.0]
     assert discrete_to_turn(np.array([0, 2, 4]), 5).tolist() == [-1.0, 0.0, 1.0]
-    env = P2DParallelEnv(tiny(OPEN9, [(4.5, 4.5, 0.0)], [(0.5, 0.5)]), discrete=True, n_choices=5, **QUIET)
+    scn = tiny(OPEN9, [(4.5, 4.5, 0.0)], [(0.5, 0.5)])
+    env = P2DParallelEnv(scn, discrete=True, n_choices=5, speed_action=False, **QUIET)
     env.reset(seed=0)
     env.step({"uav_0": 4})
     assert env.headings_rad[0] == pytest.approx(math.radians(env.params.max_turn_deg))
     assert env.spec.discrete and env.spec.n_choices == 5 and env.action_space("uav_0") == gymnasium.spaces.Discrete(5)
+    # with the speed action: [heading choice, speed choice], each of n_choices
+    env = P2DParallelEnv(scn, discrete=True, n_choices=5, **QUIET)
+    assert env.action_space("uav_0") == gymnasium.spaces.MultiDiscrete([5, 5]) and env.spec.act_dim == 2
+    env.reset(seed=0)
+    env.step({"uav_0": np.array([0, 0])})  # full left turn, full slow-down
+    p = env.params
+    assert env.headings_rad[0] == pytest.approx(-math.radians(p.max_turn_deg))
+    assert env.speeds_m_s[0] == pytest.approx(0.5 - p.max_speed_change_m_s)
 
 
 def run_parallel(env: P2DParallelEnv, seed: int, steps: int, actions: np.ndarray) -> list[tuple[Any, ...]]:
@@ -282,7 +374,7 @@ def run_parallel(env: P2DParallelEnv, seed: int, steps: int, actions: np.ndarray
 
 def test_seed_determinism() -> None:
     env = P2DParallelEnv(MAP / "map01_n6.toml", max_steps=40)
-    actions = np.random.default_rng(1).uniform(-1, 1, (60, 6, 1)).astype(np.float32)
+    actions = np.random.default_rng(1).uniform(-1, 1, (60, 6, 2)).astype(np.float32)
     a = run_parallel(env, 7, 60, actions)
     b = run_parallel(P2DParallelEnv(MAP / "map01_n6.toml", max_steps=40), 7, 60, actions)
     assert a == b
@@ -298,7 +390,7 @@ def test_single_agent_wrapper_passes_check_env() -> None:
     with pytest.raises(ValueError, match="others_policy"):
         SingleAgentEnv(make("p2d", scenario=MAP / "map02_n6.toml"))
     fixed = SingleAgentEnv(
-        make("p2d", scenario=MAP / "map02_n6.toml"), others_policy=lambda agent, obs: np.zeros(1, np.float32)
+        make("p2d", scenario=MAP / "map02_n6.toml"), others_policy=lambda agent, obs: np.zeros(2, np.float32)
     )
     check_env(fixed, skip_render_check=True)
 
@@ -312,7 +404,7 @@ def test_batched_shapes_and_auto_reset() -> None:
     saw_reset = False
     prev = obs
     for _ in range(45):
-        st = be.step(rng.uniform(-1, 1, (3, 6, 1)).astype(np.float32))
+        st = be.step(rng.uniform(-1, 1, (3, 6, 2)).astype(np.float32))
         assert st.rewards.shape == st.terminated.shape == st.truncated.shape == st.active.shape == (3, 6)
         assert st.rewards.dtype == np.float32 and st.active.dtype == np.bool_
         assert (st.rewards[~st.active] == 0.0).all()
@@ -329,15 +421,22 @@ def test_batched_shapes_and_auto_reset() -> None:
     assert saw_reset
     d = make_batched("p2d", scenario=MAP / "map01_n6.toml", num_envs=2, discrete=True, n_choices=3)
     d.reset(seed=0)
-    assert d.step(np.ones((2, 6), dtype=np.int64)).obs.shape == (2, 6, d.spec.obs_dim)
+    assert d.step(np.ones((2, 6, 2), dtype=np.int64)).obs.shape == (2, 6, d.spec.obs_dim)
+    h = make_batched("p2d", scenario=MAP / "map01_n6.toml", num_envs=2, discrete=True, n_choices=3, speed_action=False)
+    h.reset(seed=0)
+    assert h.step(np.ones((2, 6), dtype=np.int64)).obs.shape == (2, 6, h.spec.obs_dim)
+    with pytest.raises(ValueError, match="expected 2 x 6 x 2 values"):
+        d.step(np.ones((2, 6), dtype=np.int64))
 
 
-def test_batched_equals_parallel() -> None:
+@pytest.mark.parametrize("speed_action", [True, False])
+def test_batched_equals_parallel(speed_action: bool) -> None:
     steps = 70
-    actions = np.random.default_rng(4).uniform(-1, 1, (steps, 6, 1)).astype(np.float32)
-    env = P2DParallelEnv(MAP / "map03_n6.toml", max_steps=30)
+    k = 2 if speed_action else 1
+    actions = np.random.default_rng(4).uniform(-1, 1, (steps, 6, k)).astype(np.float32)
+    env = P2DParallelEnv(MAP / "map03_n6.toml", max_steps=30, speed_action=speed_action)
     ref = run_parallel(env, 11, steps, actions)
-    be = P2DBatched(MAP / "map03_n6.toml", num_envs=3, max_steps=30)
+    be = P2DBatched(MAP / "map03_n6.toml", num_envs=3, max_steps=30, speed_action=speed_action)
     obs = be.reset(seed=11)
     got: list[tuple[Any, ...]] = [("reset", {a: obs[0, i].tolist() for i, a in enumerate(env.possible_agents)})]
     live = set(env.possible_agents)
@@ -387,7 +486,7 @@ def greedy(env: P2DParallelEnv, horizon: int = 4) -> Any:
             full = np.repeat(pos[None], len(cands), 0)
             full[:, i] = p
             score = -m.potential_m(full)[:, i] - 5.0 * (worst < 0.45) - 0.1 * cands**2
-            out[a] = np.array([cands[int(np.argmax(score))]], dtype=np.float32)
+            out[a] = np.array([cands[int(np.argmax(score))], 0.0][: env.spec.act_dim], dtype=np.float32)
         return out
 
     return policy
@@ -421,9 +520,9 @@ def test_reward_signs_make_sense() -> None:
         assert solo_trajs[i].outcome == "done"
         scripted.append(solo_returns[f"uav_{i}"])
     rng = np.random.default_rng(0)
-    rand_trajs, rand = rollout(env, lambda obs: {a: rng.uniform(-1, 1, 1).astype(np.float32) for a in obs}, seed=0)
+    rand_trajs, rand = rollout(env, lambda obs: {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in obs}, seed=0)
     env_c = P2DParallelEnv(MAP / "map01_n6.toml", max_steps=300)
-    _, circle = rollout(env_c, lambda obs: {a: np.ones(1, np.float32) for a in obs}, seed=0)
+    _, circle = rollout(env_c, lambda obs: {a: np.array([1.0, 0.0], np.float32) for a in obs}, seed=0)
     assert min(scripted) > 10.0
     assert np.mean(list(rand.values())) < -5.0 and sum(t.outcome == "crashed" for t in rand_trajs) >= 4
     assert max(circle.values()) < 0.0 < min(scripted)
@@ -434,7 +533,7 @@ def _only(policy: Any, agent: str) -> Any:
 
     def f(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         acts = policy({agent: obs[agent]} if agent in obs else {})
-        return {a: acts.get(a, np.zeros(1, np.float32)) for a in obs}
+        return {a: acts.get(a, np.zeros(2, np.float32)) for a in obs}
 
     return f
 

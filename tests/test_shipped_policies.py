@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from flightsim import envs
+from flightsim.envs.p2d import env_options_for
 from ground_station.evaluation import evaluate
 from policies.onnx_policy import load_policy
 
@@ -34,7 +35,9 @@ def test_every_algorithm_is_shipped_with_its_record_and_loads_for_its_env(env: s
     assert rec["num_agents"] == 6 and rec["steps"] > 0
     summary = rec["evaluation"]["summary"]
     assert 0.0 <= summary["completed"]["mean"] <= 6.0 and 0.0 <= summary["collision_rate"]["mean"] <= 1.0
-    batched = envs.make_batched(env, scenario=str(ROOT / SCENARIOS[env]), num_envs=1)
+    # a P2D policy flies the action form its sidecar's spec records (the map-1 policies: heading only)
+    opts = env_options_for(load_policy(onnx).spec) if env == "p2d" else {}
+    batched = envs.make_batched(env, scenario=str(ROOT / SCENARIOS[env]), num_envs=1, **opts)
     policy = load_policy(onnx, batched.spec)  # refuses a spec that does not fit
     action = np.asarray(policy(batched.reset(seed=0)[0]))
     assert action.shape == (6, batched.spec.act_dim) and np.all(np.abs(action) <= 1.0)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import tomllib
 from pathlib import Path
+from typing import Any
 
 import pytest
 import torch
@@ -128,34 +129,56 @@ P2D_N6 = Path(__file__).resolve().parents[1] / "scenarios" / "p2d" / "map01_n6.t
 
 @pytest.mark.skipif(not P2D_N6.exists(), reason="P2D scenarios not in this checkout")
 @pytest.mark.parametrize(
-    ("algo", "extra"),
+    ("algo", "extra", "opts"),
     [
-        ("ppo", ["--env-opt", "discrete=true"]),
-        ("maddpg", ["--set", "learning_starts=16", "--set", "batch_size=16", "--set", "hidden=[32, 32]"]),
+        # procedural worlds (a new one every episode), discrete [heading, speed] choices
+        ("ppo", ["--worlds", "procedural", "--env-opt", "discrete=true", "--env-opt", "swarm_sizes=[2, 3]"],
+         {"discrete": True}),
+        # map 1 with the heading-only action (the form of the map-1 policies shipped before issue 15)
+        ("maddpg", ["--scenario", str(P2D_N6), "--allow-test-map", "--env-opt", "speed_action=false", "--set",
+                    "learning_starts=16", "--set", "batch_size=16", "--set", "hidden=[32, 32]"],
+         {"speed_action": False}),
     ],
-)
-def test_trains_and_exports_on_p2d(tmp_path: Path, algo: str, extra: list[str]) -> None:
+)  # fmt: skip
+def test_trains_and_exports_on_p2d(tmp_path: Path, algo: str, extra: list[str], opts: dict[str, Any]) -> None:
     pytest.importorskip("flightsim.envs.p2d")
     from flightsim import envs
     from policies.onnx_policy import load_policy
 
     out = tmp_path / algo
-    argv = ["train", "--env", "p2d", "--algo", algo, "--scenario", str(P2D_N6), "--steps", "64", "--out", str(out)]
+    argv = ["train", "--env", "p2d", "--algo", algo, "--steps", "64", "--out", str(out)]
     argv += ["--env-opt", "max_steps=40", "--set", "num_envs=2", "--quiet", "--no-tensorboard", "--eval-episodes", "1"]
     assert main([*argv, *extra]) == 0
-    assert (out / "scenario.toml").exists()
+    meta = json.loads((out / "run.json").read_text())
+    assert (out / "scenario.toml").exists() == (meta["scenario"] is not None)
     assert main(["export", str(out), "--out", str(tmp_path / "p.onnx")]) == 0
-    opts = {"discrete": True} if algo == "ppo" else {}
     env = envs.make_batched("p2d", scenario=str(P2D_N6), num_envs=1, **opts)
-    policy = load_policy(tmp_path / "p.onnx", env.spec)  # the spec it was trained on fits
+    policy = load_policy(tmp_path / "p.onnx", env.spec)  # the spec it was trained on fits map 1
     assert policy(env.reset(seed=0)[0]).shape[0] == env.num_agents
+    assert env.spec.act_dim == (1 if opts.get("speed_action") is False else 2)
+
+
+@pytest.mark.skipif(not P2D_N6.exists(), reason="P2D scenarios not in this checkout")
+def test_training_refuses_the_test_maps(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # map 1 under another name is still map 1: it is known by its occupancy
+    copy = tmp_path / "my_map.toml"
+    copy.write_text(P2D_N6.read_text())
+    heldout = P2D_N6.parent / "heldout" / "held03_n6.toml"
+    for scn, name in ((copy, "paper map 1"), (heldout, "held-out map 3")):
+        argv = ["train", "--env", "p2d", "--algo", "ppo", "--scenario", str(scn), "--steps", "8"]
+        assert main([*argv, "--out", str(tmp_path / "r"), "--quiet"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert f"is {name}, a test map" in err and "--worlds procedural" in err and len(err.splitlines()) == 1
+    argv = ["train", "--env", "p2d", "--algo", "ppo", "--worlds", "procedural", "--scenario", str(P2D_N6)]
+    assert main([*argv, "--steps", "8", "--quiet"]) == 2
+    assert "drop --scenario" in capsys.readouterr().err
 
 
 @pytest.mark.skipif(not P2D_N6.exists(), reason="P2D scenarios not in this checkout")
 def test_best_checkpoint_is_the_best_evaluation_and_exports(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "run"
     argv = ["train", "--env", "p2d", "--algo", "ppo", "--scenario", str(P2D_N6), "--steps", "96", "--out", str(out)]
-    argv += ["--env-opt", "max_steps=30", "--set", "num_envs=2"]
+    argv += ["--allow-test-map", "--env-opt", "max_steps=30", "--set", "num_envs=2"]
     argv += ["--set", "rollout_size=24", "--set", "minibatch_size=12"]
     argv += ["--eval-every", "16", "--eval-episodes", "1", "--quiet", "--no-tensorboard"]
     assert main(argv) == 0

@@ -2,14 +2,24 @@
 
 Frames and units. Positions are the scenario's 2D frame ``[north, east]`` in metres; headings are
 radians clockwise from north (velocity = speed * [cos psi, sin psi]). One step is one decision,
-``1 / timing.control_hz`` seconds; a UAV flies ``fleet.airspeed_m_s / timing.control_hz`` metres
-per step (the maximum speed; P2D UAVs always fly at it) and the time limit is
-``timing.episode_limit_s * timing.control_hz`` steps. Everything else (turn limit, safe distances,
-observation, reward) is :class:`P2DParams`, loaded from ``presets/p2d.toml``.
+``1 / timing.control_hz`` seconds; a UAV flies ``speed / timing.control_hz`` metres per step,
+starting at ``fleet.airspeed_m_s``, and the time limit is ``timing.episode_limit_s *
+timing.control_hz`` steps. Everything else (turn limit, speed limits, safe distances, observation,
+reward) is :class:`P2DParams`, loaded from ``presets/p2d.toml``.
 
-Action (per UAV): a heading change a in [-1, 1] (continuous, shape (1,)), scaled to
-[-max_turn_deg, +max_turn_deg] per step; or, with ``discrete=True``, one of ``n_choices`` evenly
-spaced heading changes (index k means a = -1 + 2k / (n_choices - 1)).
+Action (per UAV), with ``speed_action`` (the preset's default): [a, v] in [-1, 1]^2 (continuous,
+shape (2,)): the heading changes by a * max_turn_deg and the speed by v * max_speed_change_m_s,
+then is clamped to [min_speed_m_s, max_speed_m_s]. Without it (``speed_action=False``, the
+heading-only form): a alone (shape (1,)) at the constant fleet.airspeed_m_s. With
+``discrete=True`` each component is one of ``n_choices`` evenly spaced values (index k means
+-1 + 2k / (n_choices - 1)): Discrete(n) heading-only, MultiDiscrete([n, n]) with the speed action.
+:func:`env_options_for` gives the options that fit a policy's spec (exported policies record it).
+
+Worlds. ``worlds='scenario'`` (default) flies one scenario's map, starts and goals in every
+episode; ``worlds='procedural'`` draws a new world (obstacles, swarm size, starts, goals:
+:mod:`flightsim.envs.p2d_worlds`) at every reset of every copy, never one of the test maps. Then
+N is the largest swarm size and the UAVs beyond a world's swarm never fly (``active`` False from
+the start, zero observations, outcome 0).
 
 Observation (per UAV, float32, length ``G*G + 4`` with G = ``obs_grid_size``):
 
@@ -21,11 +31,12 @@ Observation (per UAV, float32, length ``G*G + 4`` with G = ``obs_grid_size``):
   1/8 of a map cell (error < 0.09 map cells); distances to UAVs are exact.
 - ``target_north``, ``target_east``: goal minus position, divided by the world's north and east
   extents (so in [-1, 1]).
-- ``vel_north``, ``vel_east``: velocity divided by the maximum speed (cos psi, sin psi).
+- ``vel_north``, ``vel_east``: velocity divided by the maximum speed (max_speed_m_s with the speed
+  action, so their norm is the normalised speed; the constant speed without it: (cos psi, sin psi)).
 
 Reward (per UAV, per step it flies): ``reward_step`` + ``reward_progress_per_m`` * (decrease of the
 shortest-path distance to the goal, m) + ``reward_clearance`` * (change of the normalised clearance
-to the nearest obstacle or UAV) - ``reward_turn`` * a^2, plus ``reward_target`` on the step it
+to the nearest obstacle or UAV) - ``reward_turn`` * a^2 - ``reward_speed_change`` * v^2, plus ``reward_target`` on the step it
 reaches its goal and ``reward_collision`` on the step it crashes. The progress and clearance terms
 are potential-based (differences of a function of the state), so they shape without changing
 which policy is optimal.
@@ -59,7 +70,9 @@ from pettingzoo import ParallelEnv
 
 from flightsim.envs.api import BatchStep, SpaceSpec
 from flightsim.envs.astar import distance_field
-from flightsim.envs.p2d_maps import GridFrame, paper_map_layout, reference_path, scenario_toml
+from flightsim.envs.grid_kernels import distance_field_fast, distance_table_fast
+from flightsim.envs.p2d_maps import GridFrame, MapLayout, paper_map_layout, reference_path, scenario_toml
+from flightsim.envs.p2d_worlds import WorldParams, WorldStream, default_world_params
 from flightsim.scenario import Scenario, goals, load_scenario, parse_scenario, start_poses
 from ground_station.metrics import Outcome, Trajectory
 
@@ -85,6 +98,16 @@ class P2DParams:
 
     max_turn_deg: float
     """Largest heading change per step, degrees: the action [-1, 1] maps to [-max, +max]."""
+    speed_action: bool
+    """True: the action is [heading change, speed change] (shape (2,)); False: heading change only
+    (shape (1,)), flown at the scenario's fleet.airspeed_m_s."""
+    min_speed_m_s: float
+    """Speed action: the slowest a UAV flies, m/s (> 0: fixed-wing UAVs cannot hover)."""
+    max_speed_m_s: float
+    """Speed action: the fastest a UAV flies, m/s; velocities in the observation are divided by it."""
+    max_speed_change_m_s: float
+    """Speed action: largest speed change per step, m/s: the action's second value [-1, 1] maps to
+    [-max, +max] (the new speed is then clamped to [min_speed_m_s, max_speed_m_s])."""
     safe_dist_uav_m: float
     """Two UAVs closer than this at any time within a step both crash, metres."""
     safe_dist_obstacle_m: float
@@ -113,6 +136,8 @@ class P2DParams:
     """Clearance normalisation and cap, metres (at most one map cell)."""
     reward_turn: float
     """Penalty factor on (heading change / max turn)^2, subtracted every step."""
+    reward_speed_change: float
+    """Speed action: penalty factor on (speed change / max speed change)^2, subtracted every step."""
     start_jitter_m: float
     """Starts move by up to this each episode (uniform in a disc), metres."""
     heading_jitter_deg: float
@@ -178,6 +203,12 @@ class P2DParams:
             raise ValueError(f"ray_count must be at least 1, got {self.ray_count}")
         if self.safe_dist_uav_m < 0.0 or self.safe_dist_obstacle_m < 0.0:
             raise ValueError("safe distances must be >= 0")
+        if not 0.0 < self.min_speed_m_s <= self.max_speed_m_s:
+            raise ValueError(
+                f"need 0 < min_speed_m_s <= max_speed_m_s, got {self.min_speed_m_s} and {self.max_speed_m_s}"
+            )
+        if self.max_speed_change_m_s < 0.0:
+            raise ValueError(f"max_speed_change_m_s must be >= 0, got {self.max_speed_change_m_s}")
 
 
 @functools.lru_cache(maxsize=8)
@@ -252,109 +283,241 @@ def _geodesic(occ_bytes: bytes, shape: tuple[int, int], goal_cell: tuple[int, in
     return distance_field(occ, goal_cell)
 
 
-class P2DMap:
-    """A scenario's static geometry for P2D: occupancy, starts, goals, distance tables, A* references.
+# --- array kernels shared by one map and the engine's per-copy stacks ---------------------------
+#
+# The lookups take a stack of worlds (K, ...) and ``sel``, the world index of each position
+# (broadcast against pos.shape[:-1]); a single map passes its arrays as a stack of one and sel 0.
 
-    Grid coordinates used inside: (row, col) floats in cells of the *padded* grid, which adds
-    ``pad`` occupied cells around the map so that the world's edge acts as an obstacle.
+
+def _padded_rc(frame: GridFrame, pad: int, pos_m: F64) -> tuple[F64, F64]:
+    """(..., 2) metres -> (row, col) float coordinates in padded cells."""
+    rows = (frame.north_max_m - pos_m[..., 0]) / frame.cell_m + pad
+    cols = (pos_m[..., 1] - frame.east_min_m) / frame.cell_m + pad
+    return rows, cols
+
+
+def _clearance_m(occ_pad: NDArray[np.bool_], sel: Any, frame: GridFrame, pad: int, pos_m: F64) -> F64:
+    rows, cols = _padded_rc(frame, pad, pos_m)
+    hp, wp = occ_pad.shape[1:]
+    r0 = np.clip(np.floor(rows).astype(np.int64), 1, hp - 2)
+    c0 = np.clip(np.floor(cols).astype(np.int64), 1, wp - 2)
+    best = np.ones(rows.shape)
+    for dr in (-1, 0, 1):
+        r = r0 + dr
+        dy = np.maximum(np.abs(rows - (r + 0.5)) - 0.5, 0.0)
+        for dc in (-1, 0, 1):
+            c = c0 + dc
+            dx = np.maximum(np.abs(cols - (c + 0.5)) - 0.5, 0.0)
+            d = np.sqrt(dx * dx + dy * dy)
+            best = np.where(occ_pad[sel, r, c], np.minimum(best, d), best)
+    return np.asarray(np.minimum(best, 1.0) * frame.cell_m)
+
+
+def _static_distance_m(table: NDArray[np.float32], sel: Any, frame: GridFrame, pad: int, pos_m: F64) -> F64:
+    rows, cols = _padded_rc(frame, pad, pos_m)
+    s = _TABLE_PER_CELL
+    h, w = table.shape[1:]
+    u = np.clip(np.floor(rows * s).astype(np.int64), 0, h - 1)
+    v = np.clip(np.floor(cols * s).astype(np.int64), 0, w - 1)
+    return np.asarray(table[sel, u, v].astype(np.float64) * frame.cell_m)
+
+
+def _occupied_at(occ_pad: NDArray[np.bool_], sel: Any, frame: GridFrame, pad: int, pos_m: F64) -> NDArray[np.bool_]:
+    rows, cols = _padded_rc(frame, pad, pos_m)
+    hp, wp = occ_pad.shape[1:]
+    r = np.clip(np.floor(rows).astype(np.int64), 0, hp - 1)
+    c = np.clip(np.floor(cols).astype(np.int64), 0, wp - 1)
+    return np.asarray(occ_pad[sel, r, c])
+
+
+def _potential_m(geo: F64, goals_m: F64, sel: Any, frame: GridFrame, geodesic: bool, pos_m: F64) -> F64:
+    """(..., N, 2) -> (..., N): geo (K, N, H + 2, W + 2) padded fields, goals_m (K, N, 2)."""
+    if not geodesic:
+        d = pos_m - goals_m[sel, np.arange(pos_m.shape[-2])]
+        return np.asarray(np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2))
+    f = frame
+    rows = (f.north_max_m - pos_m[..., 0]) / f.cell_m
+    cols = (pos_m[..., 1] - f.east_min_m) / f.cell_m
+    h, w = geo.shape[2] - 2, geo.shape[3] - 2
+    r0 = np.clip(np.floor(rows).astype(np.int64), -1, h)
+    c0 = np.clip(np.floor(cols).astype(np.int64), -1, w)
+    agent = np.arange(pos_m.shape[-2])
+    best = np.full(rows.shape, np.inf)
+    for dr in (-1, 0, 1):
+        r = np.clip(r0 + dr, -1, h)
+        for dc in (-1, 0, 1):
+            c = np.clip(c0 + dc, -1, w)
+            g = geo[sel, agent, r + 1, c + 1]
+            cn = f.north_max_m - (r + 0.5) * f.cell_m
+            ce = f.east_min_m + (c + 0.5) * f.cell_m
+            d = np.sqrt((pos_m[..., 0] - cn) ** 2 + (pos_m[..., 1] - ce) ** 2)
+            best = np.minimum(best, g + d)
+    return best
+
+
+class P2DMap:
+    """One world's static geometry for P2D: occupancy, starts, goals, distance tables, A* references.
+
+    Built from a scenario (``P2DMap(scenario, params)``) or from a procedural world
+    (:meth:`from_layout`). Grid coordinates used inside: (row, col) floats in cells of the *padded*
+    grid, which adds ``pad`` occupied cells around the map so that the world's edge acts as an obstacle.
     """
+
+    scenario: Scenario | None
+    """The scenario (None for a procedural world)."""
+    seed: int
+    """The scenario's seed (start-jitter streams default to it); the generator seed of a procedural world."""
 
     def __init__(self, scn: Scenario, params: P2DParams, count: int | None = None) -> None:
         self.scenario = scn
-        self.params = params
-        self.frame = GridFrame.of(scn)
+        self.seed = scn.seed
+        frame = GridFrame.of(scn)
         assert scn.world.grid is not None
-        self.occupied: NDArray[np.bool_] = scn.world.grid.occupancy()
         n_all = scn.fleet.count
         n = n_all if count is None else count
         if not 1 <= n <= n_all:
             raise ValueError(f"count must be in 1..{n_all} (the scenario's fleet.count), got {count}")
-        self.n_agents = n
         poses = start_poses(scn)[:n]
         gls = goals(scn)[:n]
-        self.starts_m: F64 = np.array([p.pos_ned_m[:2] for p in poses], dtype=float)
-        """(N, 2) scenario start positions, metres."""
-        self.headings_rad: F64 = np.radians([p.heading_deg for p in poses])
-        """(N,) scenario initial headings, radians clockwise from north."""
-        self.goals_m: F64 = np.array([g.pos_ned_m[:2] for g in gls], dtype=float)
-        """(N, 2) goal positions, metres."""
-        self.goal_radius_m: F64 = np.array([g.radius_m for g in gls], dtype=float)
-        """(N,) goal acceptance radii, metres."""
-        self.dt_s = 1.0 / scn.timing.control_hz
-        """Seconds per step."""
-        self.speed_m = scn.fleet.airspeed_m_s * self.dt_s
-        """Distance flown per step, metres."""
-        self.max_steps = max(1, round(scn.timing.episode_limit_s * scn.timing.control_hz))
-        """Time limit, steps."""
         w = scn.world
-        self.span_m = np.array([w.north_m[1] - w.north_m[0], w.east_m[1] - w.east_m[0]])
+        self._setup(
+            params,
+            frame,
+            scn.world.grid.occupancy(),
+            starts_m=np.array([p.pos_ned_m[:2] for p in poses], dtype=float),
+            headings_rad=np.radians([p.heading_deg for p in poses]),
+            goals_m=np.array([g.pos_ned_m[:2] for g in gls], dtype=float),
+            goal_radius_m=np.array([g.radius_m for g in gls], dtype=float),
+            airspeed_m_s=scn.fleet.airspeed_m_s,
+            control_hz=scn.timing.control_hz,
+            episode_limit_s=scn.timing.episode_limit_s,
+            span_m=np.array([w.north_m[1] - w.north_m[0], w.east_m[1] - w.east_m[0]]),
+            where=f"scenario {scn.name!r}",
+        )
+        table = _distance_table(self.occ_pad.tobytes(), self.occ_pad.shape, self.reach_cells)
+        fields = []
+        for gc in self.frame.cell_of(self.goals_m):
+            fields.append(_geodesic(self.occupied.tobytes(), self.occupied.shape, (int(gc[0]), int(gc[1]))))
+        self._finish(table, fields)
+
+    @classmethod
+    def from_layout(cls, layout: MapLayout, params: P2DParams, world: WorldParams) -> P2DMap:
+        """A procedural world (:func:`flightsim.envs.p2d_worlds.generate_world`) flown with ``world``'s timing."""
+        m = cls.__new__(cls)
+        m.scenario = None
+        m.seed = layout.seed
+        f = layout.frame
+        m._setup(
+            params,
+            f,
+            layout.occupied,
+            starts_m=np.asarray(layout.starts_m, dtype=float),
+            headings_rad=np.radians(layout.headings_deg),
+            goals_m=np.asarray(layout.goals_m, dtype=float),
+            goal_radius_m=np.full(len(layout.goals_m), world.goal_radius_m),
+            airspeed_m_s=world.airspeed_m_s,
+            control_hz=world.control_hz,
+            episode_limit_s=world.episode_limit_s,
+            span_m=np.array([f.n_rows * f.cell_m, f.n_cols * f.cell_m]),
+            where=f"procedural world {layout.seed}",
+        )
+        table = distance_table_fast(m.occ_pad, _TABLE_PER_CELL, m.reach_cells)
+        if layout.goal_fields is not None:
+            fields = list(layout.goal_fields)
+        else:
+            fields = [distance_field_fast(m.occupied, (int(gc[0]), int(gc[1]))) for gc in f.cell_of(m.goals_m)]
+        m._finish(table, fields)
+        return m
+
+    def _setup(
+        self,
+        params: P2DParams,
+        frame: GridFrame,
+        occupied: NDArray[np.bool_],
+        *,
+        starts_m: F64,
+        headings_rad: F64,
+        goals_m: F64,
+        goal_radius_m: F64,
+        airspeed_m_s: float,
+        control_hz: float,
+        episode_limit_s: float,
+        span_m: F64,
+        where: str,
+    ) -> None:
+        self.params = params
+        self.frame = frame
+        self.occupied: NDArray[np.bool_] = occupied
+        self.n_agents = len(starts_m)
+        self.starts_m: F64 = starts_m
+        """(N, 2) start positions, metres."""
+        self.headings_rad: F64 = headings_rad
+        """(N,) initial headings, radians clockwise from north."""
+        self.goals_m: F64 = goals_m
+        """(N, 2) goal positions, metres."""
+        self.goal_radius_m: F64 = goal_radius_m
+        """(N,) goal acceptance radii, metres."""
+        self.dt_s = 1.0 / control_hz
+        """Seconds per step."""
+        self.airspeed_m_s = float(airspeed_m_s)
+        """Initial speed (the only one without the speed action), m/s."""
+        self.speed_m = airspeed_m_s * self.dt_s
+        """Distance flown per step at the initial speed, metres."""
+        self.max_steps = max(1, round(episode_limit_s * control_hz))
+        """Time limit, steps."""
+        self.span_m = span_m
         """(2,) north and east extents of the world, metres."""
-        cell = self.frame.cell_m
+        cell = frame.cell_m
         if params.clearance_cap_m > cell + 1e-9:
             raise ValueError(f"clearance_cap_m ({params.clearance_cap_m}) must be at most a map cell ({cell} m)")
         if params.safe_dist_obstacle_m > 0.5 * cell:
             raise ValueError(f"safe_dist_obstacle_m must be at most half a map cell ({0.5 * cell} m)")
+        if params.speed_action and not params.min_speed_m_s <= airspeed_m_s <= params.max_speed_m_s:
+            raise ValueError(
+                f"{where}: fleet.airspeed_m_s {airspeed_m_s} (the initial speed) is outside the speed action's "
+                f"[min_speed_m_s, max_speed_m_s] = [{params.min_speed_m_s}, {params.max_speed_m_s}]"
+            )
+        fastest = (params.max_speed_m_s if params.speed_action else airspeed_m_s) * self.dt_s
+        if fastest >= 4.0 * params.safe_dist_obstacle_m:
+            # obstacles are tested at mid-step and step end: every point of the step lies within a
+            # quarter step of a tested point, so a step of less than 4 safe distances cannot skip a cell
+            raise ValueError(
+                f"{where}: a step of {fastest:g} m (speed / control_hz) could pass through an obstacle unseen; "
+                f"it must be under 4 * safe_dist_obstacle_m = {4.0 * params.safe_dist_obstacle_m:g} m"
+            )
         half_grid_m = (params.obs_grid_size // 2) * params.obs_cell_m
         self.reach_cells = math.ceil(params.obs_range_m / cell)
         self.pad = math.ceil(half_grid_m / cell) + self.reach_cells + 2
         self.occ_pad = np.pad(self.occupied, self.pad, constant_values=True)
-        self._table = _distance_table(self.occ_pad.tobytes(), self.occ_pad.shape, self.reach_cells)
-        # geodesic distance fields (cells), one per UAV, padded by one inf cell for the 3x3 lookups
-        fields = []
-        for g in self.goals_m:
+
+    def _finish(self, table: NDArray[np.float32], fields_cells: list[F64]) -> None:
+        self._table = table
+        # geodesic distance fields, one per UAV, padded by one inf cell for the 3x3 lookups
+        geo = []
+        for g, f in zip(self.goals_m, fields_cells, strict=True):
             gc = self.frame.cell_of(g)
-            f = _geodesic(self.occupied.tobytes(), self.occupied.shape, (int(gc[0]), int(gc[1])))
             # metres from a cell centre to the goal: path to the goal cell's centre, then on to the goal
             off = float(np.hypot(*(self.frame.center_m(gc) - g)))
-            fields.append(np.pad(f * cell + off, 1, constant_values=np.inf))
-        self._geo = np.stack(fields)  # (N, H + 2, W + 2)
+            geo.append(np.pad(f * self.frame.cell_m + off, 1, constant_values=np.inf))
+        self._geo = np.stack(geo)  # (N, H + 2, W + 2)
         self._ref: dict[int, tuple[F64, float]] = {}
 
-    # coordinates -------------------------------------------------------------------------------
-
-    def _grid_coords(self, pos_m: F64) -> tuple[F64, F64]:
-        """(...,2) metres -> (row, col) float coordinates in padded cells."""
-        f = self.frame
-        rows = (f.north_max_m - pos_m[..., 0]) / f.cell_m + self.pad
-        cols = (pos_m[..., 1] - f.east_min_m) / f.cell_m + self.pad
-        return rows, cols
+    # lookups (one world) -----------------------------------------------------------------------
 
     def clearance_m(self, pos_m: F64) -> F64:
         """(..., 2) -> (...) exact distance to the nearest obstacle cell or world edge, capped at one cell, metres."""
-        rows, cols = self._grid_coords(pos_m)
-        hp, wp = self.occ_pad.shape
-        r0 = np.clip(np.floor(rows).astype(np.int64), 1, hp - 2)
-        c0 = np.clip(np.floor(cols).astype(np.int64), 1, wp - 2)
-        best = np.ones(rows.shape)
-        for dr in (-1, 0, 1):
-            r = r0 + dr
-            dy = np.maximum(np.abs(rows - (r + 0.5)) - 0.5, 0.0)
-            for dc in (-1, 0, 1):
-                c = c0 + dc
-                dx = np.maximum(np.abs(cols - (c + 0.5)) - 0.5, 0.0)
-                d = np.sqrt(dx * dx + dy * dy)
-                best = np.where(self.occ_pad[r, c], np.minimum(best, d), best)
-        return np.asarray(np.minimum(best, 1.0) * self.frame.cell_m)
+        return _clearance_m(self.occ_pad[None], 0, self.frame, self.pad, pos_m)
 
     def static_distance_m(self, pos_m: F64) -> F64:
         """(..., 2) -> (...) distance to the nearest obstacle cell or world edge from the table, metres.
 
         Accurate to 1/8 of a cell times sqrt(2)/2; valid up to ``reach_cells`` cells (larger values clipped).
         """
-        rows, cols = self._grid_coords(pos_m)
-        s = _TABLE_PER_CELL
-        h, w = self._table.shape
-        u = np.clip(np.floor(rows * s).astype(np.int64), 0, h - 1)
-        v = np.clip(np.floor(cols * s).astype(np.int64), 0, w - 1)
-        return np.asarray(self._table[u, v].astype(np.float64) * self.frame.cell_m)
+        return _static_distance_m(self._table[None], 0, self.frame, self.pad, pos_m)
 
     def occupied_at(self, pos_m: F64) -> NDArray[np.bool_]:
         """(..., 2) -> (...) True where the point lies in an obstacle cell or outside the world."""
-        rows, cols = self._grid_coords(pos_m)
-        hp, wp = self.occ_pad.shape
-        r = np.clip(np.floor(rows).astype(np.int64), 0, hp - 1)
-        c = np.clip(np.floor(cols).astype(np.int64), 0, wp - 1)
-        return np.asarray(self.occ_pad[r, c])
+        return _occupied_at(self.occ_pad[None], 0, self.frame, self.pad, pos_m)
 
     def potential_m(self, pos_m: F64) -> F64:
         """(B, N, 2) -> (B, N) distance to each UAV's goal, metres: shortest grid path or straight line.
@@ -362,30 +525,15 @@ class P2DMap:
         Geodesic: min over the free cells c around the position of field[c] + |pos - centre(c)|,
         a continuous interpolation of the grid's Dijkstra field (inf when no free cell is near).
         """
-        if not self.params.progress_geodesic:
-            d = pos_m - self.goals_m[None]
-            return np.asarray(np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2))
-        f = self.frame
-        rows = (f.north_max_m - pos_m[..., 0]) / f.cell_m
-        cols = (pos_m[..., 1] - f.east_min_m) / f.cell_m
-        h, w = self.occupied.shape
-        r0 = np.clip(np.floor(rows).astype(np.int64), -1, h)
-        c0 = np.clip(np.floor(cols).astype(np.int64), -1, w)
-        agent = np.arange(pos_m.shape[-2])[None, :]
-        best = np.full(rows.shape, np.inf)
-        for dr in (-1, 0, 1):
-            r = np.clip(r0 + dr, -1, h)
-            for dc in (-1, 0, 1):
-                c = np.clip(c0 + dc, -1, w)
-                g = self._geo[agent, r + 1, c + 1]
-                cn = f.north_max_m - (r + 0.5) * f.cell_m
-                ce = f.east_min_m + (c + 0.5) * f.cell_m
-                d = np.sqrt((pos_m[..., 0] - cn) ** 2 + (pos_m[..., 1] - ce) ** 2)
-                best = np.minimum(best, g + d)
-        return best
+        return _potential_m(self._geo[None], self.goals_m[None], 0, self.frame, self.params.progress_geodesic, pos_m)
+
+    def goal_field_cells(self, i: int) -> F64:
+        """(H, W) UAV i's geodesic distance field to its goal's cell, in cells (inf where unreachable)."""
+        return np.asarray((self._geo[i, 1:-1, 1:-1] - float(np.hypot(*(self.frame.center_m(
+            self.frame.cell_of(self.goals_m[i])) - self.goals_m[i])))) / self.frame.cell_m)  # fmt: skip
 
     def reference_path(self, i: int) -> tuple[F64, float]:
-        """UAV i's A* reference from its scenario start to its goal: (K, 2) [north, east] metres and length, m."""
+        """UAV i's A* reference from its start to its goal: (K, 2) [north, east] metres and length, m."""
         if i not in self._ref:
             self._ref[i] = reference_path(self.occupied, self.frame, self.starts_m[i], self.goals_m[i])
         pts, length = self._ref[i]
@@ -401,13 +549,23 @@ def _wrap(angle_rad: F64) -> F64:
 
 
 class _Engine:
-    """B copies x N UAVs as arrays; no Python loop over agents (resets loop over copies only)."""
+    """B copies x N UAVs as arrays; no Python loop over agents (resets loop over copies only).
 
-    def __init__(self, m: P2DMap, num_envs: int) -> None:
+    Every copy has its own world in stacked arrays (the same map in all of them for a scenario;
+    a new procedural world at each reset of a copy with ``streams``). UAVs beyond a world's swarm
+    size are never active (``present`` False): they fly, observe and collide with nothing.
+    """
+
+    def __init__(self, maps: list[P2DMap], streams: list[WorldStream] | None = None,
+                 world: WorldParams | None = None) -> None:  # fmt: skip
+        m = maps[0]
         p = m.params
         self.map = m
         self.p = p
-        b, n = num_envs, m.n_agents
+        self.streams = streams
+        self.world = world
+        b = len(maps)
+        n = max(x.n_agents for x in maps) if streams is None else max(world.swarm_sizes)  # type: ignore[union-attr]
         self.B, self.N = b, n
         g = p.obs_grid_size
         half = g // 2
@@ -419,9 +577,30 @@ class _Engine:
         self.obs_dim = g * g + 4
         self.pair_reach_m = p.obs_range_m + half * p.obs_cell_m * math.sqrt(2.0) + 1e-9
         self.max_turn_rad = math.radians(p.max_turn_deg)
+        self.speed_action = p.speed_action
+        # velocities in the observation are divided by the fastest speed: the speed action's maximum,
+        # or the fixed speed without it (so they read (cos psi, sin psi))
         self.not_self = ~np.eye(n, dtype=bool)
+        self.frame, self.pad = m.frame, m.pad
+        self.max_steps = m.max_steps
+        self.dt_s = m.dt_s
+        self.span_m = m.span_m
+        # per-copy worlds
+        self.maps: list[P2DMap] = list(maps)
+        self.occ_pad = np.zeros((b, *m.occ_pad.shape), dtype=bool)
+        self.table = np.zeros((b, *m._table.shape), dtype=np.float32)
+        self.geo = np.zeros((b, n, *m._geo.shape[1:]))
+        self.goals_m = np.zeros((b, n, 2))
+        self.goal_radius_m = np.zeros((b, n))
+        self.starts_m = np.zeros((b, n, 2))
+        self.headings0 = np.zeros((b, n))
+        self.airspeed = np.zeros(b)
+        self.present = np.zeros((b, n), dtype=bool)
+        for k, mk in enumerate(maps):
+            self._load(k, mk)
         self.pos = np.zeros((b, n, 2))
         self.heading = np.zeros((b, n))
+        self.speed = np.zeros((b, n))
         self.active = np.zeros((b, n), dtype=bool)
         self.steps = np.zeros(b, dtype=np.int64)
         self.phi = np.zeros((b, n))
@@ -430,11 +609,43 @@ class _Engine:
         self.ep_return = np.zeros((b, n))
         self.ep_len = np.zeros((b, n), dtype=np.int64)
         self.outcome = np.zeros((b, n), dtype=np.int8)
-        self.rngs = [np.random.default_rng([m.scenario.seed, i]) for i in range(b)]
+        self.rngs = [np.random.default_rng([m.seed if streams is None else 0, i]) for i in range(b)]
+
+    def _load(self, b: int, m: P2DMap) -> None:
+        """Put world m into copy b's slots (UAVs beyond its swarm: absent, parked on UAV 0's start)."""
+        if m.occ_pad.shape != self.occ_pad.shape[1:] or m.frame != self.frame:
+            raise ValueError("every copy's world must have the same grid and frame")
+        k = m.n_agents
+        self.maps[b] = m
+        self.occ_pad[b] = m.occ_pad
+        self.table[b] = m._table
+        self.geo[b, :k] = m._geo
+        self.geo[b, k:] = m._geo[0]
+        self.goals_m[b, :k], self.goals_m[b, k:] = m.goals_m, m.goals_m[0]
+        self.goal_radius_m[b, :k], self.goal_radius_m[b, k:] = m.goal_radius_m, m.goal_radius_m[0]
+        self.starts_m[b, :k], self.starts_m[b, k:] = m.starts_m, m.starts_m[0]
+        self.headings0[b, :k], self.headings0[b, k:] = m.headings_rad, m.headings_rad[0]
+        self.airspeed[b] = m.airspeed_m_s
+        self.present[b] = np.arange(self.N) < k
 
     def seed(self, seed: int) -> None:
-        """Copy b draws from default_rng([seed, b])."""
+        """Copy b draws its start jitter from default_rng([seed, b]) (and its worlds from its stream)."""
         self.rngs = [np.random.default_rng([int(seed), i]) for i in range(self.B)]
+        if self.streams is not None:
+            for i, s in enumerate(self.streams):
+                s.reseed(int(seed), i)
+
+    # world lookups for copies -------------------------------------------------------------------
+
+    def _sel(self, idx: NDArray[np.int64] | slice, ndim: int) -> NDArray[np.int64]:
+        """World index of copies idx, shaped (b, 1, ...) for lookups with ndim dimensions."""
+        return np.arange(self.B)[idx].reshape((-1,) + (1,) * (ndim - 1))
+
+    def clearance_m(self, pos: F64, idx: NDArray[np.int64] | slice = slice(None)) -> F64:
+        return _clearance_m(self.occ_pad, self._sel(idx, pos.ndim - 1), self.frame, self.pad, pos)
+
+    def potential_m(self, pos: F64, idx: NDArray[np.int64] | slice = slice(None)) -> F64:
+        return _potential_m(self.geo, self.goals_m, self._sel(idx, 2), self.frame, self.p.progress_geodesic, pos)
 
     # observation -------------------------------------------------------------------------------
 
@@ -448,14 +659,14 @@ class _Engine:
         return np.asarray(np.where(valid, d, np.inf).min(axis=2))
 
     def observe(self, idx: NDArray[np.int64] | slice = slice(None)) -> NDArray[np.float32]:
-        """Observations (b, N, obs_dim) of copies idx from the current state."""
-        p, m = self.p, self.map
+        """Observations (b, N, obs_dim) of copies idx from the current state (zeros for absent UAVs)."""
+        p = self.p
         pos = self.pos[idx]
         heading = self.heading[idx]
         active = self.active[idx]
         off = self.offsets_m
         centres = pos[:, :, None, :] + off[None, None]  # (b, N, G*G, 2)
-        dist = m.static_distance_m(centres)  # (b, N, G*G)
+        dist = _static_distance_m(self.table, self._sel(idx, 3), self.frame, self.pad, centres)  # (b, N, G*G)
         if self.N > 1:
             rel = pos[:, :, None, :] - pos[:, None, :, :]  # (b, i, j, 2): p_i - p_j
             gap = np.sqrt(rel[..., 0] ** 2 + rel[..., 1] ** 2)
@@ -478,79 +689,100 @@ class _Engine:
             rel_bearing = _wrap(self.offset_bearing[None, None] - heading[..., None])
             seen = (np.abs(rel_bearing) <= math.radians(0.5 * p.fov_deg)) | self.offset_is_centre
             grid = np.where(seen, grid, 1.0)
-        target = np.clip((m.goals_m[None] - pos) / m.span_m, -1.0, 1.0)
+        target = np.clip((self.goals_m[idx] - pos) / self.span_m, -1.0, 1.0)
         vel = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
-        return np.concatenate([grid, target, vel], axis=-1).astype(np.float32)
+        if self.speed_action:
+            vel = vel * (self.speed[idx] / p.max_speed_m_s)[..., None]
+        out = np.concatenate([grid, target, vel], axis=-1).astype(np.float32)
+        if self.streams is not None:
+            out[~self.present[idx]] = 0.0
+        return out
 
     # reset and step ----------------------------------------------------------------------------
 
     def reset_copies(self, idx: NDArray[np.int64]) -> None:
-        """Start a new episode in copies idx (start jitter drawn from each copy's generator)."""
+        """Start a new episode in copies idx: a new world first (procedural), start jitter from the copy's generator."""
         if len(idx) == 0:
             return
-        m, p = self.map, self.p
+        p = self.p
         n = self.N
         for b in idx:
+            if self.streams is not None:
+                assert self.world is not None
+                self._load(int(b), P2DMap.from_layout(self.streams[b].next_world(), p, self.world))
             u = self.rngs[b].random((n, 3))
             r = p.start_jitter_m * np.sqrt(u[:, 0])
             a = 2.0 * math.pi * u[:, 1]
-            self.pos[b] = m.starts_m + np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)
-            self.heading[b] = _wrap(m.headings_rad + math.radians(p.heading_jitter_deg) * (2.0 * u[:, 2] - 1.0))
-        self.active[idx] = True
+            self.pos[b] = self.starts_m[b] + np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)
+            self.heading[b] = _wrap(self.headings0[b] + math.radians(p.heading_jitter_deg) * (2.0 * u[:, 2] - 1.0))
+        self.speed[idx] = self.airspeed[idx, None]
+        self.active[idx] = self.present[idx]
         self.steps[idx] = 0
         self.ep_return[idx] = 0.0
         self.ep_len[idx] = 0
         self.outcome[idx] = FLYING
         pos = self.pos[idx]
-        self.phi[idx] = m.potential_m(pos)
-        self.clear[idx] = self._clearance_norm(pos, self.active[idx])
+        self.phi[idx] = self.potential_m(pos, idx)
+        self.clear[idx] = self._clearance_norm(pos, self.active[idx], idx)
         self.obs[idx] = self.observe(idx)
 
-    def _clearance_norm(self, pos: F64, others: NDArray[np.bool_]) -> F64:
-        d = np.minimum(self.map.clearance_m(pos), self._uav_nearest_m(pos, others))
+    def _clearance_norm(self, pos: F64, others: NDArray[np.bool_], idx: NDArray[np.int64] | slice) -> F64:
+        d = np.minimum(self.clearance_m(pos, idx), self._uav_nearest_m(pos, others))
         return np.asarray(np.minimum(d, self.p.clearance_cap_m) / self.p.clearance_cap_m)
 
-    def step(self, a: F64) -> tuple[F64, NDArray[np.bool_], NDArray[np.bool_], NDArray[np.bool_]]:
-        """Advance every copy by one step with heading-change actions a (B, N) in [-1, 1].
+    def step(
+        self, a: F64, dv: F64 | None = None
+    ) -> tuple[F64, NDArray[np.bool_], NDArray[np.bool_], NDArray[np.bool_]]:
+        """Advance every copy by one step with heading-change actions a (B, N) in [-1, 1] and, with the
+        speed action, speed-change actions dv (B, N) in [-1, 1].
 
         Returns rewards (B, N), terminated (B, N), truncated (B, N) (True on the step the UAV's
         episode ends) and acted (B, N) (the UAVs that were flying at the start of the step).
         """
-        p, m = self.p, self.map
+        p = self.p
         acted = self.active.copy()
         a = np.where(acted, np.clip(np.nan_to_num(a), -1.0, 1.0), 0.0)
         heading = np.where(acted, _wrap(self.heading + a * self.max_turn_rad), self.heading)
-        vel = m.speed_m * np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+        if self.speed_action:
+            s = np.where(acted, np.clip(np.nan_to_num(np.zeros_like(a) if dv is None else dv), -1.0, 1.0), 0.0)
+            speed = np.clip(self.speed + s * p.max_speed_change_m_s, p.min_speed_m_s, p.max_speed_m_s)
+            speed = np.where(acted, speed, self.speed)
+            step_m = speed * self.dt_s
+        else:
+            s = np.zeros_like(a)
+            speed = self.speed
+            step_m = self.speed * self.dt_s
+        vel = step_m[..., None] * np.stack([np.cos(heading), np.sin(heading)], axis=-1)
         vel = np.where(acted[..., None], vel, 0.0)
         old = self.pos
         new = old + vel
         # crashes: obstacles at mid-step and step end; UAV pairs at their closest approach in the step
-        clear_end = m.clearance_m(new)
-        clear_min = np.minimum(clear_end, m.clearance_m(old + 0.5 * vel))
+        clear_end = self.clearance_m(new)
+        clear_min = np.minimum(clear_end, self.clearance_m(old + 0.5 * vel))
         crash = acted & (clear_min < p.safe_dist_obstacle_m)
         if self.N > 1:
             dp = old[:, :, None, :] - old[:, None, :, :]
-            dv = vel[:, :, None, :] - vel[:, None, :, :]
-            vv = dv[..., 0] ** 2 + dv[..., 1] ** 2
-            pv = dp[..., 0] * dv[..., 0] + dp[..., 1] * dv[..., 1]
+            dvel = vel[:, :, None, :] - vel[:, None, :, :]
+            vv = dvel[..., 0] ** 2 + dvel[..., 1] ** 2
+            pv = dp[..., 0] * dvel[..., 0] + dp[..., 1] * dvel[..., 1]
             t = np.clip(np.where(vv > 0.0, -pv / np.where(vv > 0.0, vv, 1.0), 0.0), 0.0, 1.0)
-            cn = dp[..., 0] + t * dv[..., 0]
-            ce = dp[..., 1] + t * dv[..., 1]
+            cn = dp[..., 0] + t * dvel[..., 0]
+            ce = dp[..., 1] + t * dvel[..., 1]
             close = np.sqrt(cn * cn + ce * ce) < p.safe_dist_uav_m
             pair = acted[:, :, None] & acted[:, None, :] & self.not_self[None]
             crash |= (close & pair).any(axis=2)
         # goal: the step's segment passes within the goal radius
         seg_n, seg_e = vel[..., 0], vel[..., 1]
-        gn = m.goals_m[None, :, 0] - old[..., 0]
-        ge = m.goals_m[None, :, 1] - old[..., 1]
+        gn = self.goals_m[..., 0] - old[..., 0]
+        ge = self.goals_m[..., 1] - old[..., 1]
         ss = seg_n * seg_n + seg_e * seg_e
         ts = np.clip(np.where(ss > 0.0, (gn * seg_n + ge * seg_e) / np.where(ss > 0.0, ss, 1.0), 0.0), 0.0, 1.0)
         dn, de = gn - ts * seg_n, ge - ts * seg_e
-        reached = acted & ~crash & (np.sqrt(dn * dn + de * de) <= m.goal_radius_m[None])
+        reached = acted & ~crash & (np.sqrt(dn * dn + de * de) <= self.goal_radius_m)
         self.steps += acted.any(axis=1)
-        truncated = acted & ~crash & ~reached & (self.steps[:, None] >= m.max_steps)
+        truncated = acted & ~crash & ~reached & (self.steps[:, None] >= self.max_steps)
         # shaping: potential differences
-        phi_new = m.potential_m(new)
+        phi_new = self.potential_m(new)
         ok = np.isfinite(phi_new) & np.isfinite(self.phi)
         progress = np.where(ok, self.phi - np.where(ok, phi_new, 0.0), 0.0)
         d_near = np.minimum(clear_end, self._uav_nearest_m(new, acted))
@@ -563,11 +795,14 @@ class _Engine:
             + p.reward_target * reached
             + p.reward_collision * crash
         )
+        if self.speed_action:
+            reward = reward - p.reward_speed_change * s * s
         reward = np.where(acted, reward, 0.0)
         terminated = crash | reached
         # state update (agents that had ended stay frozen)
         self.pos = np.where(acted[..., None], new, old)
         self.heading = heading
+        self.speed = speed
         self.phi = np.where(acted, phi_new, self.phi)
         self.clear = np.where(acted, clear_new, self.clear)
         self.active = acted & ~terminated & ~truncated
@@ -590,7 +825,7 @@ class _Engine:
         s = np.arange(1, int(math.ceil(p.ray_range_m / 0.05)) + 1) * 0.05
         s = np.minimum(s, p.ray_range_m)
         pts = pos[:, None, None, :] + s[None, None, :, None] * np.stack([np.cos(ang), np.sin(ang)], -1)[:, :, None]
-        hit = self.map.occupied_at(pts)  # (N, R, S)
+        hit = _occupied_at(self.occ_pad, b, self.frame, self.pad, pts)  # (N, R, S)
         if self.N > 1:
             d = pts[:, None] - pos[None, :, None, None, :]  # (i, j, R, S, 2)
             near = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2) < 0.5 * p.safe_dist_uav_m
@@ -604,27 +839,52 @@ def _spaces(engine: _Engine, discrete: bool, n_choices: int) -> tuple[gymnasium.
     g2 = engine.p.obs_grid_size**2
     low = np.concatenate([np.zeros(g2), -np.ones(4)]).astype(np.float32)
     obs_space = gymnasium.spaces.Box(low=low, high=np.ones(engine.obs_dim, dtype=np.float32), dtype=np.float32)
-    act_space: gymnasium.spaces.Space = (
-        gymnasium.spaces.Discrete(n_choices)
-        if discrete
-        else gymnasium.spaces.Box(low=-1.0, high=1.0, shape=(1,), dtype=np.float32)
-    )
+    k = 2 if engine.speed_action else 1
+    act_space: gymnasium.spaces.Space
+    if discrete:
+        act_space = gymnasium.spaces.MultiDiscrete([n_choices] * k) if k > 1 else gymnasium.spaces.Discrete(n_choices)
+    else:
+        act_space = gymnasium.spaces.Box(low=-1.0, high=1.0, shape=(k,), dtype=np.float32)
     return obs_space, act_space
+
+
+ACT_NAMES: tuple[str, ...] = ("heading_change", "speed_change")
+"""Names of the action components (the speed action has both, the heading-only form the first)."""
 
 
 def _spec(engine: _Engine, discrete: bool, n_choices: int) -> SpaceSpec:
     g = engine.p.obs_grid_size
     names = tuple(f"grid_r{r}_c{c}" for r in range(g) for c in range(g))
     names += ("target_north", "target_east", "vel_north", "vel_east")
+    k = 2 if engine.speed_action else 1
     return SpaceSpec(
         env="p2d",
         obs_dim=engine.obs_dim,
-        act_dim=1,
+        act_dim=k,
         discrete=discrete,
         n_choices=n_choices if discrete else 0,
         obs_names=names,
-        act_names=("heading_change",),
+        act_names=ACT_NAMES[:k],
     )
+
+
+def env_options_for(spec: Mapping[str, Any] | SpaceSpec) -> dict[str, Any]:
+    """The P2D options that give a policy's spec (a SpaceSpec or its dict, e.g. a sidecar's "spec").
+
+    ``{"discrete", "n_choices" (discrete only), "speed_action"}``: a policy whose actions are
+    [heading change, speed change] flies the speed action, one with a heading change only the
+    heading-only form (the map-1 policies shipped before issue 15).
+    """
+    d = dict(spec) if isinstance(spec, Mapping) else dataclasses.asdict(spec)
+    names = tuple(d.get("act_names") or ())
+    act_dim = int(d.get("act_dim") or len(names) or 1)
+    if act_dim not in (1, 2) or (names and names != ACT_NAMES[:act_dim]):
+        raise ValueError(f"not a P2D action spec: act_dim {act_dim}, act_names {list(names)} "
+                         f"(expected {list(ACT_NAMES[:1])} or {list(ACT_NAMES)})")  # fmt: skip
+    out: dict[str, Any] = {"discrete": bool(d.get("discrete", False)), "speed_action": act_dim == 2}
+    if out["discrete"]:
+        out["n_choices"] = int(d.get("n_choices") or 5)
+    return out
 
 
 def _check_choices(discrete: bool, n_choices: int) -> None:
@@ -633,9 +893,68 @@ def _check_choices(discrete: bool, n_choices: int) -> None:
 
 
 def discrete_to_turn(choice: NDArray[Any], n_choices: int) -> F64:
-    """Discrete choice indices -> heading-change actions in [-1, 1] (k -> -1 + 2k / (n - 1))."""
+    """Discrete choice indices -> actions in [-1, 1] (k -> -1 + 2k / (n - 1)); heading and speed alike."""
     k = np.clip(np.asarray(choice, dtype=np.int64), 0, n_choices - 1)
     return np.asarray(-1.0 + 2.0 * k / (n_choices - 1))
+
+
+WORLDS = ("scenario", "procedural")
+"""Where the worlds come from: one scenario file, or a new procedural world every episode."""
+
+
+def _build_engine(
+    scenario: Scenario | str | Path | None,
+    num_envs: int,
+    count: int | None,
+    params: P2DParams | str | Path | None,
+    max_steps: int | None,
+    worlds: str,
+    world_params: WorldParams | str | Path | None,
+    overrides: dict[str, Any],
+) -> _Engine:
+    world_names = {f.name for f in dataclasses.fields(WorldParams)}
+    world_over = {k: v for k, v in overrides.items() if k in world_names}
+    p = _resolve_params(params, {k: v for k, v in overrides.items() if k not in world_names})
+    if worlds == "scenario":
+        if world_over or world_params is not None:
+            raise ValueError(f"world parameters {sorted(world_over) or ['world_params']} need worlds='procedural'")
+        m = P2DMap(_resolve_scenario(scenario), p, count)
+        if max_steps is not None:
+            m.max_steps = int(max_steps)
+        return _Engine([m] * num_envs)
+    if worlds != "procedural":
+        raise ValueError(f"worlds must be one of {', '.join(WORLDS)}, got {worlds!r}")
+    if scenario is not None:
+        raise ValueError("worlds='procedural' draws its own worlds: pass no scenario")
+    if count is not None:
+        raise ValueError("worlds='procedural' draws the swarm size: set swarm_sizes instead of count")
+    if isinstance(world_params, WorldParams):
+        wp = world_params
+    else:
+        wp = default_world_params() if world_params is None else WorldParams.from_toml(world_params)
+    if world_over:
+        wp = wp.replace(**world_over)
+    streams = [WorldStream(wp, 0, b) for b in range(num_envs)]
+    maps = [P2DMap.from_layout(s.next_world(), p, wp) for s in streams]
+    e = _Engine(maps, streams, wp)
+    if max_steps is not None:
+        e.max_steps = int(max_steps)
+    return e
+
+
+def _split_actions(engine: _Engine, a: NDArray[Any], discrete: bool, n_choices: int) -> tuple[F64, F64 | None]:
+    """Env-shaped actions (B, N, act_dim) or (B, N) -> heading changes (B, N) and speed changes (B, N) or None."""
+    b, n = engine.B, engine.N
+    k = 2 if engine.speed_action else 1
+    arr = np.asarray(a)
+    if arr.size != b * n * k:
+        raise ValueError(
+            f"P2D actions: expected {b} x {n} x {k} values "
+            f"({'[heading change, speed change]' if k == 2 else 'heading change'} per UAV), got shape {arr.shape}"
+        )
+    arr = arr.reshape(b, n, k)
+    x = discrete_to_turn(arr, n_choices) if discrete else arr.astype(np.float64)
+    return x[..., 0], (x[..., 1] if k == 2 else None)
 
 
 # --- PettingZoo ParallelEnv ------------------------------------------------------------------
@@ -645,10 +964,14 @@ class P2DParallelEnv(ParallelEnv):  # type: ignore[misc]
     """The P2D swarm as a PettingZoo ParallelEnv (agents ``uav_0`` .. ``uav_{N-1}``); see the module docstring.
 
     scenario: a 2D scenario (path or :class:`Scenario`; default: paper map 1 with 6 UAVs).
-    count: fly only the scenario's first ``count`` UAVs. discrete / n_choices: discrete heading
-    choices instead of the continuous action. params: a :class:`P2DParams` or preset path; any other
-    keyword overrides a P2DParams field. max_steps: override the scenario's time limit, steps.
-    record: also record ray distances for :meth:`trajectories` (positions are always recorded).
+    count: fly only the scenario's first ``count`` UAVs. discrete / n_choices: discrete choices
+    instead of the continuous action. params: a :class:`P2DParams` or preset path; any other
+    keyword overrides a P2DParams field (``speed_action=False``: the heading-only form) or, with
+    ``worlds='procedural'``, a :class:`~flightsim.envs.p2d_worlds.WorldParams` field
+    (``swarm_sizes=[6]``). max_steps: override the time limit, steps. record: also record ray
+    distances for :meth:`trajectories` (positions are always recorded). worlds: 'scenario' or
+    'procedural' (a new world at every reset, no scenario; ``world_params`` a WorldParams or
+    preset path; ``possible_agents`` are the largest swarm, ``agents`` the world's).
     """
 
     metadata: dict[str, Any] = {"name": "p2d_v0", "render_modes": []}
@@ -664,20 +987,20 @@ class P2DParallelEnv(ParallelEnv):  # type: ignore[misc]
         max_steps: int | None = None,
         record: bool = True,
         render_mode: str | None = None,
+        worlds: str = "scenario",
+        world_params: WorldParams | str | Path | None = None,
         **overrides: Any,
     ) -> None:
         _check_choices(discrete, n_choices)
         if render_mode is not None:
             raise ValueError(f"P2DParallelEnv has no render modes, got {render_mode!r}")
         self.render_mode = None
-        self.map = P2DMap(_resolve_scenario(scenario), _resolve_params(params, overrides), count)
-        if max_steps is not None:
-            self.map.max_steps = int(max_steps)
-        self.params = self.map.params
-        self._engine = _Engine(self.map, 1)
+        self._engine = _build_engine(scenario, 1, count, params, max_steps, worlds, world_params, overrides)
+        self.params = self._engine.p
+        self.worlds = worlds
         self.discrete = discrete
         self.n_choices = n_choices
-        self.possible_agents: list[str] = [f"uav_{i}" for i in range(self.map.n_agents)]
+        self.possible_agents: list[str] = [f"uav_{i}" for i in range(self._engine.N)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         obs_space, act_space = _spaces(self._engine, discrete, n_choices)
@@ -690,7 +1013,12 @@ class P2DParallelEnv(ParallelEnv):  # type: ignore[misc]
         self.record = record
         self._hist_pos: list[F64] = []
         self._hist_rays: list[F64] = []
-        self._end_step = np.zeros(self.map.n_agents, dtype=np.int64)
+        self._end_step = np.zeros(self._engine.N, dtype=np.int64)
+
+    @property
+    def map(self) -> P2DMap:
+        """The world flown now (a procedural env's changes at every reset)."""
+        return self._engine.maps[0]
 
     def observation_space(self, agent: str) -> gymnasium.spaces.Space:
         return self._obs_spaces[agent]
@@ -701,16 +1029,17 @@ class P2DParallelEnv(ParallelEnv):  # type: ignore[misc]
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, NDArray[np.float32]], dict[str, dict[str, Any]]]:
-        """Start an episode; seed reseeds the start jitter (default stream: the scenario's seed)."""
+        """Start an episode; seed reseeds the start jitter and the world stream (default: the scenario's seed)."""
         if seed is not None:
             self._engine.seed(seed)
         self._engine.reset_copies(np.array([0]))
-        self.agents = list(self.possible_agents)
+        present = self._engine.present[0]
+        self.agents = [a for i, a in enumerate(self.possible_agents) if present[i]]
         self._hist_pos = [self._engine.pos[0].copy()]
         self._hist_rays = [self._engine.rays_m(0)] if self.record else []
         self._end_step[:] = -1
         obs = self._engine.obs[0]
-        return {a: obs[i].copy() for i, a in enumerate(self.agents)}, {a: {"outcome": "running"} for a in self.agents}
+        return {a: obs[self._index[a]].copy() for a in self.agents}, {a: {"outcome": "running"} for a in self.agents}
 
     def step(
         self, actions: dict[str, Any]
@@ -721,19 +1050,23 @@ class P2DParallelEnv(ParallelEnv):  # type: ignore[misc]
         dict[str, bool],
         dict[str, dict[str, Any]],
     ]:
-        """Step the live UAVs; a live UAV missing from actions flies straight on."""
-        n = self.map.n_agents
-        turn = np.zeros((1, n))
-        for agent, act in actions.items():
-            i = self._index[agent]
-            if self.discrete:
-                turn[0, i] = discrete_to_turn(np.asarray(act).reshape(()), self.n_choices)
-            else:
-                turn[0, i] = float(np.asarray(act, dtype=np.float64).reshape(-1)[0])
-        live = list(self.agents)
-        reward64, term, trunc, _ = self._engine.step(turn)
-        reward = reward64.astype(np.float32)  # as P2DBatched returns them
+        """Step the live UAVs; a live UAV missing from actions flies straight on at its speed."""
         e = self._engine
+        k = 2 if e.speed_action else 1
+        turn = np.zeros((1, e.N))
+        dv = np.zeros((1, e.N))
+        for agent, act in actions.items():
+            v = np.asarray(act).reshape(-1)
+            if v.size != k:
+                raise ValueError(f"{agent}: action of {v.size} value(s), expected {k} "
+                                 f"({', '.join(ACT_NAMES[:k])})")  # fmt: skip
+            x = discrete_to_turn(v, self.n_choices) if self.discrete else v.astype(np.float64)
+            turn[0, self._index[agent]] = x[0]
+            if k == 2:
+                dv[0, self._index[agent]] = x[1]
+        live = list(self.agents)
+        reward64, term, trunc, _ = e.step(turn, dv if k == 2 else None)
+        reward = reward64.astype(np.float32)  # as P2DBatched returns them
         self._hist_pos.append(e.pos[0].copy())
         if self.record:
             self._hist_rays.append(e.rays_m(0))
@@ -766,8 +1099,13 @@ class P2DParallelEnv(ParallelEnv):  # type: ignore[misc]
         """(N,) current headings, radians clockwise from north."""
         return np.asarray(self._engine.heading[0].copy())
 
+    @property
+    def speeds_m_s(self) -> F64:
+        """(N,) current speeds, m/s."""
+        return np.asarray(self._engine.speed[0].copy())
+
     def trajectories(self) -> list[Trajectory]:
-        """The current (or last) episode as one :class:`Trajectory` per UAV, samples at each step.
+        """The current (or last) episode as one :class:`Trajectory` per UAV of the world, samples at each step.
 
         A UAV's samples run from the start to the step its episode ended (all steps so far while it
         flies). segment is all zeros (P2D has no intermediate checkpoints); ray_dist_m holds the
@@ -803,7 +1141,7 @@ def rollout(
 ) -> tuple[list[Trajectory], dict[str, float]]:
     """Fly one episode with ``policy(obs dict) -> action dict``; returns the trajectories and each UAV's return."""
     obs, _ = env.reset(seed=seed)
-    returns = dict.fromkeys(env.possible_agents, 0.0)
+    returns = dict.fromkeys(env.agents, 0.0)
     while env.agents:
         obs, rew, _, _, _ = env.step(policy(obs))
         for a, r in rew.items():
@@ -818,13 +1156,14 @@ class P2DBatched:
     """B copies of the P2D swarm stepped together with arrays (the training fast path).
 
     See :mod:`flightsim.envs.api` for the shapes and the auto-reset semantics. Copy b draws its start
-    jitter from ``default_rng([seed, b])``, so copy 0 replays a :class:`P2DParallelEnv` reset with
-    the same seed. terminated / truncated are True on the step an agent's episode ends; ``active``
-    marks the agents that acted in the step. ``info`` holds ``reset`` (B,) copies that ended and
-    restarted in this step, and for those copies ``final_obs`` (B, N, obs_dim), ``episode_return``
-    (B, N), ``episode_length`` (B, N) steps and ``outcome`` (B, N) codes (1 done, 2 crashed,
-    3 timeout; :data:`OUTCOME_NAMES`); rows of copies that did not reset are undefined.
-    Same options as :class:`P2DParallelEnv` (but no recording).
+    jitter from ``default_rng([seed, b])`` (and, procedural, its worlds from
+    ``default_rng([seed, b, 1])``), so copy 0 replays a :class:`P2DParallelEnv` reset with the same
+    seed. terminated / truncated are True on the step an agent's episode ends; ``active`` marks the
+    agents that acted in the step. ``info`` holds ``reset`` (B,) copies that ended and restarted in
+    this step, and for those copies ``final_obs`` (B, N, obs_dim), ``episode_return`` (B, N),
+    ``episode_length`` (B, N) steps and ``outcome`` (B, N) codes (1 done, 2 crashed, 3 timeout;
+    :data:`OUTCOME_NAMES`; 0 for UAVs beyond a procedural world's swarm, which never fly); rows
+    of copies that did not reset are undefined. Same options as :class:`P2DParallelEnv` (but no recording).
     """
 
     def __init__(
@@ -837,21 +1176,32 @@ class P2DBatched:
         n_choices: int = 5,
         params: P2DParams | str | Path | None = None,
         max_steps: int | None = None,
+        worlds: str = "scenario",
+        world_params: WorldParams | str | Path | None = None,
         **overrides: Any,
     ) -> None:
         _check_choices(discrete, n_choices)
         if num_envs < 1:
             raise ValueError(f"num_envs must be at least 1, got {num_envs}")
-        self.map = P2DMap(_resolve_scenario(scenario), _resolve_params(params, overrides), count)
-        if max_steps is not None:
-            self.map.max_steps = int(max_steps)
-        self._engine = _Engine(self.map, num_envs)
+        self._engine = _build_engine(scenario, num_envs, count, params, max_steps, worlds, world_params, overrides)
+        self.params = self._engine.p
+        self.worlds = worlds
         self.num_envs = num_envs
-        self.num_agents = self.map.n_agents
+        self.num_agents = self._engine.N
         self.discrete = discrete
         self.n_choices = n_choices
         self.spec = _spec(self._engine, discrete, n_choices)
         self.observation_space, self.action_space = _spaces(self._engine, discrete, n_choices)
+
+    @property
+    def map(self) -> P2DMap:
+        """Copy 0's world."""
+        return self._engine.maps[0]
+
+    @property
+    def present(self) -> NDArray[np.bool_]:
+        """(B, N) the UAVs of each copy's current world (all True for a scenario)."""
+        return np.asarray(self._engine.present.copy())
 
     def reset(self, seed: int | None = None) -> NDArray[np.float32]:
         """Reset every copy; returns obs (B, N, obs_dim)."""
@@ -861,15 +1211,11 @@ class P2DBatched:
         return self._engine.obs.copy()
 
     def step(self, actions: NDArray[Any]) -> BatchStep:
-        """Step with actions (B, N, 1) / (B, N) floats in [-1, 1], or (B, N) int choices when discrete."""
-        a = np.asarray(actions)
-        b, n = self.num_envs, self.num_agents
-        if self.discrete:
-            turn = discrete_to_turn(a.reshape(b, n), self.n_choices)
-        else:
-            turn = a.astype(np.float64).reshape(b, n)
+        """Step with actions (B, N, act_dim) floats in [-1, 1] ((B, N) allowed for act_dim 1), or int
+        choices when discrete ((B, N) heading-only, (B, N, 2) with the speed action)."""
+        turn, dv = _split_actions(self._engine, actions, self.discrete, self.n_choices)
         e = self._engine
-        reward, term, trunc, acted = e.step(turn)
+        reward, term, trunc, acted = e.step(turn, dv)
         done = ~e.active.any(axis=1)
         info: dict[str, Any] = {"reset": done}
         if done.any():
@@ -889,7 +1235,7 @@ class P2DBatched:
         )
 
     def reference_path(self, i: int) -> tuple[F64, float]:
-        """UAV i's A* reference path ((K, 2) metres) and its length, metres."""
+        """UAV i's A* reference path ((K, 2) metres) and its length, metres (copy 0's world)."""
         return self.map.reference_path(i)
 
     def close(self) -> None:
@@ -897,17 +1243,20 @@ class P2DBatched:
 
 
 __all__ = [
+    "ACT_NAMES",
     "CRASHED",
     "DONE",
     "FLYING",
     "OUTCOME_NAMES",
     "PRESET_PATH",
     "TIMEOUT",
+    "WORLDS",
     "P2DBatched",
     "P2DMap",
     "P2DParallelEnv",
     "P2DParams",
     "default_params",
     "discrete_to_turn",
+    "env_options_for",
     "rollout",
 ]

@@ -1,0 +1,250 @@
+"""Compiled (numba) grid kernels for drawing P2D worlds fast: Dijkstra fields and the distance table.
+
+The same moves and definitions as :mod:`flightsim.envs.astar` (4 edge moves of 1 cell, 4 corner
+moves of sqrt(2) with no corner cutting) and as ``p2d._distance_table``; the tests compare them
+with those pure-Python/numpy versions. A procedural training world needs one field per UAV and
+one table, so these are what keeps a new world per episode cheap (the figures in
+:mod:`flightsim.envs.p2d_worlds`).
+
+Grids are ``occupied[row, col]`` bool arrays, row 0 northern-most; lengths are in cells.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+SQRT2 = math.sqrt(2.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _push(keys: NDArray[np.float64], vals: NDArray[np.int64], n: int, key: float, val: int) -> int:
+    """Binary min-heap in arrays: insert (key, val) at size n; returns the new size."""
+    i = n
+    while i > 0:
+        parent = (i - 1) >> 1
+        if keys[parent] <= key:
+            break
+        keys[i], vals[i] = keys[parent], vals[parent]
+        i = parent
+    keys[i], vals[i] = key, val
+    return n + 1
+
+
+@numba.njit(cache=True, nogil=True)
+def _pop(keys: NDArray[np.float64], vals: NDArray[np.int64], n: int) -> tuple[float, int, int]:
+    """Remove the smallest (key, val) of a heap of size n; returns (key, val, new size)."""
+    key, val = keys[0], vals[0]
+    n -= 1
+    lk, lv = keys[n], vals[n]
+    i = 0
+    while True:
+        child = 2 * i + 1
+        if child >= n:
+            break
+        if child + 1 < n and keys[child + 1] < keys[child]:
+            child += 1
+        if keys[child] >= lk:
+            break
+        keys[i], vals[i] = keys[child], vals[child]
+        i = child
+    if n > 0:
+        keys[i], vals[i] = lk, lv
+    return key, val, n
+
+
+@numba.njit(cache=True, nogil=True)
+def _field(occ: NDArray[np.bool_], gr: int, gc: int, cost: NDArray[np.float64], diagonal: bool,
+           sr: int, sc: int) -> NDArray[np.float64]:  # fmt: skip
+    h, w = occ.shape
+    dist = np.full((h, w), np.inf)
+    if occ[gr, gc]:
+        return dist
+    dist[gr, gc] = 0.0
+    cap = 8 * h * w + 1
+    keys = np.empty(cap)
+    vals = np.empty(cap, dtype=np.int64)
+    n = _push(keys, vals, 0, 0.0, gr * w + gc)
+    while n > 0:
+        d, v, n = _pop(keys, vals, n)
+        r, c = v // w, v % w
+        if d > dist[r, c]:
+            continue
+        if r == sr and c == sc:
+            break  # the stop cell is settled, and so is every cell nearer the goal
+        # reverse search: the forward move (r', c') -> (r, c) costs step * cost[r, c]
+        k = cost[r, c]
+        for m in range(8 if diagonal else 4):
+            if m == 0:
+                dr, dc = -1, 0
+            elif m == 1:
+                dr, dc = 1, 0
+            elif m == 2:
+                dr, dc = 0, -1
+            elif m == 3:
+                dr, dc = 0, 1
+            elif m == 4:
+                dr, dc = -1, -1
+            elif m == 5:
+                dr, dc = -1, 1
+            elif m == 6:
+                dr, dc = 1, -1
+            else:
+                dr, dc = 1, 1
+            rr, cc = r + dr, c + dc
+            if rr < 0 or rr >= h or cc < 0 or cc >= w or occ[rr, cc]:
+                continue
+            step = 1.0
+            if m >= 4:
+                if occ[r + dr, c] or occ[r, c + dc]:
+                    continue
+                step = SQRT2
+            nd = d + step * k
+            if nd < dist[rr, cc]:
+                dist[rr, cc] = nd
+                n = _push(keys, vals, n, nd, rr * w + cc)
+    return dist
+
+
+def distance_field_fast(
+    occupied: NDArray[np.bool_],
+    goal: tuple[int, int],
+    *,
+    diagonal: bool = True,
+    cell_cost: NDArray[np.float64] | None = None,
+    stop: tuple[int, int] | None = None,
+) -> NDArray[np.float64]:
+    """(H, W) shortest-path cost from every cell to goal (inf where unreachable or occupied).
+
+    Without cell_cost it equals :func:`flightsim.envs.astar.distance_field` (path length in cells).
+    With cell_cost (H, W), entering a cell costs step * cell_cost[cell], as in
+    :func:`flightsim.envs.astar.astar`, so ``field[start]`` is the cost of A*'s path from start.
+    stop: end the search once this cell is settled (Dijkstra's order: every cell nearer the goal is
+    exact, the rest are upper bounds or inf), enough for :func:`descend_path` from it.
+    """
+    occ = np.ascontiguousarray(occupied, dtype=np.bool_)
+    cost = np.ones(occ.shape) if cell_cost is None else np.ascontiguousarray(cell_cost, dtype=np.float64)
+    sr, sc = (-1, -1) if stop is None else (int(stop[0]), int(stop[1]))
+    return np.asarray(_field(occ, int(goal[0]), int(goal[1]), cost, bool(diagonal), sr, sc))
+
+
+@numba.njit(cache=True, nogil=True)
+def _descend(field: NDArray[np.float64], occ: NDArray[np.bool_], cost: NDArray[np.float64], sr: int, sc: int,
+             diagonal: bool) -> NDArray[np.int64]:  # fmt: skip
+    h, w = occ.shape
+    out = np.empty((h * w, 2), dtype=np.int64)
+    r, c = sr, sc
+    n = 0
+    out[0, 0], out[0, 1] = r, c
+    n = 1
+    while field[r, c] > 0.0 and n < h * w:
+        best = np.inf
+        br, bc = -1, -1
+        for m in range(8 if diagonal else 4):
+            if m == 0:
+                dr, dc = -1, 0
+            elif m == 1:
+                dr, dc = 1, 0
+            elif m == 2:
+                dr, dc = 0, -1
+            elif m == 3:
+                dr, dc = 0, 1
+            elif m == 4:
+                dr, dc = -1, -1
+            elif m == 5:
+                dr, dc = -1, 1
+            elif m == 6:
+                dr, dc = 1, -1
+            else:
+                dr, dc = 1, 1
+            rr, cc = r + dr, c + dc
+            if rr < 0 or rr >= h or cc < 0 or cc >= w or occ[rr, cc]:
+                continue
+            step = 1.0
+            if m >= 4:
+                if occ[r + dr, c] or occ[r, c + dc]:
+                    continue
+                step = SQRT2
+            v = field[rr, cc] + step * cost[rr, cc]
+            if v < best:
+                best, br, bc = v, rr, cc
+        if br < 0:
+            break
+        r, c = br, bc
+        out[n, 0], out[n, 1] = r, c
+        n += 1
+    return out[:n]
+
+
+def descend_path(
+    field: NDArray[np.float64],
+    occupied: NDArray[np.bool_],
+    start: tuple[int, int],
+    *,
+    diagonal: bool = True,
+    cell_cost: NDArray[np.float64] | None = None,
+) -> NDArray[np.int64]:
+    """(K, 2) cells of a shortest path from start down a :func:`distance_field_fast` field to its goal.
+
+    Each move goes to the neighbour with the least (step cost + field); ends at the goal (field 0).
+    Empty when start is unreachable.
+    """
+    occ = np.ascontiguousarray(occupied, dtype=np.bool_)
+    if not np.isfinite(field[start]):
+        return np.zeros((0, 2), dtype=np.int64)
+    cost = np.ones(occ.shape) if cell_cost is None else np.ascontiguousarray(cell_cost, dtype=np.float64)
+    return np.asarray(_descend(np.ascontiguousarray(field), occ, cost, int(start[0]), int(start[1]), bool(diagonal)))
+
+
+@numba.njit(cache=True, nogil=True)
+def _table(occ: NDArray[np.bool_], s: int, reach: int) -> NDArray[np.float32]:
+    h, w = occ.shape
+    k = reach + 1
+    hs, ws = h * s, w * s
+    g = np.full((hs, w), np.inf)
+    for u in range(hs):
+        y = (u + 0.5) / s
+        ry = int(math.floor(y))
+        for off in range(-k, k + 1):
+            r = ry + off
+            if r < 0 or r >= h:
+                continue
+            dy = max(abs(y - (r + 0.5)) - 0.5, 0.0)
+            dy2 = dy * dy
+            for c in range(w):
+                if occ[r, c] and dy2 < g[u, c]:
+                    g[u, c] = dy2
+    # column offsets and their squared distances per sample column (invalid columns: inf)
+    cols = np.empty((ws, 2 * k + 1), dtype=np.int64)
+    dx2 = np.empty((ws, 2 * k + 1))
+    for v in range(ws):
+        x = (v + 0.5) / s
+        cx = int(math.floor(x))
+        for j in range(2 * k + 1):
+            c = cx + j - k
+            if c < 0 or c >= w:
+                cols[v, j] = 0
+                dx2[v, j] = np.inf
+            else:
+                dx = max(abs(x - (c + 0.5)) - 0.5, 0.0)
+                cols[v, j] = c
+                dx2[v, j] = dx * dx
+    out = np.empty((hs, ws), dtype=np.float32)
+    for u in range(hs):
+        for v in range(ws):
+            best = np.inf
+            for j in range(2 * k + 1):
+                val = g[u, cols[v, j]] + dx2[v, j]
+                if val < best:
+                    best = val
+            out[u, v] = min(math.sqrt(best), float(k))
+    return out
+
+
+def distance_table_fast(occupied: NDArray[np.bool_], samples_per_cell: int, reach_cells: int) -> NDArray[np.float32]:
+    """The static-distance table of ``p2d._distance_table`` (same samples, same definition), compiled."""
+    occ = np.ascontiguousarray(occupied, dtype=np.bool_)
+    return np.asarray(_table(occ, int(samples_per_cell), int(reach_cells)))

@@ -1,0 +1,196 @@
+"""Procedural P2D worlds: solvable, deterministic, within their coverage range, never a test map;
+the compiled grid kernels against the pure-Python ones; the procedural env (batched and PettingZoo)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from flightsim.envs import p2d_worlds as pw
+from flightsim.envs.astar import astar, distance_field
+from flightsim.envs.grid_kernels import descend_path, distance_field_fast, distance_table_fast
+from flightsim.envs.p2d import P2DBatched, P2DParallelEnv, _distance_table
+from flightsim.envs.p2d_maps import paper_map_layout
+from flightsim.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+HELDOUT = ROOT / "scenarios" / "p2d" / "heldout"
+LIMIT = pw.HELDOUT_SEED_LIMIT
+
+
+# --- the compiled kernels --------------------------------------------------------------------
+
+
+def test_fast_kernels_equal_the_reference_ones() -> None:
+    occ = paper_map_layout(3).occupied
+    for goal in [(10, 45), (30, 44), (24, 2)]:
+        if occ[goal]:
+            continue
+        ref = distance_field(occ, goal)
+        fast = distance_field_fast(occ, goal)
+        assert np.allclose(ref, fast, rtol=0, atol=1e-9, equal_nan=False) and (np.isinf(ref) == np.isinf(fast)).all()
+        # stopped at a start: every cell at most that far from the goal is exact
+        start = (20, 2)
+        stopped = distance_field_fast(occ, goal, stop=start)
+        near = ref <= ref[start]
+        assert np.allclose(stopped[near], ref[near], atol=1e-9)
+        path = descend_path(stopped, occ, start)
+        assert tuple(path[0]) == start and tuple(path[-1]) == goal
+        length = float(np.hypot(*np.diff(path, axis=0).T).sum())
+        assert length == pytest.approx(ref[start]) and len(path) == len(astar(occ, start, goal) or [])
+    padded = np.pad(occ, 10, constant_values=True)
+    ref_t = _distance_table.__wrapped__(padded.tobytes(), padded.shape, 4)
+    assert np.allclose(distance_table_fast(padded, 8, 4), ref_t, atol=1e-6)
+
+
+# --- worlds ----------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def stream_worlds() -> list[Any]:
+    s = pw.WorldStream(pw.default_world_params(), seed=3, copy=0)
+    return [s.next_world() for _ in range(30)]
+
+
+def test_every_start_reaches_its_goal_in_every_style() -> None:
+    p = pw.default_world_params()
+    for k, style in enumerate(pw.STYLES):
+        for cov in (0.3, 0.7):
+            w = pw.generate_world(LIMIT + 100 + k, style=style, coverage=cov, n_uavs=12)
+            assert w.style == style and len(w.starts_m) == 12
+            cells = w.frame.cell_of(np.concatenate([w.starts_m, w.goals_m]))
+            assert not w.occupied[cells[:, 0], cells[:, 1]].any()
+            s_cells, g_cells = cells[:12], cells[12:]
+            for s, g in zip(s_cells, g_cells, strict=True):
+                path = astar(w.occupied, (int(s[0]), int(s[1])), (int(g[0]), int(g[1])))
+                assert path is not None
+            # starts (and goals) keep their separation
+            for c in (s_cells, g_cells):
+                d = np.hypot(*(c[:, None] - c[None]).transpose(2, 0, 1))
+                assert (d[~np.eye(12, dtype=bool)] >= p.min_sep_cells).all()
+
+
+def test_same_seed_same_world_other_seed_other_world() -> None:
+    a, b = pw.generate_world(LIMIT + 7), pw.generate_world(LIMIT + 7)
+    assert np.array_equal(a.occupied, b.occupied) and np.array_equal(a.starts_m, b.starts_m)
+    assert np.array_equal(a.goals_m, b.goals_m) and a.style == b.style
+    c = pw.generate_world(LIMIT + 8)
+    assert not np.array_equal(a.occupied, c.occupied)
+    s1 = pw.WorldStream(pw.default_world_params(), 5, 2)
+    s2 = pw.WorldStream(pw.default_world_params(), 5, 2)
+    assert [s1.next_seed() for _ in range(5)] == [s2.next_seed() for _ in range(5)]
+
+
+def test_coverage_swarm_sizes_and_styles_cover_their_ranges(stream_worlds: list[Any]) -> None:
+    p = pw.default_world_params()
+    cells = p.size_cells**2
+    for w in stream_worlds:
+        assert p.coverage_min <= w.target_coverage <= p.coverage_max
+        # exact to a cell, or (when 20 UAVs' corridors leave too little room) every other cell filled
+        assert w.coverage <= w.target_coverage + 0.5 / cells and w.coverage >= p.coverage_min - 0.5 / cells
+        if w.attempts < p.max_attempts:
+            assert w.coverage == pytest.approx(round(w.target_coverage * cells) / cells)
+        assert len(w.starts_m) in p.swarm_sizes
+    assert {w.style for w in stream_worlds} == set(pw.STYLES)
+    assert min(w.coverage for w in stream_worlds) < 0.3 and max(w.coverage for w in stream_worlds) > 0.6
+
+
+def test_training_never_draws_a_reserved_seed_or_a_test_map() -> None:
+    s = pw.WorldStream(pw.default_world_params(), seed=0, copy=0)
+    assert min(s.next_seed() for _ in range(2000)) >= LIMIT
+    assert all(seed < LIMIT for seed in pw.HELDOUT_SEEDS)
+    with pytest.raises(ValueError, match="reserved for test maps"):
+        pw.generate_world(pw.HELDOUT_SEEDS[0], training=True)
+    # the digests name the paper's maps and the held-out ones
+    for k in (1, 4, 10):
+        assert pw.test_map_name(paper_map_layout(k).occupied) == f"paper map {k}"
+    assert pw.test_map_name(pw.generate_world(LIMIT + 1).occupied) is None
+    assert len(pw.TEST_MAP_DIGESTS) == 20
+
+
+def test_shipped_heldout_maps_are_the_generator_output(tmp_path: Path) -> None:
+    written = pw.write_heldout_maps(tmp_path)
+    assert len(written) == 2 * len(pw.HELDOUT_SEEDS)
+    for path in written:
+        assert path.read_text() == (HELDOUT / path.name).read_text(), path.name
+    for k in range(1, len(pw.HELDOUT_SEEDS) + 1):
+        scn = load_scenario(HELDOUT / f"held{k:02d}_n6.toml")
+        assert scn.world.grid is not None
+        assert pw.test_map_name(scn.world.grid.occupancy()) == f"held-out map {k}"
+
+
+def test_world_params_are_checked() -> None:
+    p = pw.default_world_params()
+    with pytest.raises(ValueError, match="unknown world parameter"):
+        pw.WorldParams.from_mapping({**p.__dict__, "colour": 1})
+    with pytest.raises(ValueError, match="swarm_sizes: expected"):
+        p.replace(swarm_sizes=[6.5])
+    with pytest.raises(ValueError, match="coverage_min <= coverage_max"):
+        p.replace(coverage_min=0.8)
+
+
+# --- the procedural environment --------------------------------------------------------------------
+
+
+def test_procedural_batched_env_draws_a_world_per_episode_and_masks_absent_uavs() -> None:
+    be = P2DBatched(worlds="procedural", num_envs=3, swarm_sizes=[3, 5], max_steps=15)
+    assert be.num_agents == 5 and be.spec.act_dim == 2
+    obs = be.reset(seed=1)
+    present = be.present
+    assert set(present.sum(axis=1).tolist()) <= {3, 5}
+    assert (obs[~present] == 0.0).all()
+    first = [m.seed for m in be._engine.maps]
+    assert min(first) >= LIMIT and len(set(first)) == 3  # every copy its own world
+    rng = np.random.default_rng(0)
+    seen_reset = False
+    for _ in range(40):
+        before = be.present
+        st = be.step(rng.uniform(-1, 1, (3, 5, 2)).astype(np.float32))
+        assert not st.active[~before].any() and (st.rewards[~before] == 0.0).all()
+        if st.info["reset"].any():
+            seen_reset = True
+            b = int(np.flatnonzero(st.info["reset"])[0])
+            assert (st.info["outcome"][b][~before[b]] == 0).all()  # never flew
+            assert (st.info["outcome"][b][before[b]] > 0).all()
+    assert seen_reset
+    assert [m.seed for m in be._engine.maps] != first  # new worlds after the resets
+    again = P2DBatched(worlds="procedural", num_envs=3, swarm_sizes=[3, 5], max_steps=15)
+    again.reset(seed=1)
+    assert [m.seed for m in again._engine.maps] == first  # deterministic for a seed
+
+
+def test_procedural_parallel_env_replays_batched_copy_zero() -> None:
+    opts: dict[str, Any] = {"worlds": "procedural", "swarm_sizes": [4], "max_steps": 12}
+    env = P2DParallelEnv(**opts)
+    be = P2DBatched(num_envs=2, **opts)
+    obs, _ = env.reset(seed=9)
+    bobs = be.reset(seed=9)
+    assert env.agents == [f"uav_{i}" for i in range(4)]
+    assert np.array_equal(np.stack([obs[a] for a in env.agents]), bobs[0])
+    rng = np.random.default_rng(2)
+    for _ in range(12):
+        a = rng.uniform(-1, 1, (2, 4, 2)).astype(np.float32)
+        live = list(env.agents)
+        o, r, *_ = env.step({x: a[0, env.possible_agents.index(x)] for x in live})
+        st = be.step(a)
+        final = st.info["final_obs"][0] if st.info["reset"][0] else st.obs[0]
+        for x in live:
+            i = env.possible_agents.index(x)
+            assert np.array_equal(o[x], final[i]) and r[x] == st.rewards[0, i]
+        if not env.agents:
+            break
+    assert len(env.trajectories()) == 4
+
+
+def test_procedural_options_are_checked() -> None:
+    with pytest.raises(ValueError, match="pass no scenario"):
+        P2DBatched(ROOT / "scenarios" / "p2d" / "map01_n6.toml", worlds="procedural")
+    with pytest.raises(ValueError, match="set swarm_sizes instead of count"):
+        P2DBatched(worlds="procedural", count=3)
+    with pytest.raises(ValueError, match="need worlds='procedural'"):
+        P2DBatched(swarm_sizes=[6])
+    with pytest.raises(ValueError, match="worlds must be one of"):
+        P2DBatched(worlds="random")
