@@ -3,8 +3,10 @@
 A *policy* is anything callable as ``policy(obs) -> actions`` with obs (M, obs_dim) float32 and
 actions (M, act_dim) (float32 in [-1, 1], or int64 choices when discrete), with a ``spec`` dict of
 :class:`~flightsim.envs.api.SpaceSpec` fields and, optionally, ``check(env_spec)`` raising on a
-mismatch (:class:`policies.onnx_policy.OnnxPolicy` is one). The string ``"scripted"`` flies
-Course3D with :class:`flightsim.pilot.CheckpointPilot` instead (the non-learned baseline).
+mismatch (:class:`policies.onnx_policy.OnnxPolicy` is one). The string ``"scripted"`` flies the
+non-learned baseline instead: :class:`flightsim.pilot.CheckpointPilot` in Course3D,
+:class:`flightsim.envs.p2d_pilot.P2DPilot` (the A* path with reactive avoidance of the other UAVs,
+with the speed action) in P2D.
 
 Episode k is seeded ``seed + k``. Every UAV's episode becomes one
 :class:`~ground_station.metrics.Trajectory`; :mod:`ground_station.metrics` turns them into the
@@ -63,7 +65,8 @@ class EpisodeRecord:
     trajectories: list[Trajectory]
     """One per UAV."""
     returns: FloatArray
-    """(N,) each UAV's undiscounted episode return (NaN for the scripted pilot, which has no reward)."""
+    """(N,) each UAV's undiscounted episode return (NaN for the Course3D scripted pilot, which has no reward;
+    P2D's scripted pilot gets the environment's reward like any policy)."""
     sim_time_s: float
     """Simulated seconds until the last UAV's episode ended."""
     metrics: RunMetrics = field(init=False)
@@ -188,8 +191,8 @@ def evaluate(
     if count is not None and not 1 <= count <= scn.fleet.count:
         raise EvaluationError(f"count: expected 1..{scn.fleet.count} (the scenario's fleet.count), got {count}")
     scripted = isinstance(policy, str)
-    if scripted and (policy != "scripted" or env != "course3d"):
-        raise EvaluationError("the scripted pilot flies Course3D only")
+    if scripted and policy != "scripted":
+        raise EvaluationError(f"unknown policy {policy!r}: a policy object or 'scripted'")
     name = policy_name or ("scripted" if scripted else str(_spec_of(policy).get("env", "policy")))
     from tqdm import tqdm
 
@@ -197,7 +200,7 @@ def evaluate(
     records: list[EpisodeRecord] = []
     references: list[FloatArray] = []
     if env == "p2d":
-        runner, references = _p2d_runner(scn, policy, count, max_steps)
+        runner, references = _p2d_runner(scn, policy, count, max_steps, scripted)
     elif scripted:
         runner = _scripted_runner(scn, count, episode_limit_s)
     else:
@@ -215,9 +218,22 @@ def evaluate(
 
 
 def _p2d_runner(
-    scn: Any, policy: Policy, count: int | None, max_steps: int | None
+    scn: Any, policy: Policy, count: int | None, max_steps: int | None, scripted: bool = False
 ) -> tuple[Callable[[int], EpisodeRecord], list[FloatArray]]:
     from flightsim.envs.p2d import P2DParallelEnv, env_options_for, rollout
+
+    if scripted:
+        from flightsim.envs.p2d_pilot import P2DPilot
+
+        penv = P2DParallelEnv(scn, count=count, max_steps=max_steps, record=True)  # the speed action
+        pilot = P2DPilot(penv)
+
+        def run_scripted(s: int) -> EpisodeRecord:
+            trajs, returns = rollout(penv, pilot, seed=s)
+            sim = max(float(t.time_s[-1]) for t in trajs) if trajs else 0.0
+            return EpisodeRecord(s, trajs, np.array([returns[a] for a in penv.possible_agents], dtype=float), sim)
+
+        return run_scripted, [penv.reference_path(i)[0] for i in range(penv.map.n_agents)]
 
     spec = _spec_of(policy)
     # the action form the policy was trained with: heading-only or [heading, speed] changes

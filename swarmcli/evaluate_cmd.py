@@ -29,8 +29,9 @@ def add_parser(sub: Any) -> None:
         description="Fly a policy exported by 'swarm export' for K episodes (seeds S, S+1, ...) in the environment "
         "its sidecar names (p2d or course3d) on the scenario given, and write the paper's metrics (OHP, "
         "completion time with 'X' crashed and '∞' stuck, DTG, TDC, AV, per-checkpoint times and distances, "
-        "path over the A* reference), the trajectories and plots. '--policy scripted' flies Course3D with "
-        "the scripted checkpoint pilot (the non-learned baseline).",
+        "path over the A* reference), the trajectories and plots. '--policy scripted' flies the non-learned "
+        "baseline: the scripted checkpoint pilot on a Course3D scenario, the A* pilot with reactive avoidance of "
+        "the other UAVs (and the speed action) on a P2D map.",
     )
     p.add_argument(
         "--policy", metavar="FILE", required=True, help="policy .onnx (its .onnx.json beside it), or 'scripted'"
@@ -57,10 +58,11 @@ def add_parser(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
-def _load(args: argparse.Namespace) -> tuple[str, Any, str, dict[str, Any]]:
+def _load(args: argparse.Namespace, scn: Any) -> tuple[str, Any, str, dict[str, Any]]:
     """(env, policy, algo, sidecar) from --policy, with every problem as a UserError."""
     if args.policy == "scripted":
-        return "course3d", "scripted", "scripted", {}
+        # the scripted baseline of the scenario's environment: 2D maps are P2D
+        return ("p2d" if scn.dim == 2 else "course3d"), "scripted", "scripted", {}
     from policies.onnx_policy import PolicyFileError, load_policy
 
     path = Path(args.policy)
@@ -89,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
         scn = load_scenario(args.scenario)
     except ScenarioError as exc:
         raise UserError(str(exc)) from None
-    env, policy, algo, sidecar = _load(args)
+    env, policy, algo, sidecar = _load(args, scn)
     if args.count is not None and not 1 <= args.count <= scn.fleet.count:
         raise UserError(f"--count: expected 1..{scn.fleet.count} (the scenario's fleet.count), got {args.count}")
 

@@ -107,6 +107,19 @@ def test_evaluate_scripted_pilot_on_course3d(tmp_path: Path) -> None:
     assert (out / "episode0.png").stat().st_size > 0
 
 
+def test_evaluate_scripted_pilot_on_p2d(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    argv = ["evaluate", "--policy", "scripted", "--scenario", str(MAP1), "--count", "3", "--seed", "4"]
+    assert main([*argv, "--out", str(out), "--quiet"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["env"] == "p2d" and m["policy"] == "scripted" and m["uavs"] == 3
+    uavs = m["episodes"][0]["metrics"]["uavs"]
+    assert all(u["outcome"] == "done" for u in uavs)  # the A* pilot arrives, and near the A* length
+    assert all(0.9 < u["path_over_reference"] < 1.3 for u in uavs)
+    assert m["episodes"][0]["values"]["return"] > 10.0  # the environment's reward, as for a policy
+    assert (out / "episode0.png").stat().st_size > 0
+
+
 def test_evaluate_course3d_policy_takes_the_env_from_the_sidecar(tmp_path: Path) -> None:
     pol = make_policy(tmp_path / "c3d.onnx", "course3d")
     out = tmp_path / "run"
@@ -130,7 +143,7 @@ def _bad_cases(tmp: Path, p2d_policy: Path) -> list[tuple[list[str], str]]:
         ([*base, "--policy", str(p2d_policy), "--episodes", "x"], "argument --episodes: invalid int value"),
         ([*base, "--policy", str(p2d_policy), "--count", "9"], "--count: expected 1..6"),
         (["evaluate", "--policy", str(p2d_policy), "--scenario", str(COURSE)], "is 3D but a p2d policy needs a 2D"),
-        (["evaluate", "--policy", "scripted", "--scenario", str(MAP1)], "is 2D but a course3d policy needs a 3D"),
+        (["evaluate", "--policy", "scripted", "--scenario", str(MAP1), "--count", "7"], "--count: expected 1..6"),
         (["evaluate", "--policy", str(p2d_policy), "--scenario", str(tmp / "none.toml")], "none.toml: no such file"),
     ]
 

@@ -36,10 +36,10 @@ Observation (per UAV, float32, length ``G*G + 4`` with G = ``obs_grid_size``):
 
 Reward (per UAV, per step it flies): ``reward_step`` + ``reward_progress_per_m`` * (decrease of the
 shortest-path distance to the goal, m) + ``reward_clearance`` * (change of the normalised clearance
-to the nearest obstacle or UAV) - ``reward_turn`` * a^2 - ``reward_speed_change`` * v^2, plus ``reward_target`` on the step it
-reaches its goal and ``reward_collision`` on the step it crashes. The progress and clearance terms
-are potential-based (differences of a function of the state), so they shape without changing
-which policy is optimal.
+to the nearest obstacle or UAV) - ``reward_turn`` * a^2 - ``reward_speed_change`` * v^2, plus
+``reward_target`` on the step it reaches its goal and ``reward_collision`` on the step it crashes.
+The progress and clearance terms are potential-based (differences of a function of the state), so
+they shape without changing which policy is optimal.
 
 Episode. A UAV's episode ends when it reaches its goal disc (terminated), crashes (terminated:
 closer than ``safe_dist_obstacle_m`` to an obstacle cell or the world's edge at mid-step or
