@@ -98,11 +98,32 @@ class CommandHandler:
                 return int(M.MAV_RESULT_DENIED)
             return v.set_mode(mode)
         if c == M.MAV_CMD_DO_REPOSITION:
+            # PX4 v1.15's Commander: only with MAV_DO_REPOSITION_FLAGS_CHANGE_MODE and no other flag
+            flags = int(p[1]) if math.isfinite(p[1]) else 0
+            if not flags & M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE or flags & ~M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
+                return int(M.MAV_RESULT_UNSUPPORTED)
             lat, lon, z = p[4], p[5], p[6]
             if math.isfinite(lat) and not (-90 <= lat <= 90 and -180 <= p[5] <= 180):
                 return int(M.MAV_RESULT_DENIED)
             alt = self._alt_amsl(cmd, z) if math.isfinite(z) else math.nan
             return v.reposition(lat, lon, alt, p[2], p[0])
+        if c == M.MAV_CMD_DO_ORBIT:
+            lat, lon, z = p[4], p[5], p[6]
+            if math.isfinite(lat) and not (-90 <= lat <= 90 and -180 <= lon <= 180):
+                return int(M.MAV_RESULT_DENIED)
+            return v.orbit(p[0], lat, lon, self._alt_amsl(cmd, z) if math.isfinite(z) else math.nan)
+        if c == M.MAV_CMD_DO_SET_HOME:
+            z = p[6]
+            return v.set_home(p[0] > 0.5, p[4], p[5], self._alt_amsl(cmd, z) if math.isfinite(z) else math.nan)
+        if c == M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+            return v.reboot(int(p[0]) if math.isfinite(p[0]) else -1)
+        if c == M.MAV_CMD_DO_LAND_START:
+            return v.land_start()
+        if c == M.MAV_CMD_DO_PAUSE_CONTINUE:
+            # PX4 v1.15 has no handler for it (Commander answers UNSUPPORTED): a mission is paused with
+            # DO_REPOSITION (CHANGE_MODE flag, NaN position: hold here) or DO_SET_MODE AUTO.LOITER, and
+            # continued with DO_SET_MODE AUTO.MISSION (from the current item)
+            return int(M.MAV_RESULT_UNSUPPORTED)
         if c == M.MAV_CMD_DO_CHANGE_SPEED:
             if not math.isfinite(p[1]):
                 return int(M.MAV_RESULT_DENIED)

@@ -1,11 +1,12 @@
-"""The MAVLink mission microservice: upload, download, clear, set current (mission_type MISSION).
+"""The MAVLink mission microservice: upload, download, clear, set current, for each plan type.
 
 Items are stored as :class:`MissionItem` (MISSION_ITEM_INT fields; legacy float MISSION_ITEMs are
 converted). Every error is answered as the protocol says: a MISSION_ACK with the MAV_MISSION_RESULT
 (INVALID_SEQUENCE, UNSUPPORTED, UNSUPPORTED_FRAME, INVALID_PARAMn, NO_SPACE, DENIED) and a log
-line; an aborted upload keeps the previous mission. Fence and rally plans are not supported:
-their lists download as empty, uploads of items are refused with MAV_MISSION_UNSUPPORTED.
-Protocol timeouts are in wall-clock time (they concern the link, not the flight).
+line; an aborted upload keeps the previous plan. The plans a vehicle keeps are :class:`Plan`s by
+mission_type (MISSION here; FENCE and RALLY items are validated by autopilot.fence); a type without
+a plan downloads as empty and its uploads are refused with MAV_MISSION_UNSUPPORTED. One upload at a
+time, as PX4. Protocol timeouts are in wall-clock time (they concern the link, not the flight).
 """
 
 from __future__ import annotations
@@ -29,8 +30,19 @@ SUPPORTED_COMMANDS = {
     M.MAV_CMD_NAV_LAND,
     M.MAV_CMD_NAV_TAKEOFF,
     M.MAV_CMD_DO_CHANGE_SPEED,
+    M.MAV_CMD_NAV_LOITER_TIME,
+    M.MAV_CMD_NAV_LOITER_TURNS,
+    M.MAV_CMD_NAV_LOITER_TO_ALT,
+    M.MAV_CMD_DO_JUMP,
+    M.MAV_CMD_DO_LAND_START,
 }
-POSITION_COMMANDS = {M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_UNLIM, M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_TAKEOFF}
+LOITER_COMMANDS = {
+    M.MAV_CMD_NAV_LOITER_UNLIM,
+    M.MAV_CMD_NAV_LOITER_TIME,
+    M.MAV_CMD_NAV_LOITER_TURNS,
+    M.MAV_CMD_NAV_LOITER_TO_ALT,
+}
+POSITION_COMMANDS = {M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_TAKEOFF} | LOITER_COMMANDS
 GLOBAL_FRAMES = {
     M.MAV_FRAME_GLOBAL,
     M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
@@ -59,6 +71,8 @@ class MissionItem:
     x: int
     y: int
     z: float
+    mission_type: int = 0
+    """MAV_MISSION_TYPE of the plan the item belongs to (MISSION 0, FENCE 1, RALLY 2)."""
 
     @property
     def lat_deg(self) -> float:
@@ -86,6 +100,7 @@ class MissionItem:
         return cls(
             int(msg.seq), frame, int(msg.command), int(msg.current), int(msg.autocontinue),
             float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4), x, y, float(msg.z),
+            int(getattr(msg, "mission_type", 0)),
         )  # fmt: skip
 
     def to_msg(self, target_system: int, target_component: int, legacy: bool = False) -> Any:
@@ -95,11 +110,11 @@ class MissionItem:
             return M.MAVLink_mission_item_message(
                 target_system, target_component, self.seq, frame, self.command, self.current, self.autocontinue,
                 self.param1, self.param2, self.param3, self.param4, self.lat_deg, self.lon_deg, self.z,
-                M.MAV_MISSION_TYPE_MISSION,
+                self.mission_type,
             )  # fmt: skip
         return M.MAVLink_mission_item_int_message(
             target_system, target_component, self.seq, self.frame, self.command, self.current, self.autocontinue,
-            self.param1, self.param2, self.param3, self.param4, self.x, self.y, self.z, M.MAV_MISSION_TYPE_MISSION,
+            self.param1, self.param2, self.param3, self.param4, self.x, self.y, self.z, self.mission_type,
         )  # fmt: skip
 
 
@@ -122,33 +137,65 @@ def validate_item(item: MissionItem) -> int:
             return int(M.MAV_MISSION_INVALID_PARAM7)
         if item.command == M.MAV_CMD_NAV_WAYPOINT and math.isfinite(item.param2) and not 0.0 <= item.param2 <= 1000:
             return int(M.MAV_MISSION_INVALID_PARAM2)
+        timed = item.command in (M.MAV_CMD_NAV_LOITER_TIME, M.MAV_CMD_NAV_LOITER_TURNS)
+        if timed and not (math.isfinite(item.param1) and item.param1 >= 0.0):
+            return int(M.MAV_MISSION_INVALID_PARAM1)
     elif item.command == M.MAV_CMD_DO_CHANGE_SPEED:
         if item.frame not in GLOBAL_FRAMES | {M.MAV_FRAME_MISSION}:
             return int(M.MAV_MISSION_UNSUPPORTED_FRAME)
         if not (math.isfinite(item.param2) and (item.param2 in (-1.0, -2.0) or 0.0 < item.param2 <= 100.0)):
             return int(M.MAV_MISSION_INVALID_PARAM2)
+    elif item.command == M.MAV_CMD_DO_JUMP:
+        if not (math.isfinite(item.param1) and item.param1 >= 0 and item.param1 == int(item.param1)):
+            return int(M.MAV_MISSION_INVALID_PARAM1)
+        if not (math.isfinite(item.param2) and item.param2 >= -1):
+            return int(M.MAV_MISSION_INVALID_PARAM2)
     return int(M.MAV_MISSION_ACCEPTED)
 
 
-class MissionProtocol:
-    """Mission transfers of one vehicle.
+def check_mission_plan(items: list[MissionItem]) -> tuple[int, str]:
+    """(MAV_MISSION_ACCEPTED, "") or (error, why) for a whole mission: DO_JUMP targets another
+    item of it (PX4's MissionFeasibility rejects a jump out of the mission or onto itself)."""
+    for item in items:
+        if item.command == M.MAV_CMD_DO_JUMP:
+            target = int(item.param1)
+            if not 0 <= target < len(items) or target == item.seq:
+                return int(M.MAV_MISSION_INVALID_PARAM1), f"item {item.seq}: DO_JUMP to {target} is not another item"
+    return int(M.MAV_MISSION_ACCEPTED), ""
 
-    get_items() / set_items(items) read and replace the vehicle's mission; set_current(seq) returns
-    False for an invalid index; notify(text, severity) sends a STATUSTEXT.
+
+def _accept_all(_items: list[MissionItem]) -> tuple[int, str]:
+    return int(M.MAV_MISSION_ACCEPTED), ""
+
+
+@dataclass
+class Plan:
+    """One plan type a vehicle keeps: read it, replace it, and check an item and a whole upload."""
+
+    get_items: Callable[[], list[MissionItem]]
+    set_items: Callable[[list[MissionItem]], None]
+    validate: Callable[[MissionItem], int] = validate_item
+    """MAV_MISSION_RESULT of one item."""
+    check: Callable[[list[MissionItem]], tuple[int, str]] = _accept_all
+    """(MAV_MISSION_RESULT, why) of a complete upload, before it replaces the plan."""
+
+
+class MissionProtocol:
+    """Plan transfers of one vehicle.
+
+    plans: the vehicle's plans by MAV_MISSION_TYPE (a type missing here downloads as empty and
+    refuses uploads); set_current(seq) sets the current mission item (False for an invalid index);
+    notify(text, severity) sends a STATUSTEXT.
     """
 
     def __init__(
-        self,
-        get_items: Callable[[], list[MissionItem]],
-        set_items: Callable[[list[MissionItem]], None],
-        set_current: Callable[[int], bool],
-        notify: Callable[[str, int], None],
+        self, plans: dict[int, Plan], set_current: Callable[[int], bool], notify: Callable[[str, int], None]
     ) -> None:
-        self.get_items = get_items
-        self.set_items = set_items
+        self.plans = plans
         self.set_current = set_current
         self.notify = notify
         self._upload: list[MissionItem] | None = None
+        self._upload_type = 0
         self._upload_count = 0
         self._upload_peer: tuple[int, int] = (0, 0)
         self._upload_send: Callable[[Any], None] | None = None
@@ -162,18 +209,20 @@ class MissionProtocol:
     def _request(self) -> None:
         assert self._upload is not None and self._upload_send is not None
         seq = len(self._upload)
-        peer = self._upload_peer
+        peer, mtype = self._upload_peer, self._upload_type
         if self._upload_legacy:
-            self._upload_send(M.MAVLink_mission_request_message(peer[0], peer[1], seq, M.MAV_MISSION_TYPE_MISSION))
+            self._upload_send(M.MAVLink_mission_request_message(peer[0], peer[1], seq, mtype))
         else:
-            self._upload_send(M.MAVLink_mission_request_int_message(peer[0], peer[1], seq, M.MAV_MISSION_TYPE_MISSION))
+            self._upload_send(M.MAVLink_mission_request_int_message(peer[0], peer[1], seq, mtype))
         self._last_request_s = time.monotonic()
 
     def _abort(self, result: int, why: str) -> None:
-        log.warning("mission upload aborted: %s", why)
+        log.warning("plan upload (type %d) aborted: %s", self._upload_type, why)
         if self._upload_send is not None:
-            self._ack(self._upload_send, self._upload_peer, result)
-        self.notify(f"mission upload failed: {why}", M.MAV_SEVERITY_WARNING)
+            self._ack(self._upload_send, self._upload_peer, result, self._upload_type)
+        kinds = {M.MAV_MISSION_TYPE_FENCE: "geofence", M.MAV_MISSION_TYPE_RALLY: "rally"}
+        kind = kinds.get(self._upload_type, "mission")
+        self.notify(f"{kind} upload failed: {why}", M.MAV_SEVERITY_WARNING)
         self._upload = None
 
     def tick(self) -> None:
@@ -187,36 +236,41 @@ class MissionProtocol:
                 return
             self._request()
 
+    def _store(self, mtype: int, items: list[MissionItem]) -> None:
+        self.plans[mtype].set_items(items)
+
     def handle(self, msg: Any, send: Callable[[Any], None]) -> bool:
         """Handle a mission message; returns False when ``msg`` is not one."""
         t = msg.get_type()
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
         mtype = int(getattr(msg, "mission_type", 0))
+        plan = self.plans.get(mtype)
         if t == "MISSION_COUNT":
-            if mtype != M.MAV_MISSION_TYPE_MISSION:
+            if plan is None:
                 result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
                 self._ack(send, peer, int(result), mtype)
                 return True
             if msg.count == 0:
-                self._upload = None
-                self.set_items([])
-                self._ack(send, peer, int(M.MAV_MISSION_ACCEPTED))
+                if self._upload_type == mtype:
+                    self._upload = None
+                self._store(mtype, [])
+                self._ack(send, peer, int(M.MAV_MISSION_ACCEPTED), mtype)
                 return True
             if msg.count > MAX_ITEMS:
                 log.warning("MISSION_COUNT %d > %d", msg.count, MAX_ITEMS)
-                self._ack(send, peer, int(M.MAV_MISSION_NO_SPACE))
+                self._ack(send, peer, int(M.MAV_MISSION_NO_SPACE), mtype)
                 return True
             self._upload, self._upload_count, self._upload_peer = [], int(msg.count), peer
-            self._upload_send, self._upload_legacy, self._retries = send, False, 0
+            self._upload_send, self._upload_legacy, self._retries, self._upload_type = send, False, 0, mtype
             self._request()
             return True
         if t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
-            if mtype != M.MAV_MISSION_TYPE_MISSION:
+            if plan is None:
                 self._ack(send, peer, int(M.MAV_MISSION_UNSUPPORTED), mtype)
                 return True
-            if self._upload is None:
-                log.warning("%s seq %d outside an upload", t, msg.seq)
-                self._ack(send, peer, int(M.MAV_MISSION_DENIED))
+            if self._upload is None or mtype != self._upload_type:
+                log.warning("%s seq %d (type %d) outside an upload", t, msg.seq, mtype)
+                self._ack(send, peer, int(M.MAV_MISSION_DENIED), mtype)
                 return True
             expected = len(self._upload)
             if msg.seq == expected - 1:
@@ -225,7 +279,7 @@ class MissionProtocol:
                 self._abort(int(M.MAV_MISSION_INVALID_SEQUENCE), f"item {msg.seq}, expected {expected}")
                 return True
             item = MissionItem.from_msg(msg)
-            result = validate_item(item)
+            result = plan.validate(item)
             if result != M.MAV_MISSION_ACCEPTED:
                 self._abort(result, f"item {msg.seq}: cmd {item.command} frame {item.frame} rejected ({result})")
                 return True
@@ -234,30 +288,35 @@ class MissionProtocol:
             self._retries = 0
             if len(self._upload) == self._upload_count:
                 items = self._upload
+                result, why = plan.check(items)
+                if result != M.MAV_MISSION_ACCEPTED:
+                    self._abort(result, why)
+                    return True
                 self._upload = None
-                self.set_items(items)
-                self._ack(send, peer, int(M.MAV_MISSION_ACCEPTED))
-                current = next((i.seq for i in items if i.current), 0)
-                self.set_current(current)
+                self._store(mtype, items)
+                self._ack(send, peer, int(M.MAV_MISSION_ACCEPTED), mtype)
+                if mtype == M.MAV_MISSION_TYPE_MISSION:
+                    self.set_current(next((i.seq for i in items if i.current), 0))
             else:
                 self._request()
             return True
         if t == "MISSION_REQUEST_LIST":
-            n = len(self.get_items()) if mtype == M.MAV_MISSION_TYPE_MISSION else 0
+            n = len(plan.get_items()) if plan is not None else 0
             send(M.MAVLink_mission_count_message(peer[0], peer[1], n, mtype))
             return True
         if t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-            items = self.get_items()
-            if mtype != M.MAV_MISSION_TYPE_MISSION or not 0 <= msg.seq < len(items):
+            items = plan.get_items() if plan is not None else []
+            if not 0 <= msg.seq < len(items):
                 log.warning("%s for seq %d of %d (type %d)", t, msg.seq, len(items), mtype)
                 self._ack(send, peer, int(M.MAV_MISSION_INVALID_SEQUENCE), mtype)
                 return True
             send(items[msg.seq].to_msg(peer[0], peer[1], legacy=t == "MISSION_REQUEST"))
             return True
         if t == "MISSION_CLEAR_ALL":
-            if mtype in (M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_ALL):
-                self._upload = None
-                self.set_items([])
+            for k in self.plans if mtype == M.MAV_MISSION_TYPE_ALL else [mtype] if plan is not None else []:
+                if self._upload is not None and self._upload_type == k:
+                    self._upload = None
+                self._store(k, [])
             self._ack(send, peer, int(M.MAV_MISSION_ACCEPTED), mtype)
             return True
         if t == "MISSION_SET_CURRENT":

@@ -30,9 +30,11 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.commands import Command, CommandHandler
+from autopilot.fence import check_fence_plan, validate_fence_item, validate_rally_item
 from autopilot.ftp import FtpServer
-from autopilot.mission import MissionProtocol
+from autopilot.mission import MissionProtocol, Plan, check_mission_plan
 from autopilot.modes import mode_from_custom_mode
+from autopilot.offboard import global_int_target, local_ned_target
 from autopilot.params import ParamProtocol
 from autopilot.statustext import StatusTexts
 from autopilot.telemetry import BUILDERS, DEFAULT_RATES_HZ, GCS_DEFAULT_RATES_HZ, Streams
@@ -100,9 +102,13 @@ class VehicleNode:
         }
         self.commands = CommandHandler(vehicle)
         self.params = ParamProtocol(vehicle.params, self._notify)
-        self.mission = MissionProtocol(
-            lambda: vehicle.mission, vehicle.set_mission, vehicle.set_mission_current, self._notify
-        )
+        plans = {
+            M.MAV_MISSION_TYPE_MISSION: Plan(lambda: vehicle.mission, vehicle.set_mission, check=check_mission_plan),
+            M.MAV_MISSION_TYPE_FENCE: Plan(lambda: vehicle.fence_items, vehicle.set_fence, validate_fence_item,
+                                           check_fence_plan),  # fmt: skip
+            M.MAV_MISSION_TYPE_RALLY: Plan(lambda: vehicle.rally_items, vehicle.set_rally, validate_rally_item),
+        }
+        self.mission = MissionProtocol(plans, vehicle.set_mission_current, self._notify)
         self.ftp = FtpServer()
         self.status_texts = StatusTexts()
         self._hb_state = (vehicle.mode, vehicle.armed)
@@ -176,6 +182,12 @@ class VehicleNode:
             return
         if t == "SET_ATTITUDE_TARGET":
             self._attitude_target(msg)
+            return
+        if t == "SET_POSITION_TARGET_LOCAL_NED":
+            local_ned_target(v, msg)
+            return
+        if t == "SET_POSITION_TARGET_GLOBAL_INT":
+            global_int_target(v, msg)
             return
         if t == "MANUAL_CONTROL":
 

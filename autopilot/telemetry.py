@@ -98,7 +98,9 @@ def _lla(v: Vehicle, pos_ned_m: FloatArray) -> tuple[int, int, float]:
 
 def heartbeat(v: Vehicle) -> Any:
     base = v.mode.base_mode_flags | (M.MAV_MODE_FLAG_SAFETY_ARMED if v.armed else 0)
-    if v.crashed:
+    if v.terminated:
+        state = M.MAV_STATE_FLIGHT_TERMINATION
+    elif v.crashed:
         state = M.MAV_STATE_EMERGENCY
     elif v.armed:
         state = M.MAV_STATE_ACTIVE

@@ -34,9 +34,10 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.controller import AttitudeController, AttitudeGains, Tecs, TecsGains, gains_from_params
 from autopilot.ekf import AttitudeFilter, EkfNoise, Estimate, NavEkf, quat_from_euler, quat_to_euler
+from autopilot.fence import Geofence
 from autopilot.geo import LocalGeodetic
 from autopilot.guidance import L1Gains, L1Guidance
-from autopilot.mission import MissionItem
+from autopilot.mission import LOITER_COMMANDS, POSITION_COMMANDS, MissionItem
 from autopilot.modes import FlightMode
 from autopilot.params import ParamStore
 from autopilot.telemetry import RayFrame
@@ -56,6 +57,18 @@ POSCTL_DEADZONE = 0.05
 """POSCTL: stick deflections (normalised) up to this count as centred."""
 ABEAM_FACTOR = 2.0
 """A waypoint passed abeam (beyond the line square to its leg) within this many acceptance radii counts as reached."""
+LOITER_ITEMS = LOITER_COMMANDS
+POSITION_ITEMS = POSITION_COMMANDS
+LOITER_EXIT_TOL_RAD = 15.0 * math.pi / 180.0
+"""A loiter item with 'heading required' ends when the course is this close to the bearing of the next waypoint."""
+LAND_FLARE_SINK_M_S = 0.6
+"""Mission landing: the sink rate flown in the flare (below FW_LND_FLALT), m/s."""
+LAND_TOUCHDOWN_M = 1.0
+"""Mission landing: the sim declares touchdown this high above the ground (the estimate's height), m."""
+OFFBOARD_IDLE_MASK = 0x4000
+"""SET_POSITION_TARGET type_mask setpoint type 'idle' (PX4 fixed-wing: zero throttle, wings level)."""
+OFFBOARD_LOITER_MASK = 0x3000
+"""... 'loiter': circle NAV_LOITER_RAD about the position (PX4 fixed-wing)."""
 
 
 @dataclass
@@ -111,6 +124,19 @@ class OffboardSetpoint:
     """(3,) body-rate setpoint, or None when ignored."""
     thrust: float | None
     """Throttle [0, 1], or None when ignored (then TECS holds the airspeed)."""
+
+
+@dataclass
+class PositionTarget:
+    """The last SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT, converted to NED about the origin."""
+
+    time_s: float
+    pos_ned_m: FloatArray | None
+    """(3,) position setpoint; a NaN down component: hold the current height. None: no position."""
+    vel_ned_m_s: FloatArray | None
+    """(3,) velocity setpoint (used when there is no position), NED m/s."""
+    idle: bool = False
+    """Setpoint type idle: zero throttle, wings level."""
 
 
 @dataclass
@@ -211,6 +237,25 @@ class Vehicle:
         self._hold_alt_m: float | None = None
         """POSCTL's height above the origin, m; None: capture it at the next step."""
         self.offboard: OffboardSetpoint | None = None
+        self.position_target: PositionTarget | None = None
+        """The last position/velocity setpoint (OFFBOARD flies whichever kind came last)."""
+        self.loiter_ccw = False
+        """AUTO.LOITER's direction (DO_ORBIT / DO_REPOSITION may loiter counter-clockwise)."""
+        self.fence_items: list[MissionItem] = []
+        self.rally_items: list[MissionItem] = []
+        self.geofence = Geofence()
+        self._fence_breach: str | None = None
+        """The breach being acted on (GF_ACTION fires once per breach, again after a return inside)."""
+        self.terminated = False
+        """Flight termination (GF_ACTION 4): actuators to their failsafe values until a reboot."""
+        self._jump_counts: dict[int, int] = {}
+        """DO_JUMP item seq -> jumps made (PX4 keeps do_jump_current_count per item)."""
+        self._item_reached_s: float | None = None
+        """When the current loiter item's circle was reached (simulated s); None: not yet."""
+        self._item_angle_rad: float | None = None
+        self._item_swept_rad = 0.0
+        """Angle swept about the current loiter item's centre since it was reached (LOITER_TURNS)."""
+        self._flaring = False
         self.manual = (0.0, 0.0, 0.0, 0.5)  # MANUAL_CONTROL (pitch, roll, yaw, throttle) normalised
         self.controls = np.zeros(4)
         self.battery = Battery(self.params["BAT1_CAPACITY"], int(self.params["BAT1_N_CELLS"]), 30.0)
@@ -358,9 +403,10 @@ class Vehicle:
         elif mode == FlightMode.MISSION:
             self._mission_leg_start_ne = self.estimate.pos_ned_m[:2].copy()
             self._mission_was_past = False
+            self._reset_item_state()
         elif mode == FlightMode.TAKEOFF:
             self._takeoff_then = FlightMode.LOITER
-        elif mode == FlightMode.POSCTL:
+        elif mode in (FlightMode.POSCTL, FlightMode.OFFBOARD):
             self._hold_line_ne, self._hold_alt_m = None, None  # captured from the estimate when flown
         elif mode == FlightMode.LAND:
             v = self.estimate.vel_ned_m_s
@@ -421,12 +467,80 @@ class Vehicle:
         if math.isfinite(lat_deg) and math.isfinite(lon_deg):
             pos = self.lla_to_ned(lat_deg, lon_deg, self.origin.alt_m)
             self.loiter_center_ne_m = pos[:2].copy()
+        else:
+            self._enter_loiter_here()  # PX4: no position given -> hold where the vehicle is (a mission pause)
         if math.isfinite(alt_amsl_m):
             self.loiter_alt_m = alt_amsl_m - self.origin.alt_m
         if math.isfinite(radius_m) and radius_m != 0:
             self.loiter_radius_m = max(25.0, abs(radius_m))
+            self.loiter_ccw = radius_m < 0
         self.say("Repositioning")
         return int(M.MAV_RESULT_ACCEPTED)
+
+    def orbit(self, radius_m: float, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> int:
+        """DO_ORBIT on a fixed-wing, as PX4 v1.15 (Commander: "for fixed wings the behavior of orbit is
+        the same as loiter"): AUTO.LOITER about (lat, lon) (NaN: here) at alt (NaN: the current
+        height), radius |radius_m| (NaN or 0: NAV_LOITER_RAD; under 25 m: 25 m), counter-clockwise
+        when negative. The velocity and yaw behaviour parameters are ignored, as on PX4 fixed-wing."""
+        if not self.in_air:
+            self.say("Orbit command rejected", M.MAV_SEVERITY_CRITICAL)
+            return int(M.MAV_RESULT_TEMPORARILY_REJECTED)
+        self.set_mode(FlightMode.LOITER)
+        if math.isfinite(lat_deg) and math.isfinite(lon_deg):
+            self.loiter_center_ne_m = self.lla_to_ned(lat_deg, lon_deg, self.origin.alt_m)[:2].copy()
+        else:
+            self.loiter_center_ne_m = self.estimate.pos_ned_m[:2].copy()
+        if math.isfinite(alt_amsl_m):
+            self.loiter_alt_m = alt_amsl_m - self.origin.alt_m
+        r = radius_m if math.isfinite(radius_m) and radius_m != 0 else self.params["NAV_LOITER_RAD"]
+        self.loiter_radius_m = max(25.0, abs(r))
+        self.loiter_ccw = r < 0
+        return int(M.MAV_RESULT_ACCEPTED)
+
+    def set_home(self, use_current: bool, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> int:
+        """DO_SET_HOME as PX4 v1.15's Commander: param1 > 0.5 -> here (the estimate; on the ground the
+        pad point below it); else the given position (all three finite, else DENIED)."""
+        if use_current:
+            self.home_ned_m = self.estimate.pos_ned_m.copy()
+        elif math.isfinite(lat_deg) and math.isfinite(lon_deg) and math.isfinite(alt_amsl_m):
+            self.home_ned_m = self.lla_to_ned(lat_deg, lon_deg, alt_amsl_m)
+        else:
+            return int(M.MAV_RESULT_DENIED)
+        lat, lon, alt = self.ned_to_lla(self.home_ned_m)
+        self.say(f"Home set: {lat:.6f}, {lon:.6f}, {alt:.1f} m")
+        return int(M.MAV_RESULT_ACCEPTED)
+
+    def reboot(self, what: int) -> int:
+        """PREFLIGHT_REBOOT_SHUTDOWN param1, as PX4 v1.15 SITL answers it: 0 ACCEPTED (nothing to do);
+        1 reboot / 3 reboot to bootloader: ACCEPTED when disarmed, else DENIED; 2 shutdown: DENIED (a
+        SITL board has no power control); anything else DENIED. A reboot here restarts the flight
+        controller's state (PX4 SITL's process exits instead; the swarm's other vehicles fly on): mode
+        hold, offboard setpoints, speed override, geofence breach and termination cleared; the
+        airframe, the parameters, the plans (kept in PX4's dataman) and home stay."""
+        if what == 0:
+            return int(M.MAV_RESULT_ACCEPTED)
+        if what not in (1, 3) or self.armed:
+            return int(M.MAV_RESULT_DENIED)
+        self.say("Reboot: flight controller restarting")
+        self.mode = FlightMode.LOITER
+        self.offboard, self.position_target = None, None
+        self._speed_override = None
+        self.airspeed_sp_m_s = self.params["FW_AIRSPD_TRIM"]
+        self._fence_breach, self.terminated = None, False
+        self.mission_current = 0
+        self._jump_counts.clear()
+        self.events.mission_current_changed = True
+        return int(M.MAV_RESULT_ACCEPTED)
+
+    def land_start(self) -> int:
+        """DO_LAND_START as a command (PX4 v1.15's navigator): fly the mission from its DO_LAND_START
+        item (AUTO.MISSION); FAILED when the mission has none."""
+        seq = next((i for i, it in enumerate(self.mission) if it.command == M.MAV_CMD_DO_LAND_START), None)
+        if seq is None or not self.in_air:
+            self.say("No landing sequence in the mission", M.MAV_SEVERITY_WARNING)
+            return int(M.MAV_RESULT_FAILED)
+        self.set_mission_current(seq)
+        return self.set_mode(FlightMode.MISSION)
 
     def change_speed(self, airspeed_m_s: float) -> int:
         """DO_CHANGE_SPEED (airspeed); -1 keeps, -2 restores FW_AIRSPD_TRIM."""
@@ -448,17 +562,53 @@ class Vehicle:
         self, quat: FloatArray | None, body_rates: FloatArray | None, thrust: float | None, time_s: float
     ) -> None:
         self.offboard = OffboardSetpoint(time_s, quat, body_rates, thrust)
+        self.position_target = None  # OFFBOARD flies the kind of setpoint that came last
+
+    def set_position_target(self, target: PositionTarget) -> None:
+        """SET_POSITION_TARGET_* (autopilot.node decodes frames and type masks into NED m about the origin)."""
+        self.position_target = target
+        self.offboard = None
 
     def _offboard_fresh(self) -> bool:
-        return self.offboard is not None and self.time_s - self.offboard.time_s < self.params["COM_OF_LOSS_T"]
+        t = self.offboard.time_s if self.offboard is not None else None
+        if self.position_target is not None:
+            t = self.position_target.time_s
+        return t is not None and self.time_s - t < self.params["COM_OF_LOSS_T"]
 
     # --- mission ------------------------------------------------------------------------------
 
     def set_mission(self, items: list[MissionItem]) -> None:
         self.mission = list(items)
         self.mission_current = 0
+        self._jump_counts.clear()
+        self._reset_item_state()
         self.events.mission_current_changed = True
         self.say(f"Mission accepted: {len(items)} items" if items else "Mission cleared")
+
+    def set_fence(self, items: list[MissionItem]) -> None:
+        """The FENCE plan (autopilot.fence); enforced by GF_ACTION."""
+        self.fence_items = list(items)
+        self.geofence = Geofence.from_items(self.fence_items, self.lla_to_ned)
+        self._fence_breach = None
+        self.say(f"Geofence accepted: {len(items)} items" if items else "Geofence cleared")
+
+    def set_rally(self, items: list[MissionItem]) -> None:
+        """The RALLY plan: RTL goes to the closest of home and these (PX4 RTL_TYPE 0)."""
+        self.rally_items = list(items)
+        self.say(f"Rally points accepted: {len(items)}" if items else "Rally points cleared")
+
+    def rtl_destination(self) -> tuple[FloatArray, str]:
+        """(NED (3,) m, 'home' or 'rally point k'): the closest of home and the rally points, horizontally,
+        as PX4 v1.15's RTL with RTL_TYPE 0; a rally point's height is its own (relative frames: above home)."""
+        pos = self.estimate.pos_ned_m[:2]
+        best, name = self.home_ned_m, "home"
+        d_best = float(np.hypot(*(self.home_ned_m[:2] - pos)))
+        for k, item in enumerate(self.rally_items):
+            p = self.item_target_ned(item)
+            d = float(np.hypot(*(p[:2] - pos)))
+            if d < d_best:
+                best, name, d_best = p, f"rally point {k}", d
+        return best, name
 
     def set_mission_current(self, seq: int) -> bool:
         if not 0 <= seq < max(1, len(self.mission)):
@@ -466,8 +616,13 @@ class Vehicle:
         self.mission_current = seq
         self._mission_leg_start_ne = self.estimate.pos_ned_m[:2].copy()
         self._mission_was_past = False
+        self._reset_item_state()
         self.events.mission_current_changed = True
         return True
+
+    def _reset_item_state(self) -> None:
+        self._item_reached_s, self._item_angle_rad, self._item_swept_rad = None, None, 0.0
+        self._flaring = False
 
     # --- sim events ---------------------------------------------------------------------------
 
@@ -640,7 +795,37 @@ class Vehicle:
         self.battery.update(float(controls[3]), dt_s, self.armed)
         return controls
 
+    def _check_geofence(self) -> None:
+        """GF_ACTION on a geofence breach (PX4 v1.15: 0 none, 1 warning, 2 hold, 3 return, 4 terminate,
+        5 land), while armed in the air: the uploaded fence (autopilot.fence) and GF_MAX_HOR_DIST /
+        GF_MAX_VER_DIST about home, on the current estimate. The action fires once per breach; back
+        inside, the next breach fires it again (a mode switch out of the action is allowed meanwhile)."""
+        act = int(self.params["GF_ACTION"])
+        if act == 0 or self.terminated or not (self.in_air and self.armed):
+            return
+        pos = self.estimate.pos_ned_m
+        why = self.geofence.violation(pos[:2])
+        max_hor, max_ver = self.params["GF_MAX_HOR_DIST"], self.params["GF_MAX_VER_DIST"]
+        if why is None and max_hor > 0 and float(np.hypot(*(pos[:2] - self.home_ned_m[:2]))) > max_hor:
+            why = f"more than {max_hor:g} m from home"
+        if why is None and max_ver > 0 and float(-pos[2]) - self.home_alt_m > max_ver:
+            why = f"more than {max_ver:g} m above home"
+        if why is None or self._fence_breach is not None:
+            self._fence_breach = why
+            return
+        self._fence_breach = why
+        if act == 1:
+            self.say(f"Geofence breached: {why}", M.MAV_SEVERITY_WARNING)
+        elif act == 4:
+            self.terminated = True
+            self.say(f"Geofence breached: {why}, flight termination", M.MAV_SEVERITY_EMERGENCY)
+        else:
+            target = {3: FlightMode.RTL, 5: FlightMode.LAND}.get(act, FlightMode.LOITER)
+            self.say(f"Geofence breached: {why}, {target.px4_name}", M.MAV_SEVERITY_CRITICAL)
+            self.set_mode(target, quiet=True)
+
     def _failsafes(self) -> None:
+        self._check_geofence()
         if self.mode == FlightMode.OFFBOARD and not self._offboard_fresh():
             act = int(self.params["COM_OBL_RC_ACT"])
             target = {3: FlightMode.RTL, 4: FlightMode.LAND}.get(act, FlightMode.LOITER)
@@ -674,10 +859,11 @@ class Vehicle:
         right = np.array([-math.sin(yaw), math.cos(yaw)])
         self.loiter_center_ne_m = e.pos_ned_m[:2] + right * self.loiter_radius_m
         self.loiter_alt_m = max(float(-e.pos_ned_m[2]), self.ground_alt_m + 10.0)
+        self.loiter_ccw = False
 
     def _fly(self, dt_s: float) -> FloatArray:
-        if self.crashed or not self.armed:
-            return np.array([0.0, 0.0, 0.0, 0.0])
+        if self.crashed or not self.armed or self.terminated:
+            return np.array([0.0, 0.0, 0.0, 0.0])  # termination: surfaces neutral, throttle off
         if self.landed:
             if self.mode in (FlightMode.TAKEOFF, FlightMode.MISSION):
                 self._request_launch()
@@ -714,15 +900,24 @@ class Vehicle:
                 self.set_mode(self._takeoff_then)
                 self.loiter_alt_m = max(alt_sp, alt)  # a target under the climb-out: loiter there (not lower)
         elif mode == FlightMode.MISSION:
-            accel, alt_sp = self._fly_mission(pos_ne, vel_ne, alt)
+            accel, alt_sp, land = self._fly_mission(pos_ne, vel_ne, alt)
+            if land is not None:
+                speed_sp, climb_sp, pitch_min = land
+                if self._flaring:
+                    throttle_max = self.params["FW_THR_MIN"]
+                    roll_sp = self.l1.roll_for_accel(accel, min(roll_lim, 10 * _DEG))
+                    pitch_sp, _ = self.tecs.update(alt, climb, e.airspeed_m_s, alt_sp, speed_sp, dt_s,
+                                                   climb_rate_sp_m_s=climb_sp)  # fmt: skip
+                    return self._attitude(roll_sp, max(pitch_sp, 0.0), throttle_max, dt_s)
         elif mode == FlightMode.RTL:
-            home_ne = self.home_ned_m[:2]
+            dest, _ = self.rtl_destination()
+            dest_ne = dest[:2]
             r = self.params["NAV_LOITER_RAD"]
             rtl_alt = self.home_alt_m + self.params["RTL_RETURN_ALT"]
             # return at least RTL_RETURN_ALT high (keeping a higher altitude up to 120 m), then loiter at it
-            near = float(np.hypot(*(pos_ne - home_ne))) < 3 * r
+            near = float(np.hypot(*(pos_ne - dest_ne))) < 3 * r
             alt_sp = rtl_alt if near else max(rtl_alt, min(alt, self.home_alt_m + 120.0))
-            accel = self.l1.loiter(pos_ne, vel_ne, home_ne, r, clockwise=True)
+            accel = self.l1.loiter(pos_ne, vel_ne, dest_ne, r, clockwise=True)
         elif mode == FlightMode.LAND:
             course = self._land_course_rad
             b = pos_ne + 1000.0 * np.array([math.cos(course), math.sin(course)])
@@ -733,7 +928,7 @@ class Vehicle:
             if alt - self.ground_alt_m < self.params["FW_LND_FLALT"]:
                 self.park_request = True
         else:  # LOITER
-            accel = self.l1.loiter(pos_ne, vel_ne, self.loiter_center_ne_m, self.loiter_radius_m, clockwise=True)
+            accel = self.l1.loiter(pos_ne, vel_ne, self.loiter_center_ne_m, self.loiter_radius_m, not self.loiter_ccw)
             alt_sp = self.loiter_alt_m
         roll_sp = self.l1.roll_for_accel(accel, roll_lim)
         pitch_sp, throttle = self.tecs.update(
@@ -785,41 +980,57 @@ class Vehicle:
             self.mode = FlightMode.TAKEOFF
         self.launch_request = LaunchRequest(pos, self.pad_heading_rad, self.params["FW_AIRSPD_TRIM"])
 
-    def _fly_mission(self, pos_ne: FloatArray, vel_ne: FloatArray, alt: float) -> tuple[float, float]:
-        """Lateral acceleration and height setpoint of AUTO.MISSION; sequences the items."""
-        for _ in range(len(self.mission) + 1):  # non-position items are consumed immediately
+    def _fly_mission(
+        self, pos_ne: FloatArray, vel_ne: FloatArray, alt: float
+    ) -> tuple[float, float, tuple[float, float | None, float | None] | None]:
+        """AUTO.MISSION: (lateral acceleration m/s^2, height setpoint m above the origin, and for a
+        landing (airspeed m/s, climb-rate m/s or None, pitch floor or None), else None); sequences the
+        items (DO items at once, DO_JUMP as PX4: jump param2 times, -1 for ever, then go on)."""
+        for _ in range(2 * len(self.mission) + 2):  # non-position items are consumed immediately
             if self.mission_current >= len(self.mission):
                 # the end of the mission: loiter at the last position item (PX4 fixed-wing behaviour)
                 self.set_mode(FlightMode.LOITER)
-                return self.l1.loiter(pos_ne, vel_ne, self.loiter_center_ne_m, self.loiter_radius_m, True), alt
+                return self.l1.loiter(pos_ne, vel_ne, self.loiter_center_ne_m, self.loiter_radius_m, True), alt, None
             item = self.mission[self.mission_current]
-            if item.command == M.MAV_CMD_DO_CHANGE_SPEED:
+            c = item.command
+            if c == M.MAV_CMD_DO_CHANGE_SPEED:
                 if item.param2 > 0:
                     self.change_speed(item.param2)
                 elif item.param2 == -2.0:
                     self.change_speed(-2.0)
                 self._advance()
                 continue
-            if item.command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            if c == M.MAV_CMD_DO_LAND_START:
+                self._advance()
+                continue
+            if c == M.MAV_CMD_DO_JUMP:
+                done, repeat = self._jump_counts.get(item.seq, 0), int(item.param2)
+                if repeat < 0 or done < repeat:
+                    self._jump_counts[item.seq] = done + 1
+                    self.mission_current = int(item.param1)
+                    self.events.mission_current_changed = True
+                    self._reset_item_state()
+                    self._mission_was_past = False
+                else:
+                    log.info("vehicle %d: DO_JUMP %d: %d repetitions completed", self.sysid, item.seq, repeat)
+                    self._advance()
+                continue
+            if c == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
                 self._advance(reached=True)
                 self.set_mode(FlightMode.RTL)
-                return 0.0, alt
-            if item.command == M.MAV_CMD_NAV_LAND:
-                self._advance(reached=True)
-                self.set_mode(FlightMode.LAND)
-                return 0.0, alt
+                return 0.0, alt, None
             break
+        else:  # only DO items jumping among themselves: hold here
+            return self.l1.loiter(pos_ne, vel_ne, self.loiter_center_ne_m, self.loiter_radius_m, True), alt, None
         target = self.item_target_ned(item)
         tgt_ne = target[:2]
         if self._mission_leg_start_ne is None:
             self._mission_leg_start_ne = pos_ne.copy()
         start = self._mission_leg_start_ne
-        if item.command == M.MAV_CMD_NAV_LOITER_UNLIM:
-            self.loiter_center_ne_m = tgt_ne.copy()
-            self.loiter_alt_m = float(-target[2])
-            r = item.param3 if math.isfinite(item.param3) and abs(item.param3) >= 25 else self.params["NAV_LOITER_RAD"]
-            self.loiter_radius_m = abs(r)
-            return self.l1.loiter(pos_ne, vel_ne, tgt_ne, abs(r), clockwise=r > 0), float(-target[2])
+        if item.command == M.MAV_CMD_NAV_LAND:
+            return self._fly_landing(target, start, pos_ne, vel_ne, alt)
+        if item.command in LOITER_ITEMS:
+            return self._fly_loiter_item(item, target, pos_ne, vel_ne, alt), float(-target[2]), None
         alt_sp = float(-target[2])
         acc_r = self.acceptance_radius_m(item.param2, float(np.hypot(*vel_ne)))
         dist = float(np.hypot(*(tgt_ne - pos_ne)))
@@ -838,12 +1049,115 @@ class Vehicle:
             self._advance(reached=True)
             self._mission_leg_start_ne = tgt_ne.copy()
             self._mission_was_past = False
-            return self.l1.line(pos_ne, vel_ne, start, tgt_ne), alt_sp
+            return self.l1.line(pos_ne, vel_ne, start, tgt_ne), alt_sp, None
         if past:
             # missed it (too far off, or not yet at its height): turn back and fly straight at it, as
             # PX4's fixed-wing guidance does past a waypoint, instead of flying its line on for ever
-            return self.l1.line(pos_ne, vel_ne, pos_ne, tgt_ne), alt_sp
-        return self.l1.line(pos_ne, vel_ne, start, tgt_ne), alt_sp
+            return self.l1.line(pos_ne, vel_ne, pos_ne, tgt_ne), alt_sp, None
+        return self.l1.line(pos_ne, vel_ne, start, tgt_ne), alt_sp, None
+
+    def _next_position_item(self) -> MissionItem | None:
+        for item in self.mission[self.mission_current + 1 :]:
+            if item.command in POSITION_ITEMS:
+                return item
+        return None
+
+    def _fly_loiter_item(
+        self, item: MissionItem, target: FloatArray, pos_ne: FloatArray, vel_ne: FloatArray, alt: float
+    ) -> float:
+        """A loiter item as PX4's fixed-wing navigator flies it; returns the lateral acceleration.
+
+        Circle the item's point (radius: LOITER_TO_ALT param2, else param3; not finite or 0:
+        NAV_LOITER_RAD; under 25 m: 25 m; negative: counter-clockwise) at its height. The item's
+        position counts as reached within max(1.2 x radius, the acceptance radius) of the centre and
+        (not for LOITER_TO_ALT) NAV_FW_ALT_RAD of its height (PX4's MissionBlock::is_mission_item_reached);
+        from then LOITER_TIME waits param1 s, LOITER_TURNS param1 turns (the angle swept about the
+        centre), LOITER_TO_ALT until the height is within NAV_FW_ALT_RAD; LOITER_UNLIM never ends.
+        With 'heading required' (param2; LOITER_TO_ALT param1) the item ends only when the course
+        points at the next waypoint (LOITER_EXIT_TOL_RAD), so the aircraft leaves on the tangent."""
+        c = item.command
+        tgt_ne = target[:2]
+        alt_sp = float(-target[2])
+        r_param = item.param2 if c == M.MAV_CMD_NAV_LOITER_TO_ALT else item.param3
+        if math.isfinite(r_param) and r_param != 0:
+            r = math.copysign(max(25.0, abs(r_param)), r_param)
+        else:
+            r = self.params["NAV_LOITER_RAD"]
+        self.loiter_center_ne_m, self.loiter_alt_m = tgt_ne.copy(), alt_sp
+        self.loiter_radius_m, self.loiter_ccw = abs(r), r < 0
+        accel = self.l1.loiter(pos_ne, vel_ne, tgt_ne, abs(r), clockwise=r > 0)
+        if c == M.MAV_CMD_NAV_LOITER_UNLIM:
+            return accel
+        rel = pos_ne - tgt_ne
+        dist = float(np.hypot(*rel))
+        at_alt = abs(alt - alt_sp) <= self.params["NAV_FW_ALT_RAD"]
+        angle = math.atan2(float(rel[1]), float(rel[0]))
+        if self._item_reached_s is None:
+            reach_m = max(1.2 * abs(r), self.acceptance_radius_m(0.0, float(np.hypot(*vel_ne))))
+            if dist <= reach_m and (at_alt or c == M.MAV_CMD_NAV_LOITER_TO_ALT):
+                self._item_reached_s, self._item_angle_rad, self._item_swept_rad = self.time_s, angle, 0.0
+            return accel
+        assert self._item_angle_rad is not None
+        self._item_swept_rad += (angle - self._item_angle_rad + math.pi) % (2 * math.pi) - math.pi
+        self._item_angle_rad = angle
+        if c == M.MAV_CMD_NAV_LOITER_TIME:
+            done = self.time_s - self._item_reached_s >= item.param1
+        elif c == M.MAV_CMD_NAV_LOITER_TURNS:
+            done = abs(self._item_swept_rad) >= 2 * math.pi * item.param1
+        else:
+            done = at_alt
+        heading_required = item.param1 if c == M.MAV_CMD_NAV_LOITER_TO_ALT else item.param2
+        nxt = self._next_position_item()
+        if done and math.isfinite(heading_required) and heading_required != 0 and nxt is not None:
+            p = self.item_target_ned(nxt)[:2] - pos_ne
+            bearing = math.atan2(float(p[1]), float(p[0]))
+            course = math.atan2(float(vel_ne[1]), float(vel_ne[0]))
+            done = abs((bearing - course + math.pi) % (2 * math.pi) - math.pi) <= LOITER_EXIT_TOL_RAD
+        if done:
+            self._advance(reached=True)
+            self._mission_leg_start_ne = pos_ne.copy()
+            self._mission_was_past = False
+            self._reset_item_state()
+        return accel
+
+    def _fly_landing(
+        self, target: FloatArray, start_ne: FloatArray, pos_ne: FloatArray, vel_ne: FloatArray, alt: float
+    ) -> tuple[float, float, tuple[float, float | None, float | None]]:
+        """A mission NAV_LAND as PX4's fixed-wing landing: approach on the line from the previous
+        waypoint through the touchdown point, holding the previous waypoint's height until the glide
+        slope (FW_LND_ANG up from the touchdown point) is met, then down the slope at the landing
+        airspeed (max(FW_AIRSPD_MIN + 2, 14) m/s); below FW_LND_FLALT above the ground: flare (throttle
+        FW_THR_MIN, nose not below level, sinking LAND_FLARE_SINK_M_S); touchdown at LAND_TOUCHDOWN_M
+        (the sim parks the airframe; COM_DISARM_LAND disarms it). The touchdown height is the item's
+        altitude, not below the ground."""
+        touch_ne = target[:2]
+        touch_alt = max(float(-target[2]), self.ground_alt_m)
+        approach = touch_ne - start_ne
+        n = float(np.hypot(*approach))
+        if n < 1.0:
+            v = float(np.hypot(*vel_ne))
+            approach = vel_ne / v if v > 1.0 else np.array([math.cos(self.estimate.euler_rad[2]),
+                                                              math.sin(self.estimate.euler_rad[2])])  # fmt: skip
+        else:
+            approach = approach / n
+        accel = self.l1.line(pos_ne, vel_ne, touch_ne - 1000.0 * approach, touch_ne + 1000.0 * approach)
+        to_go_m = max(0.0, float(approach @ (touch_ne - pos_ne)))
+        slope = math.tan(self.params["FW_LND_ANG"] * _DEG)
+        glide_alt = touch_alt + to_go_m * slope
+        speed_sp = max(self.params["FW_AIRSPD_MIN"] + 2.0, 14.0)
+        height = alt - self.ground_alt_m
+        if height < self.params["FW_LND_FLALT"]:
+            self._flaring = True
+        if self._flaring:
+            if height < LAND_TOUCHDOWN_M and not self.park_request:
+                self.park_request = True
+                self._advance(reached=True)
+            return accel, touch_alt, (speed_sp, -LAND_FLARE_SINK_M_S, None)
+        if glide_alt < self.loiter_alt_m:
+            # on the slope (within 5 m of it): its sink rate as the climb demand; above it TECS descends
+            on_slope = alt - glide_alt < 5.0
+            return accel, glide_alt, (speed_sp, -float(np.hypot(*vel_ne)) * slope if on_slope else None, None)
+        return accel, self.loiter_alt_m, (speed_sp, None, None)
 
     def acceptance_radius_m(self, item_radius_m: float, ground_speed_m_s: float) -> float:
         """Horizontal waypoint acceptance, m: the item's radius (param2; NAV_ACC_RAD when not > 0) or
@@ -859,7 +1173,48 @@ class Vehicle:
         self.mission_current += 1
         self.events.mission_current_changed = True
 
+    def _fly_offboard_position(self, target: PositionTarget, dt_s: float) -> FloatArray:
+        """OFFBOARD on a position or velocity setpoint, as PX4 v1.15's fixed-wing position controller
+        flies them: a position is flown to directly and, within 2 NAV_LOITER_RAD, circled clockwise at
+        NAV_LOITER_RAD (a fixed-wing cannot stop on it), at its height (down not given: the current one);
+        a velocity gives the course (its horizontal direction; the airspeed stays the commanded one) and
+        the climb rate (its down part; 0 holds the height); setpoint type idle: throttle off, wings level."""
+        e = self.estimate
+        pos_ne, vel_ne = e.pos_ned_m[:2], e.vel_ned_m_s[:2]
+        alt, climb = float(-e.pos_ned_m[2]), float(-e.vel_ned_m_s[2])
+        if target.idle:
+            return self._attitude(0.0, 0.0, 0.0, dt_s)
+        climb_sp: float | None = None
+        if target.pos_ned_m is not None:
+            tgt = target.pos_ned_m
+            tgt_ne = tgt[:2]
+            if math.isfinite(float(tgt[2])):
+                self._hold_alt_m = float(-tgt[2])
+            elif self._hold_alt_m is None:
+                self._hold_alt_m = alt
+            alt_sp = self._hold_alt_m
+            r = self.params["NAV_LOITER_RAD"]
+            if float(np.hypot(*(tgt_ne - pos_ne))) < 2.0 * r:
+                accel = self.l1.loiter(pos_ne, vel_ne, tgt_ne, r, clockwise=True)
+            else:
+                accel = self.l1.line(pos_ne, vel_ne, pos_ne, tgt_ne)
+        else:
+            v = target.vel_ned_m_s if target.vel_ned_m_s is not None else np.zeros(3)
+            h = float(np.hypot(v[0], v[1]))
+            accel = self.l1.line(pos_ne, vel_ne, pos_ne, pos_ne + 1000.0 * v[:2] / h) if h > 0.5 else 0.0
+            if abs(float(v[2])) > 0.1:
+                climb_sp, self._hold_alt_m = -float(v[2]), None
+            elif self._hold_alt_m is None:
+                self._hold_alt_m = alt
+            alt_sp = alt if self._hold_alt_m is None else self._hold_alt_m
+        roll_sp = self.l1.roll_for_accel(accel, self.att.gains.roll_limit_rad)
+        pitch_sp, throttle = self.tecs.update(alt, climb, e.airspeed_m_s, alt_sp, self.airspeed_sp_m_s, dt_s,
+                                              climb_rate_sp_m_s=climb_sp)  # fmt: skip
+        return self._attitude(roll_sp, pitch_sp, throttle, dt_s)
+
     def _fly_offboard(self, dt_s: float) -> FloatArray:
+        if self.position_target is not None:
+            return self._fly_offboard_position(self.position_target, dt_s)
         sp = self.offboard
         assert sp is not None
         e = self.estimate

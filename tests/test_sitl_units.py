@@ -58,7 +58,7 @@ def test_mission_item_validation() -> None:
                      473977420, 85455940, 50.0)  # fmt: skip
     assert validate_item(ok) == M.MAV_MISSION_ACCEPTED
     assert validate_item(dataclasses.replace(ok, frame=M.MAV_FRAME_BODY_FRD)) == M.MAV_MISSION_UNSUPPORTED_FRAME
-    assert validate_item(dataclasses.replace(ok, command=M.MAV_CMD_DO_JUMP)) == M.MAV_MISSION_UNSUPPORTED
+    assert validate_item(dataclasses.replace(ok, command=M.MAV_CMD_DO_SET_SERVO)) == M.MAV_MISSION_UNSUPPORTED
     assert validate_item(dataclasses.replace(ok, x=2_000_000_000)) == M.MAV_MISSION_INVALID_PARAM5_X
 
 
