@@ -73,6 +73,16 @@ class Ports:
         )
 
 
+def vehicle_plans(vehicle: Vehicle) -> dict[int, Plan]:
+    """The plans a vehicle keeps, by MAV_MISSION_TYPE: its mission, geofence and rally points."""
+    return {
+        M.MAV_MISSION_TYPE_MISSION: Plan(lambda: vehicle.mission, vehicle.set_mission, check=check_mission_plan),
+        M.MAV_MISSION_TYPE_FENCE: Plan(lambda: vehicle.fence_items, vehicle.set_fence, validate_fence_item,
+                                       check_fence_plan),  # fmt: skip
+        M.MAV_MISSION_TYPE_RALLY: Plan(lambda: vehicle.rally_items, vehicle.set_rally, validate_rally_item),
+    }
+
+
 class VehicleNode:
     """One vehicle's MAVLink presence; call :meth:`poll` for input and :meth:`publish` after each step."""
 
@@ -102,13 +112,7 @@ class VehicleNode:
         }
         self.commands = CommandHandler(vehicle)
         self.params = ParamProtocol(vehicle.params, self._notify)
-        plans = {
-            M.MAV_MISSION_TYPE_MISSION: Plan(lambda: vehicle.mission, vehicle.set_mission, check=check_mission_plan),
-            M.MAV_MISSION_TYPE_FENCE: Plan(lambda: vehicle.fence_items, vehicle.set_fence, validate_fence_item,
-                                           check_fence_plan),  # fmt: skip
-            M.MAV_MISSION_TYPE_RALLY: Plan(lambda: vehicle.rally_items, vehicle.set_rally, validate_rally_item),
-        }
-        self.mission = MissionProtocol(plans, vehicle.set_mission_current, self._notify)
+        self.mission = MissionProtocol(vehicle_plans(vehicle), vehicle.set_mission_current, self._notify)
         self.ftp = FtpServer()
         self.status_texts = StatusTexts()
         self._hb_state = (vehicle.mode, vehicle.armed)

@@ -253,3 +253,146 @@ def test_tlog_stamps_are_simulated_time_and_wall_time_is_a_system_time_record(tm
     assert [t for t, _ in rec] == [0.0, 1.0, 2.25]  # at the start, then once per simulated second
     assert all(m.get_srcSystem() == 255 and m.time_boot_ms == round(t * 1000) for t, m in rec)
     assert all(abs(m.time_unix_usec - base) < 5e6 for _, m in rec)  # the wall clock: all within moments
+
+
+# --- plans (fence, rally, DO_JUMP checks) and the commands PX4 v1.15's Commander answers ----------
+
+
+def _cmd(v: Vehicle, command: int, *params: float, frame: int | None = None) -> int:
+    from autopilot.commands import Command, CommandHandler
+    from autopilot.telemetry import Streams
+
+    p = (list(params) + [math.nan] * 7)[:7]
+    f = int(M.MAV_FRAME_GLOBAL) if frame is None else frame
+    return CommandHandler(v).handle(Command(command, tuple(p), f, (245, 190)), Streams({}), lambda _m: None)  # type: ignore[arg-type]
+
+
+def _protocol(v: Vehicle) -> tuple[object, list[object]]:
+    from autopilot.mission import MissionProtocol
+    from autopilot.node import vehicle_plans
+
+    return MissionProtocol(vehicle_plans(v), v.set_mission_current, lambda _t, _s: None), []
+
+
+def _from(msg: object) -> object:
+    msg._header = M.MAVLink_header(msg.id, srcSystem=245, srcComponent=190)  # type: ignore[attr-defined]
+    return msg
+
+
+def _upload(proto: object, items: list[tuple[int, float, float, float]], mtype: int) -> list[object]:
+    """Upload (command, param1, lat, lon) items of one plan type; returns what the vehicle sent."""
+    sent: list[object] = []
+    proto.handle(_from(M.MAVLink_mission_count_message(1, 1, len(items), mtype)), sent.append)  # type: ignore[attr-defined]
+    for seq, (command, p1, lat, lon) in enumerate(items):
+        msg = M.MAVLink_mission_item_int_message(1, 1, seq, M.MAV_FRAME_GLOBAL_INT, command, 0, 1, p1, 0, 0, 0,
+                                                 round(lat * 1e7), round(lon * 1e7), 500.0, mtype)  # fmt: skip
+        proto.handle(_from(msg), sent.append)  # type: ignore[attr-defined]
+    return sent
+
+
+def test_fence_and_rally_upload_download_and_clear() -> None:
+    v = _vehicle()
+    proto, _ = _protocol(v)
+    lat0, lon0 = 47.397742, 8.545594
+    d = 0.004
+    poly = [(M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, 4.0, lat0 + a, lon0 + b)
+            for a, b in ((-d, -d), (-d, d), (d, d), (d, -d))]  # fmt: skip
+    circle = [(M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, 50.0, lat0 + 0.001, lon0)]
+    sent = _upload(proto, poly + circle, M.MAV_MISSION_TYPE_FENCE)
+    types = [m.get_type() for m in sent]
+    assert types == ["MISSION_REQUEST_INT"] * 5 + ["MISSION_ACK"]
+    assert sent[-1].type == M.MAV_MISSION_ACCEPTED and sent[-1].mission_type == M.MAV_MISSION_TYPE_FENCE
+    assert all(m.mission_type == M.MAV_MISSION_TYPE_FENCE for m in sent[:-1])
+    g = v.geofence
+    assert len(g.inclusion_polygons) == 1 and len(g.exclusion_circles) == 1
+    assert g.violation(np.zeros(2)) is None  # home: inside the square, outside the circle
+    assert g.violation(np.array([111.0, 0.0])) == "inside an exclusion circle"
+    assert g.violation(np.array([0.0, 500.0])) == "outside the inclusion areas"
+    # download
+    out: list[object] = []
+    proto.handle(_from(M.MAVLink_mission_request_list_message(1, 1, M.MAV_MISSION_TYPE_FENCE)), out.append)  # type: ignore[attr-defined]
+    assert out[-1].get_type() == "MISSION_COUNT" and out[-1].count == 5
+    proto.handle(_from(M.MAVLink_mission_request_int_message(1, 1, 4, M.MAV_MISSION_TYPE_FENCE)), out.append)  # type: ignore[attr-defined]
+    assert out[-1].command == M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION and out[-1].mission_type == 1
+    # a polygon short of its vertex count, and a mission item in a fence: refused, the fence kept
+    bad = _upload(proto, poly[:3] + circle, M.MAV_MISSION_TYPE_FENCE)
+    assert bad[-1].type == M.MAV_MISSION_INVALID_PARAM1 and len(v.fence_items) == 5
+    bad = _upload(proto, [(M.MAV_CMD_NAV_WAYPOINT, 0.0, lat0, lon0)], M.MAV_MISSION_TYPE_FENCE)
+    assert bad[-1].type == M.MAV_MISSION_UNSUPPORTED
+    # rally
+    sent = _upload(proto, [(M.MAV_CMD_NAV_RALLY_POINT, 0.0, lat0 + d, lon0)], M.MAV_MISSION_TYPE_RALLY)
+    assert sent[-1].type == M.MAV_MISSION_ACCEPTED and len(v.rally_items) == 1
+    # CLEAR_ALL of type ALL clears every plan, one ACK
+    out.clear()
+    proto.handle(_from(M.MAVLink_mission_clear_all_message(1, 1, M.MAV_MISSION_TYPE_ALL)), out.append)  # type: ignore[attr-defined]
+    assert len(out) == 1 and out[0].type == M.MAV_MISSION_ACCEPTED
+    assert not v.fence_items and not v.rally_items and v.geofence.empty
+
+
+def test_do_jump_is_checked_against_the_mission() -> None:
+    v = _vehicle()
+    proto, _ = _protocol(v)
+    lat0, lon0 = 47.397742, 8.545594
+    wp = (M.MAV_CMD_NAV_WAYPOINT, 0.0, lat0 + 0.003, lon0)
+    assert _upload(proto, [wp, (M.MAV_CMD_DO_JUMP, 0.0, 0.0, 0.0)], 0)[-1].type == M.MAV_MISSION_ACCEPTED
+    assert _upload(proto, [wp, (M.MAV_CMD_DO_JUMP, 5.0, 0.0, 0.0)], 0)[-1].type == M.MAV_MISSION_INVALID_PARAM1
+    assert _upload(proto, [wp, (M.MAV_CMD_DO_JUMP, 1.0, 0.0, 0.0)], 0)[-1].type == M.MAV_MISSION_INVALID_PARAM1
+    assert len(v.mission) == 2
+
+
+def test_commands_answered_as_px4_v115() -> None:
+    v = _vehicle()
+    # DO_PAUSE_CONTINUE: Commander has no case for it
+    assert _cmd(v, M.MAV_CMD_DO_PAUSE_CONTINUE, 0.0) == M.MAV_RESULT_UNSUPPORTED
+    # DO_REPOSITION without the CHANGE_MODE flag, or with another flag: UNSUPPORTED
+    assert _cmd(v, M.MAV_CMD_DO_REPOSITION, -1.0, 0.0) == M.MAV_RESULT_UNSUPPORTED
+    assert _cmd(v, M.MAV_CMD_DO_REPOSITION, -1.0, 3.0) == M.MAV_RESULT_UNSUPPORTED
+    # DO_SET_HOME: the given point (AMSL), or here; a NaN altitude: DENIED
+    assert _cmd(v, M.MAV_CMD_DO_SET_HOME, 0.0, math.nan, math.nan, math.nan, 47.4, 8.55, 500.0) == 0
+    lat, lon, alt = v.ned_to_lla(v.home_ned_m)
+    assert (round(lat, 6), round(lon, 6), round(alt, 2)) == (47.4, 8.55, 500.0)
+    assert _cmd(v, M.MAV_CMD_DO_SET_HOME, 0.0, math.nan, math.nan, math.nan, 47.4, 8.55) == M.MAV_RESULT_DENIED
+    assert _cmd(v, M.MAV_CMD_DO_SET_HOME, 1.0) == M.MAV_RESULT_ACCEPTED
+    assert np.allclose(v.home_ned_m, v.estimate.pos_ned_m)
+    # PREFLIGHT_REBOOT_SHUTDOWN: 0 nothing, 1/3 reboot when disarmed, 2 shutdown (no power control) DENIED
+    assert _cmd(v, M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 0.0) == M.MAV_RESULT_ACCEPTED
+    assert _cmd(v, M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 2.0) == M.MAV_RESULT_DENIED
+    v.set_mode(FlightMode.MANUAL)
+    assert _cmd(v, M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1.0) == M.MAV_RESULT_ACCEPTED
+    assert v.mode == FlightMode.LOITER
+    v.arm()
+    assert _cmd(v, M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1.0) == M.MAV_RESULT_DENIED
+    # DO_ORBIT on the ground and DO_LAND_START without a landing sequence
+    assert _cmd(v, M.MAV_CMD_DO_ORBIT, 100.0) == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert _cmd(v, M.MAV_CMD_DO_LAND_START) == M.MAV_RESULT_FAILED
+
+
+def test_position_targets_decode_type_masks_and_frames() -> None:
+    from autopilot.offboard import global_int_target, local_ned_target
+
+    v = _vehicle()
+    ign_vel_acc = 0b0000_1111_1111_1000  # position only (+ yaw, yaw rate ignored)
+    m = M.MAVLink_set_position_target_local_ned_message(0, 1, 1, M.MAV_FRAME_LOCAL_NED, ign_vel_acc,
+                                                        100.0, 50.0, -60.0, 0, 0, 0, 0, 0, 0, 0, 0)  # fmt: skip
+    assert local_ned_target(v, m)
+    t = v.position_target
+    assert t is not None and np.allclose(t.pos_ned_m, [100.0, 50.0, -60.0]) and t.vel_ned_m_s is None
+    # z ignored: hold the height (NaN); velocity only; accelerations only: dropped
+    m.type_mask = ign_vel_acc | M.POSITION_TARGET_TYPEMASK_Z_IGNORE
+    assert local_ned_target(v, m) and math.isnan(v.position_target.pos_ned_m[2])  # type: ignore[union-attr]
+    vel_only = M.MAVLink_set_position_target_local_ned_message(0, 1, 1, M.MAV_FRAME_BODY_NED, 0b0000_1111_1100_0111,
+                                                               0, 0, 0, 10.0, 0.0, -1.0, 0, 0, 0, 0, 0)  # fmt: skip
+    assert local_ned_target(v, vel_only)
+    t = v.position_target
+    assert t is not None and t.pos_ned_m is None and np.allclose(t.vel_ned_m_s, [10.0, 0.0, -1.0], atol=1e-9)
+    acc_only = M.MAVLink_set_position_target_local_ned_message(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b0000_1100_0011_1111,
+                                                               0, 0, 0, 0, 0, 0, 1.0, 0, 0, 0, 0)  # fmt: skip
+    assert not local_ned_target(v, acc_only)
+    # GLOBAL_INT above home
+    g = M.MAVLink_set_position_target_global_int_message(0, 1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, ign_vel_acc,
+                                                         473977420, 85455940, 50.0, 0, 0, 0, 0, 0, 0, 0, 0)  # fmt: skip
+    assert global_int_target(v, g)
+    t = v.position_target
+    assert t is not None and np.allclose(t.pos_ned_m, [0.0, 0.0, -(v.home_alt_m + 50.0)], atol=0.05)
+    # OFFBOARD needs fresh setpoints of either kind
+    assert v.set_mode(FlightMode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
