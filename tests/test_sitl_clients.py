@@ -20,6 +20,8 @@ pytestmark = pytest.mark.slow
 MISSION_OFFSET = 6000  # each test its own ports: API 14540+K+i, GCS 14550+K, lockstep 4560+K
 OFFBOARD_OFFSET = 6100
 MAVPROXY_OFFSET = 6200
+GRPC_OFFSET = 6300
+GRPC_SCENARIOS = ["takeoff_land", "mission", "offboard_position", "orbit", "geofence"]
 EXAMPLES = ROOT / "examples"
 
 
@@ -107,3 +109,33 @@ def test_mavproxy_switches_mode_non_interactively(tmp_path: Path) -> None:
         if conn is not None:
             conn.close()
         stop_sitl(proc)
+
+
+def test_mavsdk_grpc_scenarios_each_on_its_own_vehicle(tmp_path: Path) -> None:
+    """MAVSDK-Python's gRPC API (mavsdk-grpc, its bundled mavsdk_server): examples/mavsdk_grpc_px4.py's
+    five upstream-style scenarios at once, vehicle i for scenario i of one SITL: takeoff + land to the
+    auto-disarm, a mission with MAVSDK's default acceptance radius flown to 4/4 and HOLD in the air,
+    offboard position reached, orbit circled, geofence + rally uploaded/downloaded and a breach ->
+    RETURN_TO_LAUNCH to the rally point. The scripts' deadlines are simulated seconds."""
+    pytest.importorskip("mavsdk_grpc")
+    speedup = "3"  # offboard: MAVSDK's 20 Hz stream is 0.15 s simulated apart (COM_OF_LOSS_T 0.5 s)
+    proc = start_sitl(None, len(GRPC_SCENARIOS), GRPC_OFFSET, "--speedup", speedup)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    runs = []
+    try:
+        for i, name in enumerate(GRPC_SCENARIOS):
+            runs.append(subprocess.Popen(
+                [sys.executable, str(EXAMPLES / "mavsdk_grpc_px4.py"), "--scenario", name, "--vehicle", str(i),
+                 "--port-offset", str(GRPC_OFFSET), "--speedup", speedup],
+                cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            ))  # fmt: skip
+        outs = [r.communicate(timeout=500)[0] for r in runs]
+    finally:
+        for r in runs:
+            if r.poll() is None:
+                r.kill()
+                r.wait()
+        sitl_out = stop_sitl(proc)
+    for name, r, out in zip(GRPC_SCENARIOS, runs, outs, strict=True):
+        lines = "\n".join(line for line in out.splitlines() if "|Debug" not in line and "|Info" not in line)
+        assert r.returncode == 0 and f"{name}: OK" in out, f"{lines[-3000:]}\n--- sitl ---\n{sitl_out[-2000:]}"
