@@ -3,6 +3,7 @@ turn) and MAVProxy (from PyPI) switching a vehicle's mode non-interactively."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -139,3 +140,66 @@ def test_mavsdk_grpc_scenarios_each_on_its_own_vehicle(tmp_path: Path) -> None:
     for name, r, out in zip(GRPC_SCENARIOS, runs, outs, strict=True):
         lines = "\n".join(line for line in out.splitlines() if "|Debug" not in line and "|Info" not in line)
         assert r.returncode == 0 and f"{name}: OK" in out, f"{lines[-3000:]}\n--- sitl ---\n{sitl_out[-2000:]}"
+
+
+WPL = """QGC WPL 110
+0\t1\t0\t16\t0\t0\t0\t0\t47.397742\t8.545594\t528.0\t1
+1\t0\t3\t16\t0\t0\t0\t0\t47.400442\t8.545594\t40.0\t1
+2\t0\t3\t16\t0\t0\t0\t0\t47.400442\t8.549594\t40.0\t1
+3\t0\t3\t20\t0\t0\t0\t0\t0\t0\t0\t1
+"""
+
+
+def test_mavproxy_param_download_wp_load_and_takeoff(tmp_path: Path) -> None:
+    """MAVProxy driven on its command line (stdin), in the empty world: the parameter download
+    completes, `wp load` of a QGC WPL 110 file uploads 4 items (MISSION_ACK ACCEPTED, `wp list` reads
+    them back), `arm throttle` and `takeoff 528` (home 488 m + 40, MAVProxy's altitude is AMSL as on
+    PX4) are ACCEPTED and the vehicle climbs out (its STATUSTEXT "Takeoff finished" reaches MAVProxy)."""
+    import queue
+    import threading
+
+    from autopilot.params import load_param_defs
+
+    mavproxy = Path(sys.executable).with_name("mavproxy.py")
+    if not mavproxy.exists():
+        pytest.skip("MAVProxy is not installed")
+    (tmp_path / "square.txt").write_text(WPL)
+    proc = start_sitl(None, 1, MAVPROXY_OFFSET + 50, "--speedup", "2")
+    mp = subprocess.Popen(
+        [sys.executable, str(mavproxy), f"--master=udpin:127.0.0.1:{14550 + MAVPROXY_OFFSET + 50}",
+         "--target-system=1", "--no-state", "--default-modules=wp,param,cmdlong,arm"],
+        cwd=tmp_path, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    lines: queue.Queue[str] = queue.Queue()
+    seen: list[str] = []
+    assert mp.stdout is not None and mp.stdin is not None
+    threading.Thread(target=lambda: [lines.put(x.rstrip()) for x in mp.stdout], daemon=True).start()  # type: ignore[union-attr]
+
+    def expect(text: str, wall_s: float = 60.0) -> None:
+        end = time.monotonic() + wall_s
+        while not any(text in x for x in seen):
+            assert time.monotonic() < end, f"MAVProxy never printed {text!r}:\n" + "\n".join(seen[-40:])
+            with contextlib.suppress(queue.Empty):
+                seen.append(lines.get(timeout=1.0))
+
+    def send(cmd: str) -> None:
+        mp.stdin.write(cmd + "\n")  # type: ignore[union-attr]
+        mp.stdin.flush()  # type: ignore[union-attr]
+
+    try:
+        expect(f"Received {len(load_param_defs())} parameters", 90.0)
+        send(f"wp load {tmp_path / 'square.txt'}")
+        expect("Sent all 4 waypoints")
+        expect("TYPE_MISSION: ACCEPTED")
+        send("wp list")
+        expect("20 3 0.0000000000 0.0000000000")  # the RTL item read back
+        send("arm throttle")
+        expect("Armed")
+        send("takeoff 528")
+        expect("NAV_TAKEOFF: ACCEPTED")
+        expect("Takeoff finished", 120.0)
+    finally:
+        mp.kill()
+        mp.wait()
+        stop_sitl(proc)
+    assert not [x for x in seen if "Collision" in x], seen
