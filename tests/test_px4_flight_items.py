@@ -4,6 +4,7 @@ OFFBOARD position / velocity setpoints and their loss, DO_ORBIT. Deadlines are s
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -20,15 +21,16 @@ from autopilot.vehicle import PositionTarget, Vehicle
 from flightsim.scenario import load_scenario
 
 ALT_M = 40.0
+OFFSETS = itertools.count(7700, 10)
+"""Port offsets of this file's SITLs, one per test (7700..7790; the sockets are bound though unused)."""
 REL = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 
 
 @pytest.fixture
-def flying(tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[tuple[Sitl, Vehicle]]:
+def flying(tmp_path: Path) -> Iterator[tuple[Sitl, Vehicle]]:
     """One vehicle launched and loitering at ALT_M above home (each test its own ports)."""
     scn = load_scenario(open_scenario(tmp_path / "open.toml"))
-    offset = 7600 + 10 * (abs(hash(request.node.name)) % 50)
-    sitl = Sitl(scn, SitlConfig(count=1, port_offset=offset))
+    sitl = Sitl(scn, SitlConfig(count=1, port_offset=next(OFFSETS)))
     try:
         v = sitl.vehicles[0]
         assert v.params.set("MIS_TAKEOFF_ALT", ALT_M) is None

@@ -21,7 +21,7 @@ pytestmark = pytest.mark.slow
 MISSION_OFFSET = 6000  # each test its own ports: API 14540+K+i, GCS 14550+K, lockstep 4560+K
 OFFBOARD_OFFSET = 6100
 MAVPROXY_OFFSET = 6200
-GRPC_OFFSET = 6300
+GRPC_OFFSET = 6700
 GRPC_SCENARIOS = ["takeoff_land", "mission", "offboard_position", "orbit", "geofence"]
 EXAMPLES = ROOT / "examples"
 
