@@ -120,6 +120,12 @@ class VehicleNode:
 
     # --- input --------------------------------------------------------------------------------
 
+    def new_rx_tick(self) -> None:
+        """Start a receive tick on both links: each parses a bounded number of datagrams until the next
+        (autopilot.transport; the SITL starts one per control step)."""
+        for ep in self.endpoints:
+            ep.new_tick()
+
     def poll(self) -> int:
         """Read and handle every waiting message on both links; returns how many were handled."""
         n = 0

@@ -55,7 +55,7 @@ import numpy as np
 
 from autopilot.node import Ports, VehicleNode
 from autopilot.telemetry import RayFrame, ray_quaternions
-from autopilot.transport import bind_udp
+from autopilot.transport import RX_DATAGRAMS_PER_TICK, bind_udp
 from autopilot.vehicle import SensorSample, TruthSample, Vehicle
 from flightsim.aircraft import Aircraft
 from flightsim.scenario import Scenario, start_poses, to3
@@ -99,6 +99,9 @@ class SitlConfig:
     """Start every vehicle in the air at its scenario start pose (position, heading, the fleet
     airspeed: as flightsim's Swarm resets), armed, in POSCTL (PX4's fixed-wing Position mode: straight
     and level on the start course), instead of parked on its pad."""
+    rx_datagrams_per_tick: int = RX_DATAGRAMS_PER_TICK
+    """Datagrams each link parses per receive tick; the oldest of the rest are dropped (floods,
+    autopilot.transport)."""
 
 
 @dataclass
@@ -173,6 +176,9 @@ class Sitl:
             raise
         self.lock_clients: dict[tuple[str, int], _LockstepClient] = {}
         self.stats = LoopStats()
+        for n in self.nodes:
+            for ep in n.endpoints:
+                ep.rx_datagrams_per_tick = cfg.rx_datagrams_per_tick
         if cfg.lockstep:
             for n in self.nodes:
                 for st in n.streams.values():
@@ -181,6 +187,8 @@ class Sitl:
         self._fds = [fd for n in self.nodes for fd in n.fileno_list()]
         self._node_of_fd = {fd: k for k, n in enumerate(self.nodes) for fd in n.fileno_list()}
         self._last_tick_s = 0.0
+        self._rx_tick = (-1, 0.0)
+        """(step, wall time) of the last receive tick (every node's receive budget renewed)."""
         if self.lock_sock is not None:
             self._fds.append(self.lock_sock.fileno())
         self._running = False
@@ -273,6 +281,14 @@ class Sitl:
         except InterruptedError:
             ready = []
         lock_fd = self.lock_sock.fileno() if self.lock_sock is not None else -1
+        # a receive tick per control step, and per control period of wall time while the loop waits
+        # (lockstep, --wait-attach): each node parses a bounded number of datagrams per tick (floods)
+        step, wall = self._rx_tick
+        now = time.monotonic()
+        if step != self.stats.steps or now - wall >= self.dt_s:
+            self._rx_tick = (self.stats.steps, now)
+            for n in self.nodes:
+                n.new_rx_tick()
         polled: set[int] = set()
         for fd in ready:
             if fd == lock_fd:

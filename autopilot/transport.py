@@ -13,6 +13,17 @@ pre-encoded (:meth:`MavEndpoint.queue`, see autopilot.wire) and :meth:`MavEndpoi
 the step's frames packed into as few datagrams as fit ``MAX_BATCH_BYTES`` (as PX4 does on UDP:
 one ``sendto`` per link and step instead of one per message; every MAVLink parser reads several
 frames from one datagram).
+
+Receiving is bounded (floods): per receive tick (:meth:`MavEndpoint.new_tick`; the SITL starts one
+every control step, and every control period of wall time while it waits) a link parses at most
+``RX_DATAGRAMS_PER_TICK`` datagrams and ``RX_BYTES_PER_TICK`` bytes. What is waiting beyond that is
+read and dropped unparsed, the *oldest* first: a request sent after a burst is among the newest
+datagrams and is answered in the tick it arrives, and the kernel's receive buffer never holds a
+backlog that delays later answers (a 20,000-frame burst used to delay a PARAM_VALUE by 8.2 s).
+Drops are counted (:class:`LinkStats`) and logged once per ``WARN_INTERVAL_S``. The link's remote
+follows the sender of the last datagram that held a valid message (garbage from another port does
+not redirect the vehicle's telemetry). Each datagram is parsed on its own: a truncated frame at the end
+of one cannot swallow the next.
 """
 
 from __future__ import annotations
@@ -31,9 +42,19 @@ from autopilot.wire import Encoded, frame, frames
 log = logging.getLogger(__name__)
 
 Address = tuple[str, int]
+Datagram = tuple[bytes, Address]
 _MAX_DATAGRAM = 65535
 RCVBUF_BYTES = 1 << 20
 """Receive buffer asked for each link socket (a swarm's requests can arrive in bursts)."""
+RX_DATAGRAMS_PER_TICK = 64
+"""Datagrams one link parses per receive tick: 2,560 per second at 40 Hz, far above a ground station's
+needs (a mission upload is one frame per round trip), at most ~1.3 ms of parsing per tick."""
+RX_BYTES_PER_TICK = 8192
+"""Bytes one link parses per receive tick (pymavlink's robust parser costs ~0.3 us per byte of noise)."""
+RX_READ_PER_POLL = 4096
+"""Most datagrams read (kept or dropped) from a socket in one poll: more than its receive buffer holds."""
+WARN_INTERVAL_S = 5.0
+"""Wall seconds between two warnings of one link about dropped or malformed frames."""
 MAX_BATCH_BYTES = 1400
 """Largest datagram of batched telemetry: under a 1500-byte Ethernet MTU (no IP fragments off loopback)."""
 
@@ -92,22 +113,38 @@ class UdpLink:
         self.tx_bytes += n
         return n
 
-    def receive(self) -> list[bytes]:
-        """Every datagram waiting now (never blocks)."""
-        out: list[bytes] = []
-        while True:
+    def receive(self, max_datagrams: int = RX_READ_PER_POLL, max_bytes: int = 1 << 30) -> tuple[list[Datagram], int]:
+        """The datagrams waiting now (never blocks), at most RX_READ_PER_POLL read: the newest that fit
+        max_datagrams and max_bytes, in arrival order, and how many older (or oversized) ones were dropped."""
+        got: list[Datagram] = []
+        recv = self.sock.recvfrom
+        for _ in range(RX_READ_PER_POLL):
             try:
-                data, addr = self.sock.recvfrom(_MAX_DATAGRAM)
+                data, addr = recv(_MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:
                 # ICMP port unreachable reported on a later recv; nothing to read
                 continue
-            if addr != self.remote:
-                self.remote = (addr[0], int(addr[1]))
-            self.peer_seen = True
-            out.append(data)
-        return out
+            got.append((data, addr))
+        if len(got) <= max_datagrams and sum(len(d) for d, _ in got) <= max_bytes:
+            return got, 0
+        kept: list[Datagram] = []
+        left = max_bytes
+        for d in reversed(got):
+            if len(kept) >= max_datagrams:
+                break
+            if len(d[0]) <= left:
+                kept.append(d)
+                left -= len(d[0])
+        kept.reverse()
+        return kept, len(got) - len(kept)
+
+    def heard_from(self, addr: Address) -> None:
+        """A valid message came from addr: answer there (PX4: a UDP link answers whoever last sent to it)."""
+        if addr != self.remote:
+            self.remote = (addr[0], int(addr[1]))
+        self.peer_seen = True
 
     def close(self) -> None:
         self.sock.close()
@@ -119,7 +156,11 @@ class LinkStats:
 
     messages: int = 0
     bad_frames: int = 0
+    dropped_datagrams: int = 0
+    """Datagrams read and discarded unparsed: over the tick's receive budget (flood)."""
     last_warning_s: float = field(default=-1e9)
+    last_drop_warning_s: float = field(default=-1e9)
+    dropped_at_warning: int = 0
 
 
 class MavEndpoint:
@@ -131,6 +172,10 @@ class MavEndpoint:
         self.mav.robust_parsing = True
         self.stats = LinkStats()
         self._out: list[bytes] = []
+        self.rx_datagrams_per_tick = RX_DATAGRAMS_PER_TICK
+        """This link's receive budget per tick (module docstring); bytes scale with it."""
+        self._rx_datagrams_left = RX_DATAGRAMS_PER_TICK
+        self._rx_bytes_left = RX_BYTES_PER_TICK
 
     def send(self, msg: Any) -> None:
         """Send a message now (its own datagram)."""
@@ -162,27 +207,73 @@ class MavEndpoint:
             buf += f
         self.link.write(buf)
 
+    def new_tick(self) -> None:
+        """Start a receive tick: a budget of rx_datagrams_per_tick datagrams (RX_DATAGRAMS_PER_TICK by default)
+        and as many bytes as RX_BYTES_PER_TICK scaled alike."""
+        n = self.rx_datagrams_per_tick
+        self._rx_datagrams_left = n
+        self._rx_bytes_left = RX_BYTES_PER_TICK * n // RX_DATAGRAMS_PER_TICK
+
     def receive(self) -> list[Any]:
-        """Decoded messages from every waiting datagram; bad frames are counted and logged (rate limited)."""
+        """Decoded messages from the waiting datagrams that fit the tick's budget (the newest; the rest
+        are dropped, counted and warned about); bad frames are counted and logged (rate limited)."""
         msgs: list[Any] = []
-        for data in self.link.receive():
+        got, dropped = self.link.receive(self._rx_datagrams_left, self._rx_bytes_left)
+        if dropped:
+            self._dropped(dropped)
+        self._rx_datagrams_left -= len(got)
+        for data, addr in got:
+            self._rx_bytes_left -= len(data)
+            self._reset_parser()
             try:
                 parsed = self.mav.parse_buffer(data) or []
             except Exception as exc:  # noqa: BLE001 - a hostile frame must never stop the vehicle
                 parsed = [mavlink.MAVLink_bad_data(bytearray(data[:16]), f"parser error: {exc}")]
+            good = False
             for m in parsed:
-                if m.get_type() == "BAD_DATA":
+                t = m.get_type()
+                if t == "BAD_DATA":
+                    self._bad(m)
+                elif t.startswith("UNKNOWN_"):
+                    # an id outside the dialect: no CRC extra to check it by (the C library rejects it)
                     self._bad(m)
                 else:
                     self.stats.messages += 1
                     msgs.append(m)
+                    good = True
+            if good:
+                self.link.heard_from(addr)
         return msgs
+
+    def _reset_parser(self) -> None:
+        """Forget any partial frame: a UDP datagram holds whole frames, so each is parsed on its own (the
+        tail of a truncated frame would otherwise swallow the start of the next datagram, a request)."""
+        mav = self.mav
+        if mav.buf_index or mav.buf:
+            mav.buf = bytearray()
+            mav.buf_index = 0
+        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        mav.have_prefix_error = False
+
+    def _dropped(self, n: int) -> None:
+        st = self.stats
+        st.dropped_datagrams += n
+        now = time.monotonic()
+        if now - st.last_drop_warning_s > WARN_INTERVAL_S:
+            log.warning(
+                "%s: receive budget of %d datagrams per tick exceeded (flood?): dropped %d datagrams "
+                "since the last warning, %d in all",
+                self.link.name, self.rx_datagrams_per_tick, st.dropped_datagrams - st.dropped_at_warning,
+                st.dropped_datagrams,
+            )  # fmt: skip
+            st.last_drop_warning_s = now
+            st.dropped_at_warning = st.dropped_datagrams
 
     def _bad(self, m: Any) -> None:
         self.stats.bad_frames += 1
         log.debug("%s: rejected frame: %s", self.link.name, getattr(m, "reason", "bad data"))
         now = time.monotonic()
-        if now - self.stats.last_warning_s > 5.0:
+        if now - self.stats.last_warning_s > WARN_INTERVAL_S:
             self.stats.last_warning_s = now
             log.warning(
                 "%s: rejected malformed frame (%s); %d so far",

@@ -53,6 +53,11 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--remote-host", default=None, help="address the links send to (default: --host)")
     p.add_argument("--control-hz", type=float, default=40.0, help="flight-controller rate, Hz (default 40)")
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    p.add_argument(
+        "--rx-per-tick", type=int, default=None, metavar="N",
+        help="datagrams each link parses per control step; the oldest of the rest are dropped, counted and "
+        "warned about (flood protection; default 64)",
+    )  # fmt: skip
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S simulated seconds")
     p.add_argument("-v", "--verbose", action="count", default=0, help="log more (-v info, -vv debug)")
     p.set_defaults(func=run)
@@ -104,6 +109,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--speedup: expected a positive number, got {args.speedup}")
     if not 0 <= args.port_offset <= 40000:
         raise UserError(f"--port-offset: expected 0..40000, got {args.port_offset}")
+    if args.rx_per_tick is not None and not 1 <= args.rx_per_tick <= 100000:
+        raise UserError(f"--rx-per-tick: expected 1..100000, got {args.rx_per_tick}")
     ratio = scn.timing.physics_hz / args.control_hz if args.control_hz > 0 else 0.0
     if args.control_hz <= 0 or abs(ratio - round(ratio)) > 1e-9:
         raise UserError(f"--control-hz: must divide the scenario's physics_hz ({scn.timing.physics_hz:g})")
@@ -120,6 +127,8 @@ def run(args: argparse.Namespace) -> int:
         host=args.host, remote_host=args.remote_host, control_hz=args.control_hz, seed=args.seed,
         wait_attach=args.wait_attach, air_start=args.air_start,
     )  # fmt: skip
+    if args.rx_per_tick is not None:
+        cfg.rx_datagrams_per_tick = args.rx_per_tick
     try:
         sitl = Sitl(scn, cfg)
     except BindError as exc:
