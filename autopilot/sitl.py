@@ -52,6 +52,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from pymavlink.dialects.v20 import common as M
 
 from autopilot.node import Ports, VehicleNode
 from autopilot.telemetry import RayFrame, ray_quaternions
@@ -184,6 +185,8 @@ class Sitl:
                 for st in n.streams.values():
                     st.align = True  # requested streams on their interval's grid (module docstring)
         self._attached_once = False
+        self.faults: dict[int, str] = {}
+        """Vehicle index -> the error that isolated it (:meth:`_fault`)."""
         self._fds = [fd for n in self.nodes for fd in n.fileno_list()]
         self._node_of_fd = {fd: k for k, n in enumerate(self.nodes) for fd in n.fileno_list()}
         self._last_tick_s = 0.0
@@ -244,8 +247,15 @@ class Sitl:
             e = euler[i]
             t = TruthSample(tr.pos_ned_m[i], tr.vel_ned_m_s[i], (e[0], e[1], e[2]), tr.body_rates_rad_s[i], tas[i],
                             tr.specific_force_body_m_s2[i])  # fmt: skip
-            controls[i] = v.update(s, t, self.dt_s)
+            if i not in self.faults:
+                try:
+                    controls[i] = v.update(s, t, self.dt_s)
+                except Exception as exc:  # noqa: BLE001 - one vehicle's fault must not stop the swarm
+                    self._fault(i, exc)
             v.rays = RayFrame(last.rays.distance_m[i], self._ray_quats, range_m)
+            if i in self.faults:
+                controls[i] = 0.0  # its flight controller is gone: engine off, surfaces neutral
+                continue
             if v.launch_request is not None:
                 req = v.launch_request
                 v.launch_request = None
@@ -266,10 +276,27 @@ class Sitl:
             else:
                 v.on_out_of_bounds(ev.detail)
         t_now = self.swarm.time_s
-        for n in self.nodes:
+        for k, n in enumerate(self.nodes):
             n.v.time_s = t_now
-            n.publish(t_now)
+            try:
+                n.publish(t_now)
+            except Exception as exc:  # noqa: BLE001 - as above: isolate the vehicle, the others fly on
+                if k not in self.faults:
+                    self._fault(k, exc)
         self.stats.steps += 1
+
+    def _fault(self, i: int, exc: Exception) -> None:
+        """Vehicle i's flight controller raised: it is isolated for the rest of the run (never updated
+        again: engine off, surfaces neutral, so it glides down), reported in the log with the traceback
+        and to its clients as an EMERGENCY STATUSTEXT and a crashed, disarmed vehicle; the others fly on."""
+        text = f"{type(exc).__name__}: {exc}"[:120]
+        self.faults[i] = text
+        log.exception("vehicle %d: flight controller fault at t=%.2f s (isolated; the others fly on)",
+                      self.vehicles[i].sysid, self.swarm.time_s)  # fmt: skip
+        v = self.vehicles[i]
+        with contextlib.suppress(Exception):
+            v.crashed, v.armed = True, False
+            v.say(f"Flight controller fault, vehicle stopped: {text}", M.MAV_SEVERITY_EMERGENCY)
 
     # --- IO -----------------------------------------------------------------------------------
 

@@ -25,10 +25,25 @@ def open_scenario(path: Path, source: Path | None = None) -> Path:
     return path
 
 
+def _die_with_parent() -> None:
+    """In the child before exec (Linux): SIGTERM when the parent dies, so a ``swarm fly`` killed with
+    SIGKILL does not leave its SITL running (it stops cleanly on SIGTERM). Elsewhere: nothing."""
+    if sys.platform != "linux":
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def start_sitl(scenario: Path | None, count: int | None, port_offset: int, *extra: str) -> subprocess.Popen[str]:
     """``python -m swarmcli sitl`` as a subprocess (scenario None: none given, the empty world; count
     None: no --count); its output goes to a temporary file (a pipe that nobody reads would fill up
-    and block the simulation), returned by :func:`stop_sitl`."""
+    and block the simulation), returned by :func:`stop_sitl`. It gets SIGTERM if this process dies
+    (Linux), so a killed ``swarm fly`` leaves no SITL behind."""
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     cmd = [sys.executable, "-m", "swarmcli", "sitl"]
@@ -36,7 +51,8 @@ def start_sitl(scenario: Path | None, count: int | None, port_offset: int, *extr
     cmd += [] if count is None else ["--count", str(count)]
     cmd += ["--port-offset", str(port_offset), *extra]
     log = tempfile.TemporaryFile(mode="w+")  # noqa: SIM115 - closed by stop_sitl
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=_die_with_parent)  # fmt: skip
     proc._sitl_log = log  # type: ignore[attr-defined]
     return proc
 

@@ -30,8 +30,15 @@ GCS_SYSID = 255
 GCS_COMPID = int(M.MAV_COMP_ID_MISSIONPLANNER)
 
 
+FLUSH_FRAMES = 2000
+"""Frames between two flushes at most (besides one per simulated second, :data:`WALL_RECORD_S`)."""
+
+
 class TlogWriter:
-    """Append frames to a tlog file; frames are buffered and flushed on :meth:`close`."""
+    """Append frames to a tlog file. Flush policy: the file is flushed to the OS with every SYSTEM_TIME
+    record (once per simulated second), every FLUSH_FRAMES frames, and on :meth:`close`; a process killed
+    with SIGKILL leaves a log readable up to the last flush (at most a second of simulated time lost, and
+    a cut last frame that readers skip). Nothing is fsynced: the OS has the data, a power cut may not."""
 
     def __init__(self, path: str | Path, wall_record_s: float | None = WALL_RECORD_S) -> None:
         """wall_record_s: simulated seconds between SYSTEM_TIME wall-clock records (None: none)."""
@@ -50,6 +57,8 @@ class TlogWriter:
         t = int(time.time() * 1e6) if time_us is None else int(time_us)
         self._fh.write(_STAMP.pack(t) + bytes(frame))
         self.frames += 1
+        if self.frames % FLUSH_FRAMES == 0:
+            self._fh.flush()
 
     def write_sim(self, frame: bytes, sim_time_s: float) -> None:
         """One raw MAVLink frame stamped with simulated time (module docstring); a SYSTEM_TIME record of
@@ -61,6 +70,7 @@ class TlogWriter:
             self._mav.seq = (self._mav.seq + 1) % 256
             k = math.floor(sim_time_s / self.wall_record_s) + 1
             self._next_record_s = k * self.wall_record_s
+            self._fh.flush()  # once per simulated second: a killed run's log ends at most a second early
         self.write(frame, stamp_us)
 
     def close(self) -> None:

@@ -20,9 +20,11 @@ class RunLogger:
     def __init__(self, run_dir: Path, tensorboard: bool = True, resume_step: int | None = None) -> None:
         self.path = run_dir / CSV_NAME
         if resume_step is not None and self.path.exists():
-            with self.path.open(newline="") as f:
-                rows = [r for r in csv.reader(f)]
-            keep = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) <= resume_step]
+            text = self.path.read_text()
+            if not text.endswith("\n"):  # a run killed mid-write leaves a half row: drop it
+                text = text[: text.rfind("\n") + 1]
+            rows = list(csv.reader(text.splitlines()))
+            keep = [rows[0]] + [r for r in rows[1:] if len(r) == 4 and r[0].isdigit() and int(r[0]) <= resume_step]
             with self.path.open("w", newline="") as f:
                 csv.writer(f).writerows(keep)
         new = not self.path.exists()

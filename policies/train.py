@@ -10,6 +10,11 @@
   eval/return; for swarm envs success is the share of agents that reached their goal), as
   Stable-Baselines3's EvalCallback keeps ``best_model``; ``swarm export --checkpoint best`` takes it.
 
+Crash safety: a run killed at any point (``kill -9`` included) resumes from its last checkpoint with
+``--resume`` and ends bit-identical to a run that was never interrupted (tests/test_crash_safety.py):
+checkpoints are replaced atomically, the CSV log is flushed per row and cut back to the checkpoint's step
+on resume (a half-written last row is dropped), and a killed save's temp file is removed.
+
 Determinism: the same seed on CPU gives the same weights (one torch thread; every random draw
 comes from generators seeded from ``seed`` and saved in checkpoints). Resume is exact when the
 environment can be pickled into the checkpoint (Gymnasium and the toy envs can); otherwise the
@@ -271,6 +276,10 @@ def train(job: TrainSpec) -> dict[str, Any]:
     out = Path(job.out)
     ck: dict[str, Any] | None = None
     if job.resume:
+        # a run killed while writing a checkpoint leaves its temp file (the checkpoint itself is whole:
+        # save_checkpoint replaces it atomically)
+        for stale in (*out.glob(CHECKPOINT + ".tmp*"), *out.glob(BEST + ".tmp*")):
+            stale.unlink(missing_ok=True)
         ck = load_checkpoint(out / CHECKPOINT)
         meta = json.loads((out / "run.json").read_text())
         for k in ("env", "algo", "seed", "scenario"):

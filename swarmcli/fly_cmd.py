@@ -50,6 +50,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import select
 import shutil
 import sys
@@ -662,7 +663,7 @@ def write_outputs(
         a, b = ev.episodes[0].values(), inproc.episodes[0].values()
         doc["difference"] = {k: (None if a[k] is None or b[k] is None else a[k] - b[k]) for k in a}
         doc["relative_difference"] = {k: relative_difference(a[k], b[k]) for k in a}
-    (out / "metrics.json").write_text(json.dumps(doc, indent=2, default=float) + "\n")
+    _write_atomic(out / "metrics.json", json.dumps(doc, indent=2, default=float) + "\n")
     arrays = trajectory_arrays(ev)
     np.savez_compressed(out / "trajectories.npz", **arrays)  # type: ignore[arg-type]
     per: dict[str, list[Any]] = {"sitl": episode_paths(arrays, 0)[0]}
@@ -710,8 +711,15 @@ def write_outputs(
         "",
     ]
     report = out / "report.md"
-    report.write_text("\n".join(lines))
+    _write_atomic(report, "\n".join(lines))
     return report
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    """Write a temp file beside path, then rename it over path: a killed run leaves the whole file or none."""
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
 
 
 if __name__ == "__main__":  # pragma: no cover
