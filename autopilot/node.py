@@ -34,6 +34,7 @@ from autopilot.ftp import FtpServer
 from autopilot.mission import MissionProtocol
 from autopilot.modes import mode_from_custom_mode
 from autopilot.params import ParamProtocol
+from autopilot.signing import LinkSigning
 from autopilot.statustext import StatusTexts
 from autopilot.telemetry import BUILDERS, DEFAULT_RATES_HZ, GCS_DEFAULT_RATES_HZ, Streams
 from autopilot.transport import MavEndpoint, UdpLink
@@ -133,11 +134,37 @@ class VehicleNode:
             for msg in ep.receive():
                 n += 1
                 try:
+                    if msg.get_type() == "SETUP_SIGNING":
+                        self._setup_signing(ep, msg)
+                        continue
                     self._handle(ep, msg)
                 except Exception:  # noqa: BLE001 - one bad message must not stop the vehicle
                     log.exception("vehicle %d: error handling %s", self.v.sysid, msg.get_type())
         self.mission.tick()  # the sim also ticks every node's mission protocol between messages
         return n
+
+    def _setup_signing(self, ep: MavEndpoint, msg: Any) -> None:
+        """SETUP_SIGNING: the GCS link's key. Taken from the API link (the trusted one: loopback by default,
+        as PX4 takes keys over USB only), or from the GCS link in a message signed with its current key
+        (a key change, or an all-zero key and timestamp 0: signing off). Refused otherwise."""
+        v = self.v
+        if getattr(msg, "target_system", 0) != v.sysid:
+            return
+        key = bytes(bytearray(msg.secret_key))
+        trusted = ep is self.api or (ep is self.gcs and ep.signing is not None and getattr(msg, "_link_signed", False))
+        if not trusted:
+            log.warning("vehicle %d: SETUP_SIGNING on the %s link refused (untrusted link)", v.sysid,
+                        "GCS" if ep is self.gcs else "API")  # fmt: skip
+            v.say("Signing setup refused: untrusted link", M.MAV_SEVERITY_WARNING)
+            return
+        if not any(key) and int(msg.initial_timestamp) == 0:
+            self.gcs.signing = None
+            v.say("GCS link signing disabled", M.MAV_SEVERITY_NOTICE)
+            return
+        if self.gcs.signing is None:
+            self.gcs.signing = LinkSigning(key, link_id=1)
+        self.gcs.signing.set_key(key, int(msg.initial_timestamp))
+        v.say("GCS link signing enabled", M.MAV_SEVERITY_NOTICE)
 
     def _for_us(self, msg: Any) -> bool:
         target = getattr(msg, "target_system", 0)
@@ -155,7 +182,12 @@ class VehicleNode:
                 ep.send(m)
 
         if t == "HEARTBEAT":
-            if ep is self.gcs and msg.type == M.MAV_TYPE_GCS:
+            # with signing on, an unsigned heartbeat (accepted: UNSIGNED_OK) does not count as the GCS's
+            if (
+                ep is self.gcs
+                and msg.type == M.MAV_TYPE_GCS
+                and (ep.signing is None or getattr(msg, "_link_signed", False))
+            ):
                 v.gcs_heartbeat_s = v.time_s
             return
         if not self._for_us(msg):

@@ -55,6 +55,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as M
 
 from autopilot.node import Ports, VehicleNode
+from autopilot.signing import LinkSigning, key_for
 from autopilot.telemetry import RayFrame, ray_quaternions
 from autopilot.transport import RX_DATAGRAMS_PER_TICK, bind_udp
 from autopilot.vehicle import SensorSample, TruthSample, Vehicle
@@ -100,6 +101,9 @@ class SitlConfig:
     """Start every vehicle in the air at its scenario start pose (position, heading, the fleet
     airspeed: as flightsim's Swarm resets), armed, in POSCTL (PX4's fixed-wing Position mode: straight
     and level on the start course), instead of parked on its pad."""
+    signing_keys: list[bytes] | None = None
+    """MAVLink 2 signing keys of the GCS links (autopilot.signing.load_keys: one per vehicle, or one for
+    all); None: unsigned until a SETUP_SIGNING arrives. The API links stay unsigned."""
     rx_datagrams_per_tick: int = RX_DATAGRAMS_PER_TICK
     """Datagrams each link parses per receive tick; the oldest of the rest are dropped (floods,
     autopilot.transport)."""
@@ -177,9 +181,11 @@ class Sitl:
             raise
         self.lock_clients: dict[tuple[str, int], _LockstepClient] = {}
         self.stats = LoopStats()
-        for n in self.nodes:
+        for k, n in enumerate(self.nodes):
             for ep in n.endpoints:
                 ep.rx_datagrams_per_tick = cfg.rx_datagrams_per_tick
+            if cfg.signing_keys:
+                n.gcs.signing = LinkSigning(key_for(cfg.signing_keys, k), link_id=1)
         if cfg.lockstep:
             for n in self.nodes:
                 for st in n.streams.values():

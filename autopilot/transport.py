@@ -37,7 +37,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.wire import Encoded, frame, frames
+from autopilot.signing import LinkSigning
+from autopilot.wire import Encoded, encode, frame, frames
 
 log = logging.getLogger(__name__)
 
@@ -160,6 +161,9 @@ class LinkStats:
     """Datagrams read and discarded unparsed: over the tick's receive budget (flood)."""
     last_warning_s: float = field(default=-1e9)
     last_drop_warning_s: float = field(default=-1e9)
+    refused: int = 0
+    """Messages refused by signing (unsigned, wrongly signed, replayed)."""
+    last_refusal_warning_s: float = field(default=-1e9)
     dropped_at_warning: int = 0
 
 
@@ -172,6 +176,9 @@ class MavEndpoint:
         self.mav.robust_parsing = True
         self.stats = LinkStats()
         self._out: list[bytes] = []
+        self.signing: LinkSigning | None = None
+        """MAVLink 2 signing of this link (autopilot.signing): None, unsigned; else every frame sent is
+        signed and a received message is accepted only when signed with the key (or in UNSIGNED_OK)."""
         self.rx_datagrams_per_tick = RX_DATAGRAMS_PER_TICK
         """This link's receive budget per tick (module docstring); bytes scale with it."""
         self._rx_datagrams_left = RX_DATAGRAMS_PER_TICK
@@ -179,18 +186,25 @@ class MavEndpoint:
 
     def send(self, msg: Any) -> None:
         """Send a message now (its own datagram)."""
-        self.mav.send(msg)
+        if self.signing is None:
+            self.mav.send(msg)
+            return
+        mav = self.mav
+        self.link.write(frame(encode(msg), mav.seq, mav.srcSystem, mav.srcComponent, self.signing.signature))
+        mav.seq = (mav.seq + 1) % 256
 
     def queue(self, enc: Encoded) -> None:
         """Frame an encoded message with this link's next sequence number; sent by :meth:`flush`."""
         mav = self.mav
-        self._out.append(frame(enc, mav.seq, mav.srcSystem, mav.srcComponent))
+        sign = None if self.signing is None else self.signing.signature
+        self._out.append(frame(enc, mav.seq, mav.srcSystem, mav.srcComponent, sign))
         mav.seq = (mav.seq + 1) % 256
 
     def queue_many(self, encs: list[Encoded]) -> None:
         """:meth:`queue` for several messages (one call for a step's telemetry)."""
         mav = self.mav
-        out, mav.seq = frames(encs, mav.seq, mav.srcSystem, mav.srcComponent)
+        sign = None if self.signing is None else self.signing.signature
+        out, mav.seq = frames(encs, mav.seq, mav.srcSystem, mav.srcComponent, sign)
         self._out.extend(out)
 
     def flush(self) -> None:
@@ -237,7 +251,10 @@ class MavEndpoint:
                 elif t.startswith("UNKNOWN_"):
                     # an id outside the dialect: no CRC extra to check it by (the C library rejects it)
                     self._bad(m)
+                elif self.signing is not None and (why := self.signing.check(m.get_msgbuf(), m.get_msgId())):
+                    self._refused(m, why)
                 else:
+                    m._link_signed = self.signing is not None and self.signing.last_signed
                     self.stats.messages += 1
                     msgs.append(m)
                     good = True
@@ -268,6 +285,16 @@ class MavEndpoint:
             )  # fmt: skip
             st.last_drop_warning_s = now
             st.dropped_at_warning = st.dropped_datagrams
+
+    def _refused(self, m: Any, why: str) -> None:
+        """A message that signing refuses (unsigned, bad signature, replay): dropped, counted, warned about."""
+        st = self.stats
+        st.refused += 1
+        now = time.monotonic()
+        if now - st.last_refusal_warning_s > WARN_INTERVAL_S:
+            st.last_refusal_warning_s = now
+            log.warning("%s: refused %s %s from %d/%d (signing is on); %d refused so far", self.link.name, why,
+                        m.get_type(), m.get_srcSystem(), m.get_srcComponent(), st.refused)  # fmt: skip
 
     def _bad(self, m: Any) -> None:
         self.stats.bad_frames += 1

@@ -55,17 +55,30 @@ def _crc(data: bytes) -> int:
     return int(c.crc)
 
 
-def frame(enc: Encoded, seq: int, sysid: int, compid: int) -> bytes:
-    """The MAVLink 2 frame (unsigned) of an encoded message with this sequence number and sender."""
+Signer = Callable[[bytes], bytes]
+"""The 13-byte MAVLink 2 signature block of a frame (autopilot.signing.LinkSigning.signature)."""
+
+
+def frame(enc: Encoded, seq: int, sysid: int, compid: int, sign: Signer | None = None) -> bytes:
+    """The MAVLink 2 frame of an encoded message with this sequence number and sender; signed (incompat
+    flag 0x01 and the signature block appended) when `sign` is given."""
     msg_id, crc_extra, payload = enc
-    body = _HEAD.pack(_STX_V2, len(payload), 0, 0, seq & 0xFF, sysid, compid, msg_id & 0xFFFF, msg_id >> 16) + payload
+    flags = 0 if sign is None else 1
+    body = _HEAD.pack(_STX_V2, len(payload), flags, 0, seq & 0xFF, sysid, compid, msg_id & 0xFFFF, msg_id >> 16)
+    body += payload
     crc = _crc(body[1:] + _EXTRA[crc_extra])
-    return body + _CRC.pack(crc)
+    out = body + _CRC.pack(crc)
+    return out if sign is None else out + sign(out)
 
 
-def frames(encs: list[Encoded], seq: int, sysid: int, compid: int) -> tuple[list[bytes], int]:
+def frames(
+    encs: list[Encoded], seq: int, sysid: int, compid: int, sign: Signer | None = None
+) -> tuple[list[bytes], int]:
     """The frames of several encoded messages with consecutive sequence numbers from seq; returns
     (frames, the next sequence number). :func:`frame` in a loop, without a call per message."""
+    if sign is not None:
+        signed = [frame(e, (seq + k) & 0xFF, sysid, compid, sign) for k, e in enumerate(encs)]
+        return signed, (seq + len(encs)) & 0xFF
     head, crc_pack, extras, crc = _HEAD.pack, _CRC.pack, _EXTRA, _mcrf4xx
     out = []
     for msg_id, crc_extra, payload in encs:

@@ -7,6 +7,11 @@ it"). Every frame received or sent goes to the tlog, when one is attached, stamp
 simulated time heard from the vehicles (:attr:`GcsLink.sim_time_s`; ground_station.tlog). Identity: sysid 255,
 compid MAV_COMP_ID_MISSIONPLANNER (190), heartbeats of type GCS (the vehicles' GCS-loss failsafe
 counts them).
+
+Signing (``signing_keys``, autopilot.signing.load_keys: one key per vehicle or one for all): every
+frame the ground station sends to vehicle k is MAVLink 2 signed with k's key (link id 0, timestamps
+from the wall clock, one more per frame), as a vehicle whose GCS link is signed requires. Received
+frames are not checked here (the vehicles sign theirs; pymavlink parses them either way).
 """
 
 from __future__ import annotations
@@ -38,7 +43,10 @@ class Received:
 class GcsLink:
     """UDP endpoint of the GCS; :meth:`receive` never blocks."""
 
-    def __init__(self, port_offset: int = 0, host: str = "127.0.0.1", tlog: TlogWriter | None = None) -> None:
+    def __init__(
+        self, port_offset: int = 0, host: str = "127.0.0.1", tlog: TlogWriter | None = None,
+        signing_keys: list[bytes] | None = None,
+    ) -> None:  # fmt: skip
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)  # a swarm's bursts at a speed-up
         self.sock.bind((host, GCS_BASE_PORT + port_offset))
@@ -49,6 +57,9 @@ class GcsLink:
         """Vehicle sysid -> the address its GCS link sends from."""
         self._out = M.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
         self._out.robust_parsing = True
+        self.signing_keys = signing_keys
+        self._signed_out: dict[int, Any] = {}
+        """Vehicle sysid -> its packer with signing set up (signing_keys)."""
         self.received = 0
         self.bad_frames = 0
         self.sim_time_s = 0.0
@@ -97,13 +108,30 @@ class GcsLink:
         addr = self.addr_of.get(sysid)
         if addr is None:
             return False
-        buf = msg.pack(self._out)
-        self._out.seq = (self._out.seq + 1) % 256
+        out = self._packer(sysid)
+        buf = msg.pack(out)
+        out.seq = (out.seq + 1) % 256
         if self.tlog is not None:
             self.tlog.write_sim(buf, self.sim_time_s)
         with contextlib.suppress(OSError):
             self.sock.sendto(buf, addr)
         return True
+
+    def _packer(self, sysid: int) -> Any:
+        """The MAVLink packer for frames to vehicle sysid: signed with its key when signing_keys is set."""
+        if not self.signing_keys:
+            return self._out
+        out = self._signed_out.get(sysid)
+        if out is None:
+            from autopilot.signing import key_for, timestamp_now
+
+            out = self._signed_out[sysid] = M.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
+            key = key_for(self.signing_keys, sysid - 1) if len(self.signing_keys) > 1 else self.signing_keys[0]
+            out.signing.secret_key = key
+            out.signing.sign_outgoing = True
+            out.signing.link_id = 0
+            out.signing.timestamp = timestamp_now()
+        return out
 
     def broadcast(self, msg: Any) -> None:
         for sysid in list(self.addr_of):

@@ -96,6 +96,10 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--seed", metavar="S", type=int, default=None, help="seed (default: the scenario's)")
     p.add_argument("--port-offset", metavar="K", type=int, default=0, help="added to every UDP port (default 0)")
     p.add_argument(
+        "--signing-key", metavar="FILE", type=Path, default=None,
+        help="MAVLink 2 signing of the GCS link (the SITL started with the same key file; see swarm sitl --help)",
+    )  # fmt: skip
+    p.add_argument(
         "--connect", action="store_true",
         help="use a running 'swarm sitl' instead of starting one: 'swarm sitl --lockstep' (a SITL without "
         "--lockstep needs --realtime; without it swarm fly stops with a one-line error)",
@@ -191,6 +195,15 @@ def _validate(args: argparse.Namespace) -> tuple[Any, int, Any, str, bool]:
     _parse_kill(args.kill_pilot, count)
     if args.air_start and args.ground_start:
         raise UserError("--air-start and --ground-start: choose one")
+    if args.signing_key is not None:
+        from autopilot.signing import SigningKeyError, load_keys
+
+        try:
+            keys = load_keys(args.signing_key)
+        except SigningKeyError as exc:
+            raise UserError(f"--signing-key: {exc}") from None
+        if len(keys) not in (1, count):
+            raise UserError(f"--signing-key: {args.signing_key}: {len(keys)} keys for {count} vehicles")
     n_rays = len(scn.sensors.rays.planes_deg) * scn.sensors.rays.per_plane
     policy, name, discrete = _load_policy(args.policy, n_rays)
     return scn, count, policy, name, discrete
@@ -473,6 +486,7 @@ def fly(
     kill: tuple[int, float] | None = None,
     air_start: bool = False,
     ray_hz: float | None = None,
+    signing_key: Path | None = None,
 ) -> tuple[Any, dict[str, Any]]:
     """Fly one episode over MAVLink; returns (GroundStation, run info). Writes out/flight.tlog.
 
@@ -502,7 +516,12 @@ def fly(
                             "start": "air" if air_start else "ground"}  # fmt: skip
     try:
         try:
-            link = GcsLink(port_offset, tlog=tlog)
+            keys = None
+            if signing_key is not None:
+                from autopilot.signing import load_keys
+
+                keys = load_keys(signing_key)  # checked by _validate
+            link = GcsLink(port_offset, tlog=tlog, signing_keys=keys)
             n_rays = len(scn.sensors.rays.planes_deg) * scn.sensors.rays.per_plane
             pilots = make_pilots(
                 policy, count, port_offset, clock_speedup, origin, scn.sensors.rays.range_m, n_rays, discrete,
@@ -516,6 +535,8 @@ def fly(
             pace = ["--lockstep", "--wait-attach"] if lockstep else ["--speedup", f"{speedup:g}"]
             if air_start:
                 pace.append("--air-start")
+            if signing_key is not None:
+                pace += ["--signing-key", str(signing_key)]
             proc = start_sitl(scenario_path, count, port_offset, *pace, "--seed", str(seed))
         gs_cfg = GroundStationConfig(speedup=clock_speedup, episode_limit_s=episode_limit_s)
         if ray_hz is not None:
@@ -557,7 +578,7 @@ def run(args: argparse.Namespace) -> int:
         wall_limit_s=args.wall_limit, live=not args.quiet, lockstep=not args.realtime,
         kill=_parse_kill(args.kill_pilot, count), air_start=air_start_of(args),
         # comparing: the GS samples the rays for OHP at the decision rate, as in-process records them
-        ray_hz=scn.timing.control_hz if args.compare_inprocess else None,
+        ray_hz=scn.timing.control_hz if args.compare_inprocess else None, signing_key=args.signing_key,
     )  # fmt: skip
     import numpy as np
 

@@ -54,6 +54,12 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--control-hz", type=float, default=40.0, help="flight-controller rate, Hz (default 40)")
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
     p.add_argument(
+        "--signing-key", metavar="FILE", type=Path, default=None,
+        help="sign the GCS links (MAVLink 2 signing): FILE holds one key per line for vehicles 1, 2, ... or one "
+        "for all (64 hex digits, or a passphrase: its SHA-256); unsigned commands are then refused on the GCS "
+        "links. The API links stay unsigned (docs/sitl.md)",
+    )  # fmt: skip
+    p.add_argument(
         "--rx-per-tick", type=int, default=None, metavar="N",
         help="datagrams each link parses per control step; the oldest of the rest are dropped, counted and "
         "warned about (flood protection; default 64)",
@@ -129,6 +135,19 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     if args.rx_per_tick is not None:
         cfg.rx_datagrams_per_tick = args.rx_per_tick
+    if args.signing_key is not None:
+        from autopilot.signing import SigningKeyError, load_keys
+
+        try:
+            cfg.signing_keys = load_keys(args.signing_key)
+        except SigningKeyError as exc:
+            raise UserError(f"--signing-key: {exc}") from None
+        n = args.count if args.count is not None else scn.fleet.count
+        if len(cfg.signing_keys) not in (1, n):
+            raise UserError(
+                f"--signing-key: {args.signing_key}: {len(cfg.signing_keys)} keys for {n} vehicles "
+                "(one per vehicle, or one for all)"
+            )
     try:
         sitl = Sitl(scn, cfg)
     except BindError as exc:
