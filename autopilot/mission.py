@@ -155,6 +155,8 @@ class MissionProtocol:
         self._upload_legacy = False
         self._last_request_s = 0.0
         self._retries = 0
+        self._last_upload: tuple[tuple[int, int], int] | None = None
+        """(peer, last seq) of the upload completed last: a re-sent last item is ACKed again."""
 
     def _ack(self, send: Callable[[Any], None], peer: tuple[int, int], result: int, mission_type: int = 0) -> None:
         send(M.MAVLink_mission_ack_message(peer[0], peer[1], result, mission_type))
@@ -206,6 +208,7 @@ class MissionProtocol:
                 log.warning("MISSION_COUNT %d > %d", msg.count, MAX_ITEMS)
                 self._ack(send, peer, int(M.MAV_MISSION_NO_SPACE))
                 return True
+            self._last_upload = None
             self._upload, self._upload_count, self._upload_peer = [], int(msg.count), peer
             self._upload_send, self._upload_legacy, self._retries = send, False, 0
             self._request()
@@ -215,12 +218,17 @@ class MissionProtocol:
                 self._ack(send, peer, int(M.MAV_MISSION_UNSUPPORTED), mtype)
                 return True
             if self._upload is None:
+                done = self._last_upload
+                if done is not None and done == (peer, int(msg.seq)):
+                    # the last item again: our ACK was lost, the client re-sent it (lossy links) -> ACK again
+                    self._ack(send, peer, int(M.MAV_MISSION_ACCEPTED))
+                    return True
                 log.warning("%s seq %d outside an upload", t, msg.seq)
                 self._ack(send, peer, int(M.MAV_MISSION_DENIED))
                 return True
             expected = len(self._upload)
-            if msg.seq == expected - 1:
-                return True  # a duplicate of the last item (our request crossed it): ignore
+            if msg.seq < expected:
+                return True  # a duplicate of an item we have (our request crossed it, or a link duplicated it)
             if msg.seq != expected:
                 self._abort(int(M.MAV_MISSION_INVALID_SEQUENCE), f"item {msg.seq}, expected {expected}")
                 return True
@@ -235,6 +243,7 @@ class MissionProtocol:
             if len(self._upload) == self._upload_count:
                 items = self._upload
                 self._upload = None
+                self._last_upload = (peer, len(items) - 1)
                 self.set_items(items)
                 self._ack(send, peer, int(M.MAV_MISSION_ACCEPTED))
                 current = next((i.seq for i in items if i.current), 0)
