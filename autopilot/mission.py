@@ -202,6 +202,8 @@ class MissionProtocol:
         self._upload_legacy = False
         self._last_request_s = 0.0
         self._retries = 0
+        self._last_upload: tuple[tuple[int, int], int, int] | None = None
+        """(peer, last seq, mission type) of the upload completed last: a re-sent last item is ACKed again."""
 
     def _ack(self, send: Callable[[Any], None], peer: tuple[int, int], result: int, mission_type: int = 0) -> None:
         send(M.MAVLink_mission_ack_message(peer[0], peer[1], result, mission_type))
@@ -260,6 +262,7 @@ class MissionProtocol:
                 log.warning("MISSION_COUNT %d > %d", msg.count, MAX_ITEMS)
                 self._ack(send, peer, int(M.MAV_MISSION_NO_SPACE), mtype)
                 return True
+            self._last_upload = None
             self._upload, self._upload_count, self._upload_peer = [], int(msg.count), peer
             self._upload_send, self._upload_legacy, self._retries, self._upload_type = send, False, 0, mtype
             self._request()
@@ -269,12 +272,17 @@ class MissionProtocol:
                 self._ack(send, peer, int(M.MAV_MISSION_UNSUPPORTED), mtype)
                 return True
             if self._upload is None or mtype != self._upload_type:
+                done = self._last_upload
+                if self._upload is None and done is not None and done == (peer, int(msg.seq), mtype):
+                    # the last item again: our ACK was lost, the client re-sent it (lossy links) -> ACK again
+                    self._ack(send, peer, int(M.MAV_MISSION_ACCEPTED), mtype)
+                    return True
                 log.warning("%s seq %d (type %d) outside an upload", t, msg.seq, mtype)
                 self._ack(send, peer, int(M.MAV_MISSION_DENIED), mtype)
                 return True
             expected = len(self._upload)
-            if msg.seq == expected - 1:
-                return True  # a duplicate of the last item (our request crossed it): ignore
+            if msg.seq < expected:
+                return True  # a duplicate of an item we have (our request crossed it, or a link duplicated it)
             if msg.seq != expected:
                 self._abort(int(M.MAV_MISSION_INVALID_SEQUENCE), f"item {msg.seq}, expected {expected}")
                 return True
@@ -293,6 +301,7 @@ class MissionProtocol:
                     self._abort(result, why)
                     return True
                 self._upload = None
+                self._last_upload = (peer, len(items) - 1, mtype)
                 self._store(mtype, items)
                 self._ack(send, peer, int(M.MAV_MISSION_ACCEPTED), mtype)
                 if mtype == M.MAV_MISSION_TYPE_MISSION:

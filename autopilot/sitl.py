@@ -52,10 +52,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from pymavlink.dialects.v20 import common as M
 
 from autopilot.node import Ports, VehicleNode
+from autopilot.signing import LinkSigning, key_for
 from autopilot.telemetry import RayFrame, ray_quaternions
-from autopilot.transport import bind_udp
+from autopilot.transport import RX_DATAGRAMS_PER_TICK, bind_udp
 from autopilot.vehicle import SensorSample, TruthSample, Vehicle
 from flightsim.aircraft import Aircraft
 from flightsim.scenario import Scenario, start_poses, to3
@@ -99,6 +101,12 @@ class SitlConfig:
     """Start every vehicle in the air at its scenario start pose (position, heading, the fleet
     airspeed: as flightsim's Swarm resets), armed, in POSCTL (PX4's fixed-wing Position mode: straight
     and level on the start course), instead of parked on its pad."""
+    signing_keys: list[bytes] | None = None
+    """MAVLink 2 signing keys of the GCS links (autopilot.signing.load_keys: one per vehicle, or one for
+    all); None: unsigned until a SETUP_SIGNING arrives. The API links stay unsigned."""
+    rx_datagrams_per_tick: int = RX_DATAGRAMS_PER_TICK
+    """Datagrams each link parses per receive tick; the oldest of the rest are dropped (floods,
+    autopilot.transport)."""
 
 
 @dataclass
@@ -173,14 +181,23 @@ class Sitl:
             raise
         self.lock_clients: dict[tuple[str, int], _LockstepClient] = {}
         self.stats = LoopStats()
+        for k, n in enumerate(self.nodes):
+            for ep in n.endpoints:
+                ep.rx_datagrams_per_tick = cfg.rx_datagrams_per_tick
+            if cfg.signing_keys:
+                n.gcs.signing = LinkSigning(key_for(cfg.signing_keys, k), link_id=1)
         if cfg.lockstep:
             for n in self.nodes:
                 for st in n.streams.values():
                     st.align = True  # requested streams on their interval's grid (module docstring)
         self._attached_once = False
+        self.faults: dict[int, str] = {}
+        """Vehicle index -> the error that isolated it (:meth:`_fault`)."""
         self._fds = [fd for n in self.nodes for fd in n.fileno_list()]
         self._node_of_fd = {fd: k for k, n in enumerate(self.nodes) for fd in n.fileno_list()}
         self._last_tick_s = 0.0
+        self._rx_tick = (-1, 0.0)
+        """(step, wall time) of the last receive tick (every node's receive budget renewed)."""
         if self.lock_sock is not None:
             self._fds.append(self.lock_sock.fileno())
         self._running = False
@@ -236,8 +253,15 @@ class Sitl:
             e = euler[i]
             t = TruthSample(tr.pos_ned_m[i], tr.vel_ned_m_s[i], (e[0], e[1], e[2]), tr.body_rates_rad_s[i], tas[i],
                             tr.specific_force_body_m_s2[i])  # fmt: skip
-            controls[i] = v.update(s, t, self.dt_s)
+            if i not in self.faults:
+                try:
+                    controls[i] = v.update(s, t, self.dt_s)
+                except Exception as exc:  # noqa: BLE001 - one vehicle's fault must not stop the swarm
+                    self._fault(i, exc)
             v.rays = RayFrame(last.rays.distance_m[i], self._ray_quats, range_m)
+            if i in self.faults:
+                controls[i] = 0.0  # its flight controller is gone: engine off, surfaces neutral
+                continue
             if v.launch_request is not None:
                 req = v.launch_request
                 v.launch_request = None
@@ -258,10 +282,27 @@ class Sitl:
             else:
                 v.on_out_of_bounds(ev.detail)
         t_now = self.swarm.time_s
-        for n in self.nodes:
+        for k, n in enumerate(self.nodes):
             n.v.time_s = t_now
-            n.publish(t_now)
+            try:
+                n.publish(t_now)
+            except Exception as exc:  # noqa: BLE001 - as above: isolate the vehicle, the others fly on
+                if k not in self.faults:
+                    self._fault(k, exc)
         self.stats.steps += 1
+
+    def _fault(self, i: int, exc: Exception) -> None:
+        """Vehicle i's flight controller raised: it is isolated for the rest of the run (never updated
+        again: engine off, surfaces neutral, so it glides down), reported in the log with the traceback
+        and to its clients as an EMERGENCY STATUSTEXT and a crashed, disarmed vehicle; the others fly on."""
+        text = f"{type(exc).__name__}: {exc}"[:120]
+        self.faults[i] = text
+        log.exception("vehicle %d: flight controller fault at t=%.2f s (isolated; the others fly on)",
+                      self.vehicles[i].sysid, self.swarm.time_s)  # fmt: skip
+        v = self.vehicles[i]
+        with contextlib.suppress(Exception):
+            v.crashed, v.armed = True, False
+            v.say(f"Flight controller fault, vehicle stopped: {text}", M.MAV_SEVERITY_EMERGENCY)
 
     # --- IO -----------------------------------------------------------------------------------
 
@@ -273,6 +314,14 @@ class Sitl:
         except InterruptedError:
             ready = []
         lock_fd = self.lock_sock.fileno() if self.lock_sock is not None else -1
+        # a receive tick per control step, and per control period of wall time while the loop waits
+        # (lockstep, --wait-attach): each node parses a bounded number of datagrams per tick (floods)
+        step, wall = self._rx_tick
+        now = time.monotonic()
+        if step != self.stats.steps or now - wall >= self.dt_s:
+            self._rx_tick = (self.stats.steps, now)
+            for n in self.nodes:
+                n.new_rx_tick()
         polled: set[int] = set()
         for fd in ready:
             if fd == lock_fd:

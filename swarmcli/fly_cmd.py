@@ -50,6 +50,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import select
 import shutil
 import sys
@@ -94,6 +95,10 @@ def add_parser(sub: Any) -> None:
     )  # fmt: skip
     p.add_argument("--seed", metavar="S", type=int, default=None, help="seed (default: the scenario's)")
     p.add_argument("--port-offset", metavar="K", type=int, default=0, help="added to every UDP port (default 0)")
+    p.add_argument(
+        "--signing-key", metavar="FILE", type=Path, default=None,
+        help="MAVLink 2 signing of the GCS link (the SITL started with the same key file; see swarm sitl --help)",
+    )  # fmt: skip
     p.add_argument(
         "--connect", action="store_true",
         help="use a running 'swarm sitl' instead of starting one: 'swarm sitl --lockstep' (a SITL without "
@@ -190,6 +195,15 @@ def _validate(args: argparse.Namespace) -> tuple[Any, int, Any, str, bool]:
     _parse_kill(args.kill_pilot, count)
     if args.air_start and args.ground_start:
         raise UserError("--air-start and --ground-start: choose one")
+    if args.signing_key is not None:
+        from autopilot.signing import SigningKeyError, load_keys
+
+        try:
+            keys = load_keys(args.signing_key)
+        except SigningKeyError as exc:
+            raise UserError(f"--signing-key: {exc}") from None
+        if len(keys) not in (1, count):
+            raise UserError(f"--signing-key: {args.signing_key}: {len(keys)} keys for {count} vehicles")
     n_rays = len(scn.sensors.rays.planes_deg) * scn.sensors.rays.per_plane
     policy, name, discrete = _load_policy(args.policy, n_rays)
     return scn, count, policy, name, discrete
@@ -472,6 +486,7 @@ def fly(
     kill: tuple[int, float] | None = None,
     air_start: bool = False,
     ray_hz: float | None = None,
+    signing_key: Path | None = None,
 ) -> tuple[Any, dict[str, Any]]:
     """Fly one episode over MAVLink; returns (GroundStation, run info). Writes out/flight.tlog.
 
@@ -501,7 +516,12 @@ def fly(
                             "start": "air" if air_start else "ground"}  # fmt: skip
     try:
         try:
-            link = GcsLink(port_offset, tlog=tlog)
+            keys = None
+            if signing_key is not None:
+                from autopilot.signing import load_keys
+
+                keys = load_keys(signing_key)  # checked by _validate
+            link = GcsLink(port_offset, tlog=tlog, signing_keys=keys)
             n_rays = len(scn.sensors.rays.planes_deg) * scn.sensors.rays.per_plane
             pilots = make_pilots(
                 policy, count, port_offset, clock_speedup, origin, scn.sensors.rays.range_m, n_rays, discrete,
@@ -515,6 +535,8 @@ def fly(
             pace = ["--lockstep", "--wait-attach"] if lockstep else ["--speedup", f"{speedup:g}"]
             if air_start:
                 pace.append("--air-start")
+            if signing_key is not None:
+                pace += ["--signing-key", str(signing_key)]
             proc = start_sitl(scenario_path, count, port_offset, *pace, "--seed", str(seed))
         gs_cfg = GroundStationConfig(speedup=clock_speedup, episode_limit_s=episode_limit_s)
         if ray_hz is not None:
@@ -556,7 +578,7 @@ def run(args: argparse.Namespace) -> int:
         wall_limit_s=args.wall_limit, live=not args.quiet, lockstep=not args.realtime,
         kill=_parse_kill(args.kill_pilot, count), air_start=air_start_of(args),
         # comparing: the GS samples the rays for OHP at the decision rate, as in-process records them
-        ray_hz=scn.timing.control_hz if args.compare_inprocess else None,
+        ray_hz=scn.timing.control_hz if args.compare_inprocess else None, signing_key=args.signing_key,
     )  # fmt: skip
     import numpy as np
 
@@ -662,7 +684,7 @@ def write_outputs(
         a, b = ev.episodes[0].values(), inproc.episodes[0].values()
         doc["difference"] = {k: (None if a[k] is None or b[k] is None else a[k] - b[k]) for k in a}
         doc["relative_difference"] = {k: relative_difference(a[k], b[k]) for k in a}
-    (out / "metrics.json").write_text(json.dumps(doc, indent=2, default=float) + "\n")
+    _write_atomic(out / "metrics.json", json.dumps(doc, indent=2, default=float) + "\n")
     arrays = trajectory_arrays(ev)
     np.savez_compressed(out / "trajectories.npz", **arrays)  # type: ignore[arg-type]
     per: dict[str, list[Any]] = {"sitl": episode_paths(arrays, 0)[0]}
@@ -710,8 +732,15 @@ def write_outputs(
         "",
     ]
     report = out / "report.md"
-    report.write_text("\n".join(lines))
+    _write_atomic(report, "\n".join(lines))
     return report
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    """Write a temp file beside path, then rename it over path: a killed run leaves the whole file or none."""
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
 
 
 if __name__ == "__main__":  # pragma: no cover
