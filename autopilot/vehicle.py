@@ -417,22 +417,24 @@ class Vehicle:
 
     def takeoff(self, alt_above_home_m: float | None = None) -> int:
         """NAV_TAKEOFF: launch (if parked) and climb to alt_above_home_m, as PX4 v1.15's navigator
-        (Takeoff::set_takeoff_position): None (param7 NaN) is MIS_TAKEOFF_ALT above the current height;
-        a target below the vehicle is not descended to ("Already higher than takeoff altitude"; on the
-        pad: the vehicle climbs out to the launch's release height SIM_LAUNCH_ALT and loiters there).
-        Above MIS_TAKEOFF_ALT's max: DENIED."""
+        (Takeoff::set_takeoff_position): the height is at least MIS_TAKEOFF_ALT above home (None, i.e.
+        param7 NaN, or a lower target: "Using minimum takeoff altitude"), and a target below the
+        vehicle is not descended to ("Already higher than takeoff altitude"). Above MIS_TAKEOFF_ALT's
+        max: DENIED (a sim limit)."""
         if not self.armed:
             self.say("Takeoff denied: disarmed", M.MAV_SEVERITY_WARNING)
             return int(M.MAV_RESULT_DENIED)
         here = float(-self.estimate.pos_ned_m[2]) - self.home_alt_m if self.in_air else 0.0
-        if alt_above_home_m is None:
-            alt = here + self.params["MIS_TAKEOFF_ALT"]
-            self.say(f"Using default takeoff altitude: {self.params['MIS_TAKEOFF_ALT']:.1f} m")
+        minimum = self.params["MIS_TAKEOFF_ALT"]
+        if alt_above_home_m is not None and not alt_above_home_m <= self.params.defs["MIS_TAKEOFF_ALT"].max:
+            self.say(f"Takeoff denied: altitude {alt_above_home_m:.0f} m above home out of range",
+                     M.MAV_SEVERITY_WARNING)  # fmt: skip
+            return int(M.MAV_RESULT_DENIED)
+        if alt_above_home_m is None or alt_above_home_m < minimum:
+            alt = minimum
+            self.say(f"Using minimum takeoff altitude: {minimum:.2f} m")
         else:
             alt = alt_above_home_m
-        if not alt <= self.params.defs["MIS_TAKEOFF_ALT"].max:
-            self.say(f"Takeoff denied: altitude {alt:.0f} m above home out of range", M.MAV_SEVERITY_WARNING)
-            return int(M.MAV_RESULT_DENIED)
         if alt < here:
             self.say("Already higher than takeoff altitude", M.MAV_SEVERITY_CRITICAL)
             alt = here

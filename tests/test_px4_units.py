@@ -143,12 +143,12 @@ def _takeoff_cmd(v: Vehicle, z: float, frame: int | None = None) -> int:
 
 def test_takeoff_param7_is_amsl_as_px4_reads_it() -> None:
     """MAVProxy's `takeoff 40` is COMMAND_LONG param7 = 40: 40 m AMSL, below the pad at 488 m. PX4 v1.15
-    accepts it, says "Already higher than takeoff altitude" and does not descend: a target of the pad."""
+    raises a target under home + MIS_TAKEOFF_ALT to that minimum ("Using minimum takeoff altitude")."""
     v = _vehicle()
     assert v.arm() == M.MAV_RESULT_ACCEPTED
     assert _takeoff_cmd(v, 40.0) == M.MAV_RESULT_ACCEPTED
-    assert v.mode == FlightMode.TAKEOFF and v.takeoff_alt_m == pytest.approx(0.0)
-    assert "Already higher than takeoff altitude" in _texts(v)
+    assert v.mode == FlightMode.TAKEOFF and v.takeoff_alt_m == pytest.approx(v.params["MIS_TAKEOFF_ALT"])
+    assert f"Using minimum takeoff altitude: {v.params['MIS_TAKEOFF_ALT']:.2f} m" in _texts(v)
     # AMSL above home: taken as it is
     assert _takeoff_cmd(v, HOME_AMSL_M + 80.0) == M.MAV_RESULT_ACCEPTED and v.takeoff_alt_m == pytest.approx(80.0)
     # above MIS_TAKEOFF_ALT's max above home: DENIED
@@ -160,7 +160,7 @@ def test_takeoff_nan_is_mis_takeoff_alt_and_relative_frames_are_above_home() -> 
     v.arm()
     v.params.set("MIS_TAKEOFF_ALT", 35.0)
     assert _takeoff_cmd(v, math.nan) == M.MAV_RESULT_ACCEPTED and v.takeoff_alt_m == pytest.approx(35.0)
-    assert "Using default takeoff altitude: 35.0 m" in _texts(v)
+    assert "Using minimum takeoff altitude: 35.00 m" in _texts(v)
     for frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
         assert _takeoff_cmd(v, 40.0, int(frame)) == M.MAV_RESULT_ACCEPTED and v.takeoff_alt_m == pytest.approx(40.0)
     assert _takeoff_cmd(v, HOME_AMSL_M + 60.0, int(M.MAV_FRAME_GLOBAL_INT)) == M.MAV_RESULT_ACCEPTED

@@ -232,25 +232,29 @@ def _mode(m: Any) -> str:
 
 def test_mavproxy_takeoff_40_is_40_m_amsl_as_on_px4(v1: Client) -> None:
     """MAVProxy's `takeoff 40` sends COMMAND_LONG NAV_TAKEOFF with params 1-6 = 0 and param7 = 40
-    (MAVProxy/modules/mavproxy_cmdlong.py): PX4 reads 40 m AMSL, below home (488 m): accepted, "Already
-    higher than takeoff altitude", no descent. The hand launch releases at SIM_LAUNCH_ALT (12 m) and the
-    vehicle loiters there, in the empty world, without touching anything."""
+    (MAVProxy/modules/mavproxy_cmdlong.py): PX4 reads 40 m AMSL, below home (488 m), and raises it to
+    its minimum, MIS_TAKEOFF_ALT above home ("Using minimum takeoff altitude"): the vehicle climbs out
+    to that height and loiters there, in the empty world, without touching anything."""
     # MAVProxy (an earlier test) sent GCS heartbeats and went silent: no GCS-loss RTL in this flight
     v1.conn.mav.param_set_send(1, 1, b"NAV_DLL_ACT", struct.unpack("<f", struct.pack("<i", 0))[0],
                                M.MAV_PARAM_TYPE_INT32)  # fmt: skip
     assert v1.recv("PARAM_VALUE", 5.0, cond=lambda m: m.param_id == "NAV_DLL_ACT") is not None
+    v1.conn.mav.param_request_read_send(1, 1, b"MIS_TAKEOFF_ALT", -1)
+    mis_takeoff_alt_m = v1.recv("PARAM_VALUE", 5.0, cond=lambda m: m.param_id == "MIS_TAKEOFF_ALT").param_value
     assert v1.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
     assert v1.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 40.0) == M.MAV_RESULT_ACCEPTED
-    assert v1.recv("STATUSTEXT", 5.0, cond=lambda m: m.text == "Already higher than takeoff altitude") is not None
-    hb = v1.recv("HEARTBEAT", 30.0, cond=lambda m: _mode(m) == "LOITER" and "Takeoff finished" in v1.texts)
+    want = f"Using minimum takeoff altitude: {mis_takeoff_alt_m:.2f} m"
+    assert v1.recv("STATUSTEXT", 5.0, cond=lambda m: m.text == want) is not None
+    hb = v1.recv("HEARTBEAT", 90.0, cond=lambda m: _mode(m) == "LOITER" and "Takeoff finished" in v1.texts)
     assert hb is not None and hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, v1.texts
     heights = []
-    t_end = v1.sim_s + 30.0
+    t_end = v1.sim_s + 20.0
     while v1.sim_s < t_end:
         pos = v1.recv("GLOBAL_POSITION_INT", 5.0)
         assert pos is not None
         heights.append(pos.relative_alt / 1000.0)
-    assert min(heights) > 6.0 and max(heights) < 25.0, (min(heights), max(heights))
+    # loitering at MIS_TAKEOFF_ALT (the takeoff ends within 3 m of it; TECS holds it within a few m)
+    assert min(heights) > mis_takeoff_alt_m - 10.0 and max(heights) < mis_takeoff_alt_m + 10.0, heights
     assert not [t for t in v1.texts if "Collision" in t], v1.texts
     st = v1.recv("EXTENDED_SYS_STATE", 5.0)
     assert st.landed_state == M.MAV_LANDED_STATE_IN_AIR
