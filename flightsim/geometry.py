@@ -79,6 +79,31 @@ def inside_sphere(points_ned_m: ArrayLike, center_ned_m: ArrayLike, radius_m: fl
     return np.asarray(np.linalg.norm(d, axis=-1) <= radius_m)
 
 
+def distance_box(
+    points_ned_m: ArrayLike, center_ned_m: ArrayLike, size_m: ArrayLike, rot_ned_body: FloatArray
+) -> FloatArray:
+    """(...,) distance, metres, from points (..., 3) to an oriented box's surface (0 inside)."""
+    local = _to_local(points_ned_m, center_ned_m, rot_ned_body)
+    excess = np.maximum(np.abs(local) - 0.5 * np.asarray(size_m, dtype=float), 0.0)
+    return np.asarray(np.linalg.norm(excess, axis=-1))
+
+
+def distance_cylinder(
+    points_ned_m: ArrayLike, center_ned_m: ArrayLike, radius_m: float, height_m: float, rot_ned_body: FloatArray
+) -> FloatArray:
+    """(...,) distance, metres, from points (..., 3) to a capped cylinder (axis its local z; 0 inside)."""
+    local = _to_local(points_ned_m, center_ned_m, rot_ned_body)
+    radial = np.maximum(np.hypot(local[..., 0], local[..., 1]) - radius_m, 0.0)
+    axial = np.maximum(np.abs(local[..., 2]) - 0.5 * height_m, 0.0)
+    return np.asarray(np.hypot(radial, axial))
+
+
+def distance_sphere(points_ned_m: ArrayLike, center_ned_m: ArrayLike, radius_m: float) -> FloatArray:
+    """(...,) distance, metres, from points (..., 3) to a sphere's surface (0 inside)."""
+    d = np.asarray(points_ned_m, dtype=float) - np.asarray(center_ned_m, dtype=float)
+    return np.asarray(np.maximum(np.linalg.norm(d, axis=-1) - radius_m, 0.0))
+
+
 def ray_box(
     origin_m: ArrayLike, dir_unit: ArrayLike, center_ned_m: ArrayLike, size_m: ArrayLike, rot_ned_body: FloatArray
 ) -> FloatArray:

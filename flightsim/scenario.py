@@ -375,6 +375,17 @@ class ResolvedObstacle:
             )
         return geometry.inside_sphere(points_ned_m, self.center_ned_m, self.radius_m)
 
+    def distance_m(self, points_ned_m: np.ndarray) -> np.ndarray:
+        """(...,) distance from points (..., 3), NED metres, to the surface (0 inside), metres."""
+        if self.shape == "box":
+            assert self.size_m is not None
+            return geometry.distance_box(points_ned_m, self.center_ned_m, self.size_m, self.rot_ned_body)
+        if self.shape == "cylinder":
+            return geometry.distance_cylinder(
+                points_ned_m, self.center_ned_m, self.radius_m, self.height_m, self.rot_ned_body
+            )
+        return geometry.distance_sphere(points_ned_m, self.center_ned_m, self.radius_m)
+
 
 # a 2D obstacle is extruded this far either side of the plane (down = 0)
 _PLANAR_HEIGHT_M = 1000.0
@@ -395,21 +406,22 @@ def to3(v: list[float] | np.ndarray) -> np.ndarray:
     return a if a.shape == (3,) else np.array([a[0], a[1], 0.0])
 
 
+def resolve_obstacle(ob: Box | Cylinder | Sphere, planar: bool = False) -> ResolvedObstacle:
+    """One obstacle shape as a :class:`ResolvedObstacle`; planar: a 2D world's shape, extruded."""
+    rot = geometry.rotation_ned_from_body(*_angles(getattr(ob, "rotation_deg", 0.0)))
+    c = to3(ob.center_ned_m)
+    if isinstance(ob, Box):
+        size = np.array([*ob.size_m, _PLANAR_HEIGHT_M]) if planar else np.asarray(ob.size_m, float)
+        return ResolvedObstacle("box", c, rot, size_m=size)
+    if isinstance(ob, Cylinder):
+        h = _PLANAR_HEIGHT_M if planar else float(ob.height_m or 0.0)
+        return ResolvedObstacle("cylinder", c, rot, radius_m=ob.radius_m, height_m=h)
+    return ResolvedObstacle("sphere", c, np.eye(3), radius_m=ob.radius_m)
+
+
 def resolve_obstacles(scn: Scenario) -> list[ResolvedObstacle]:
     """Every obstacle (shapes and grid cells) as :class:`ResolvedObstacle` in 3D NED."""
-    out: list[ResolvedObstacle] = []
-    planar = scn.dim == 2
-    for ob in scn.obstacles:
-        rot = geometry.rotation_ned_from_body(*_angles(getattr(ob, "rotation_deg", 0.0)))
-        c = to3(ob.center_ned_m)
-        if isinstance(ob, Box):
-            size = np.array([*ob.size_m, _PLANAR_HEIGHT_M]) if planar else np.asarray(ob.size_m, float)
-            out.append(ResolvedObstacle("box", c, rot, size_m=size))
-        elif isinstance(ob, Cylinder):
-            h = _PLANAR_HEIGHT_M if planar else float(ob.height_m or 0.0)
-            out.append(ResolvedObstacle("cylinder", c, rot, radius_m=ob.radius_m, height_m=h))
-        else:
-            out.append(ResolvedObstacle("sphere", c, np.eye(3), radius_m=ob.radius_m))
+    out = [resolve_obstacle(ob, scn.dim == 2) for ob in scn.obstacles]
     grid = scn.world.grid
     if grid is not None:
         occ = grid.occupancy()

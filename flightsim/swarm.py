@@ -137,6 +137,21 @@ class Swarm:
         self.physics_hz = t.physics_hz
         self.control_hz = t.control_hz
         self.substeps = int(round(t.physics_hz / t.control_hz))
+        self._load(scenario)
+        self._bound: list[Aircraft] = []
+        self.reset()
+
+    def _load(self, scenario: Scenario) -> None:
+        """The scenario's world, ray sensor, bounds and origin (checked against the current fleet size and rates)."""
+        if hasattr(self, "world"):
+            old = self.scenario
+            if scenario.dim != 3 or scenario.fleet.count < self.count:
+                raise ValueError(f"scenario {scenario.name!r} must be 3D with at least {self.count} UAVs")
+            if scenario.timing.physics_hz != self.physics_hz or scenario.timing.control_hz != self.control_hz:
+                raise ValueError(f"scenario {scenario.name!r} must keep physics_hz and control_hz of {old.name!r}")
+            if scenario.sensors.rays != old.sensors.rays:
+                raise ValueError(f"scenario {scenario.name!r} must keep the ray layout of {old.name!r}")
+        self.scenario = scenario
         self.origin = GeodeticOrigin(scenario.origin.lat_deg, scenario.origin.lon_deg, scenario.origin.alt_m)
         self.world = World.from_scenario(scenario)
         self.rays = RaySensor(self.world, RayLayout.from_scenario(scenario))
@@ -145,15 +160,20 @@ class Swarm:
         ceiling = -w.ceiling_m if w.ceiling_m is not None else -np.inf
         self._bounds_lo3 = np.array([w.north_m[0], w.east_m[0], ceiling])
         self._bounds_hi3 = np.array([w.north_m[1], w.east_m[1], np.inf])
-        self._bound: list[Aircraft] = []
-        self.reset()
 
     # --- lifecycle ----------------------------------------------------------------------------
 
-    def reset(self, seed: int | None = None) -> SwarmStep:
-        """Rebuild every aircraft at its start pose; returns the initial step (no contacts)."""
+    def reset(self, seed: int | None = None, scenario: Scenario | None = None) -> SwarmStep:
+        """Rebuild every aircraft at its start pose; returns the initial step (no contacts).
+
+        scenario: fly another scenario from now on (a procedural course): its world, obstacles,
+        starts, course and wind replace the current ones; it must keep the fleet size (at least
+        ``count`` UAVs), the timing and the ray layout, which the swarm's users have sized arrays for.
+        """
         if seed is not None:
             self.seed = int(seed)
+        if scenario is not None:
+            self._load(scenario)
         scn = self.scenario
         poses = start_poses(scn)[: self.count]
         self.aircraft: list[Aircraft] = []

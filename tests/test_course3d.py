@@ -22,7 +22,7 @@ from flightsim.envs.course3d import (
     PresetError,
     load_preset,
 )
-from flightsim.scenario import Scenario, parse_scenario
+from flightsim.scenario import Scenario, parse_scenario, start_poses
 
 G = 9.80665
 TP = Course3DPreset().reward.time_penalty
@@ -339,3 +339,49 @@ def test_single_agent_wrapper_passes_check_env_on_course3d() -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         check_env(env, skip_render_check=True)
+
+
+# --- procedural courses --------------------------------------------------------------------------
+
+
+def test_procedural_copies_fly_their_own_course_and_a_new_one_every_episode() -> None:
+    from flightsim.course_gen import HELDOUT_SEED_LIMIT, generate_course, training_seed
+
+    env = make_batched("course3d", num_envs=2, count=2, seed=3, worlds="procedural", episode_limit_s=0.3)
+    env.reset(seed=40)
+    seeds = [c.course_seed for c in env.cores]
+    assert seeds == [training_seed(40), training_seed(41)]
+    assert env.cores[0].scenario == generate_course(training_seed(40))  # the same seed, the same course
+    assert env.cores[0].swarm.scenario is env.cores[0].scenario
+    # the swarm starts where the drawn course puts it
+    starts = np.array([p.pos_ned_m for p in start_poses(env.cores[0].scenario)[:2]])
+    np.testing.assert_allclose(env.cores[0].last_step.truth.pos_ned_m, starts, atol=0.01)
+    drawn = set(seeds)
+    for _ in range(3 * 3):  # 3 steps per episode: three resets per copy
+        step = env.step(np.zeros((2, 2, 2)))
+        if step.info["reset"].any():
+            drawn |= {c.course_seed for c in env.cores}
+    assert len(drawn) == 2 + 2 * 3
+    assert min(drawn) >= HELDOUT_SEED_LIMIT  # the test courses' seeds are never drawn
+
+
+def test_procedural_options_are_checked() -> None:
+    with pytest.raises(ValueError, match="worlds must be one of scenario, procedural, got 'random'"):
+        Course3DCore(count=1, worlds="random")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="world_params needs worlds='procedural'"):
+        Course3DCore(count=1, world_params="x.toml")
+
+
+def test_a_swarm_takes_a_new_course_only_with_the_same_rays_and_rates() -> None:
+    from flightsim.course_gen import generate_course
+    from flightsim.swarm import Swarm
+
+    course = generate_course(7_000_000)
+    swarm = Swarm(course, count=2)
+    other = generate_course(7_000_001)
+    swarm.reset(scenario=other)
+    assert swarm.scenario is other and len(swarm.world.obstacles) == len(other.obstacles)
+    three = other.sensors.rays.model_copy(update={"per_plane": 3})
+    rays = other.model_copy(update={"sensors": other.sensors.model_copy(update={"rays": three})})
+    with pytest.raises(ValueError, match="must keep the ray layout"):
+        swarm.reset(scenario=rays)

@@ -24,7 +24,14 @@ shipped ``scenarios/course3d.toml``), ``count`` (fly the first N UAVs of the fle
 ``obs_source`` ('truth': true state, the default for training; 'sensors': position and velocity
 from the noisy, delayed GPS fix, attitude and rays still true, as flightsim has no attitude
 estimator or ray noise yet), ``preset`` (path or :class:`Course3DPreset`) and
-``episode_limit_s`` (default the scenario's ``timing.episode_limit_s``).
+``episode_limit_s`` (default the scenario's ``timing.episode_limit_s``), ``worlds`` ('scenario':
+fly the scenario file, the default; 'procedural': a new course from :mod:`flightsim.course_gen` at
+every reset, the scenario serving as the template of fleet, sensors, timing and altitude layers;
+batched copies draw their own, and held-out test seeds are never drawn) and ``world_params`` (the
+generator's parameters: a preset path or :class:`~flightsim.course_gen.CourseGenParams`; default
+``presets/course3d_worlds.toml``). A procedural reset cost 0.054 s of CPU against 0.019 s for a
+scenario reset (which rebuilds the aircraft too) and 2.9 ms a step: 0.7 % of a 2500-step episode
+(``bench/course3d_reset.py``), so every reset draws a new course rather than cycling a pool.
 
 :class:`Course3DParallelEnv` is the PettingZoo ParallelEnv; :class:`Course3DBatched` steps B copies
 with arrays as :mod:`flightsim.envs.api` specifies. Both drive the same :class:`Course3DCore`.
@@ -47,6 +54,7 @@ from flightsim import properties as P
 from flightsim.aircraft import M_PER_FT
 from flightsim.control import AttitudeSpeedGains, AttitudeSpeedHold
 from flightsim.course import CourseProgress
+from flightsim.course_gen import CourseGenParams, generate_course, resolve_params, training_seed
 from flightsim.envs.api import BatchStep, SpaceSpec
 from flightsim.policy_io import (
     ACTION_NAMES,
@@ -66,6 +74,9 @@ from flightsim.swarm import Controls, Swarm, SwarmStep
 
 FloatArray = NDArray[np.float64]
 ObsSource = Literal["truth", "sensors"]
+Worlds = Literal["scenario", "procedural"]
+WORLDS = ("scenario", "procedural")
+"""Where an episode's course comes from: the scenario file, or a new procedural course every episode."""
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "course3d.toml"
 """The shipped Course3D scenario (in the source tree)."""
@@ -186,8 +197,21 @@ class Course3DCore:
         obs_source: ObsSource = "truth",
         preset: str | Path | Course3DPreset | None = None,
         episode_limit_s: float | None = None,
+        worlds: Worlds = "scenario",
+        world_params: str | Path | CourseGenParams | None = None,
     ) -> None:
-        self.scenario = _resolve_scenario(scenario)
+        if worlds not in WORLDS:
+            raise ValueError(f"worlds must be one of {', '.join(WORLDS)}, got {worlds!r}")
+        if world_params is not None and worlds != "procedural":
+            raise ValueError("world_params needs worlds='procedural'")
+        self.worlds = worlds
+        self.template = _resolve_scenario(scenario)
+        """The scenario file (procedural: the template of fleet, sensors, timing and layers)."""
+        self.world_params = resolve_params(world_params) if worlds == "procedural" else None
+        self.course_seed: int | None = None
+        """Procedural: the generator seed of the course flown now (always >= course_gen.HELDOUT_SEED_LIMIT)."""
+        self.scenario = self.template
+        """The scenario flown now (procedural: a new course at every reset)."""
         if obs_source not in ("truth", "sensors"):
             raise ValueError(f"obs_source must be 'truth' or 'sensors', got {obs_source!r}")
         self.obs_source = obs_source
@@ -241,6 +265,8 @@ class Course3DCore:
 
         seed: reseed (sensor noise, turbulence, and the seeds of later unseeded resets); None
         keeps the constructor's seed on the first reset and draws a fresh one afterwards.
+        Procedural worlds fly the course of :func:`~flightsim.course_gen.training_seed` of that
+        seed (the same seed, the same course).
         """
         if seed is not None:
             self._rng = np.random.default_rng(int(seed))
@@ -250,7 +276,13 @@ class Course3DCore:
         else:
             swarm_seed = int(self._rng.integers(2**31 - 1))
         self._first_reset = False
-        step = self.swarm.reset(seed=swarm_seed)
+        if self.worlds == "procedural":
+            self.course_seed = training_seed(swarm_seed)
+            self.scenario = generate_course(self.course_seed, self.template, self.world_params)
+            self.course = CourseProgress(self.scenario, self.n)
+            step = self.swarm.reset(seed=swarm_seed, scenario=self.scenario)
+        else:
+            step = self.swarm.reset(seed=swarm_seed)
         self._getters = [
             tuple(ac.fdm.get_property_manager().get_node(prop).get_double_value for prop in _HOLD_PROPS)
             for ac in self.swarm.aircraft
@@ -423,11 +455,15 @@ class Course3DParallelEnv(ParallelEnv):  # type: ignore[misc]
         preset: str | Path | Course3DPreset | None = None,
         episode_limit_s: float | None = None,
         render_mode: str | None = None,
+        worlds: Worlds = "scenario",
+        world_params: str | Path | CourseGenParams | None = None,
     ) -> None:
         if render_mode is not None:
             raise ValueError(f"Course3D has no render modes, got {render_mode!r}")
         self.render_mode = render_mode
-        self.core = Course3DCore(scenario, count, seed, discrete, obs_source, preset, episode_limit_s)
+        self.core = Course3DCore(
+            scenario, count, seed, discrete, obs_source, preset, episode_limit_s, worlds, world_params
+        )
         self.possible_agents = [f"uav{i}" for i in range(self.core.n)]
         self.agents = list(self.possible_agents)
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
@@ -524,14 +560,18 @@ class Course3DBatched:
         obs_source: ObsSource = "truth",
         preset: str | Path | Course3DPreset | None = None,
         episode_limit_s: float | None = None,
+        worlds: Worlds = "scenario",
+        world_params: str | Path | CourseGenParams | None = None,
     ) -> None:
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         scn = _resolve_scenario(scenario)
         pre = _resolve_preset(preset)
+        prm = resolve_params(world_params) if worlds == "procedural" else world_params
         base = scn.seed if seed is None else int(seed)
         self.cores = [
-            Course3DCore(scn, count, base + b, discrete, obs_source, pre, episode_limit_s) for b in range(num_envs)
+            Course3DCore(scn, count, base + b, discrete, obs_source, pre, episode_limit_s, worlds, prm)
+            for b in range(num_envs)
         ]
         self.num_envs = num_envs
         self.num_agents = self.cores[0].n
@@ -591,5 +631,6 @@ __all__ = [
     "EpisodeConfig",
     "PresetError",
     "RewardConfig",
+    "WORLDS",
     "load_preset",
 ]
