@@ -27,13 +27,13 @@ unit: setup
 test: lint typecheck unit
 
 # the swarm flies the 3D course over MAVLink: SITL + one policy autopilot per UAV + the ground station.
-# The pilots fly the shipped Course3D PPO policy (DEMO_POLICY=scripted: the hand-made guidance policy);
+# The pilots fly the shipped Course3D PPO policy (DEMO_POLICY=scripted: the scripted avoidance baseline);
 # --compare-inprocess flies the same policy and seed in-process too and prints both metric sets side by side.
 DEMO_POLICY ?= policies/shipped/course3d/ppo.onnx
 demo: setup
 	$(BIN)/swarm fly scenarios/course3d.toml --policy $(DEMO_POLICY) --speedup 6 --compare-inprocess
 
-# the same course in-process (no MAVLink), with the scripted checkpoint pilot
+# the same course in-process (no MAVLink), with the obstacle-blind checkpoint pilot (flightsim/pilot.py)
 simulate: setup
 	$(BIN)/swarm simulate scenarios/course3d.toml
 

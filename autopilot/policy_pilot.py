@@ -156,7 +156,8 @@ def guidance_weights(n_rays: int = 15, yaw_gain: float = 3.0, pitch_gain: float 
     yaw_cmd = tanh(yaw_gain * cp_dir_y) turns towards the checkpoint (heading frame: y right);
     pitch_cmd = tanh(pitch_gain * (vel_z * V_scale / 23 - cp_dir_z)) drives the climb rate towards
     the checkpoint's direction (z down). Not learned and blind to obstacles: a stand-in for a trained
-    actor in tests and demos (``--policy scripted``, or exported as a tiny ONNX graph).
+    actor in tests (exported as a tiny ONNX graph). ``--policy scripted`` flies the baseline with
+    avoidance, :class:`flightsim.avoidance.AvoidancePilot`, instead.
     """
     names = observation_names(n_rays)
     w = np.zeros((len(names), 2))
@@ -597,11 +598,17 @@ def make_pilots(
     preset: str | Path = DEFAULT_PRESET,
     decision_hz: float = 10.0,
 ) -> list[PolicyPilot]:
-    """One :class:`PolicyPilot` per vehicle 0..count-1, sharing the policy and Course3D's preset."""
+    """One :class:`PolicyPilot` per vehicle 0..count-1, sharing the policy and Course3D's preset.
+
+    A policy with a memory (one that has ``fork()``, as the scripted
+    :class:`flightsim.avoidance.AvoidancePilot`) gives each vehicle its own fork: the pilots call it
+    one vehicle at a time.
+    """
     cmd, obs = load_preset_configs(preset, ray_range_m)
+    fork = getattr(policy, "fork", None)
     return [
         PolicyPilot(
-            policy,
+            fork() if callable(fork) else policy,
             PilotConfig(
                 index=i, port_offset=port_offset, speedup=speedup, origin=origin, command=cmd, observation=obs,
                 n_rays=n_rays, discrete=discrete, decision_hz=decision_hz,

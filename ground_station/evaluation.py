@@ -3,8 +3,10 @@
 A *policy* is anything callable as ``policy(obs) -> actions`` with obs (M, obs_dim) float32 and
 actions (M, act_dim) (float32 in [-1, 1], or int64 choices when discrete), with a ``spec`` dict of
 :class:`~flightsim.envs.api.SpaceSpec` fields and, optionally, ``check(env_spec)`` raising on a
-mismatch (:class:`policies.onnx_policy.OnnxPolicy` is one). The string ``"scripted"`` flies
-Course3D with :class:`flightsim.pilot.CheckpointPilot` instead (the non-learned baseline).
+mismatch (:class:`policies.onnx_policy.OnnxPolicy` is one), and, if it keeps a memory, ``reset()``
+(called at every episode's start). The string ``"scripted"`` flies Course3D with
+:class:`flightsim.avoidance.AvoidancePilot`, the non-learned baseline: guidance with reactive
+avoidance from the same rays, flown through the environment like a policy.
 
 Episode k is seeded ``seed + k``. Every UAV's episode becomes one
 :class:`~ground_station.metrics.Trajectory`; :mod:`ground_station.metrics` turns them into the
@@ -63,7 +65,7 @@ class EpisodeRecord:
     trajectories: list[Trajectory]
     """One per UAV."""
     returns: FloatArray
-    """(N,) each UAV's undiscounted episode return (NaN for the scripted pilot, which has no reward)."""
+    """(N,) each UAV's undiscounted episode return (Course3D's rewards; NaN where a run has none)."""
     sim_time_s: float
     """Simulated seconds until the last UAV's episode ended."""
     metrics: RunMetrics = field(init=False)
@@ -289,6 +291,9 @@ def _course3d_runner(
 
     def run(s: int) -> EpisodeRecord:
         obs = core.reset(seed=s)
+        reset = getattr(policy, "reset", None)
+        if callable(reset):
+            reset()  # a policy with a memory (the scripted pilot) starts every episode afresh
         st = core.last_step
         times, pos, rays, seg = (
             [st.truth.time_s],
@@ -319,60 +324,10 @@ def _course3d_runner(
 
 
 def _scripted_runner(scn: Any, count: int | None, episode_limit_s: float | None) -> Callable[[int], EpisodeRecord]:
-    from flightsim.course import CourseProgress
-    from flightsim.pilot import CheckpointPilot
-    from flightsim.swarm import Swarm
+    """The scripted baseline (flightsim.avoidance.AvoidancePilot) flown through Course3D like a policy."""
+    from flightsim.avoidance import AvoidancePilot
 
-    limit_s = scn.timing.episode_limit_s if episode_limit_s is None else float(episode_limit_s)
-
-    def run(s: int) -> EpisodeRecord:
-        swarm = Swarm(scn, count=count, seed=s)
-        n = swarm.count
-        course = CourseProgress(scn, n)
-        pilot = CheckpointPilot(swarm)
-        st = swarm.reset()
-        course.update(st.truth.time_s, st.truth.pos_ned_m)
-        times, pos, rays, seg = (
-            [st.truth.time_s],
-            [st.truth.pos_ned_m],
-            [st.rays.distance_m],
-            [course.next_index.copy()],
-        )
-        end = np.full(n, -1, dtype=np.int64)
-        collisions = np.zeros(n, dtype=np.int64)
-        outcomes: list[Outcome] = ["timeout"] * n
-        for _ in range(max(1, int(round(limit_s * swarm.control_hz)))):
-            pilot.set_targets(course.target()[0])
-            st = swarm.step(pilot)
-            alive = st.truth.alive
-            course.update(swarm.time_s, st.truth.pos_ned_m, alive)
-            times.append(st.truth.time_s)
-            pos.append(st.truth.pos_ned_m)
-            rays.append(st.rays.distance_m)
-            seg.append(course.next_index.copy())
-            for e in st.events:
-                if e.kind == "collision" and end[e.uav] < 0:
-                    collisions[e.uav] += 1
-            for i in range(n):
-                if end[i] >= 0:
-                    continue
-                if course.done[i]:
-                    outcomes[i] = "done"
-                elif not alive[i]:
-                    outcomes[i] = "crashed"
-                elif course.timed_out[i]:
-                    outcomes[i] = "stuck"
-                else:
-                    continue
-                end[i] = len(times) - 1
-            if (end >= 0).all():
-                break
-        trajs = _c3d_trajectories(
-            times, pos, rays, seg, end, outcomes, course.reached_s, course.targets_ned_m[:, -1], collisions
-        )
-        return EpisodeRecord(s, trajs, np.full(n, np.nan), float(times[-1] - times[0]))
-
-    return run
+    return _course3d_runner(scn, AvoidancePilot.for_scenario(scn), count, episode_limit_s)
 
 
 # --- files ------------------------------------------------------------------------------------------

@@ -30,7 +30,7 @@ def add_parser(sub: Any) -> None:
         "its sidecar names (p2d or course3d) on the scenario given, and write the paper's metrics (OHP, "
         "completion time with 'X' crashed and '∞' stuck, DTG, TDC, AV, per-checkpoint times and distances, "
         "path over the A* reference), the trajectories and plots. '--policy scripted' flies Course3D with "
-        "the scripted checkpoint pilot (the non-learned baseline).",
+        "the scripted baseline (checkpoint guidance with reactive avoidance from the same 15 rays; not learned).",
     )
     p.add_argument(
         "--policy", metavar="FILE", required=True, help="policy .onnx (its .onnx.json beside it), or 'scripted'"

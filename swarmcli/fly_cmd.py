@@ -73,8 +73,9 @@ def add_parser(sub: Any) -> None:
         help="fly a Course3D policy over MAVLink (SITL + policy autopilots + ground station) and report",
         description="Start the SITL (or --connect to one), one policy autopilot per UAV and the ground station; "
         "upload the course as missions, launch, sequence checkpoints, record a tlog and the trajectories, and "
-        "write report.md, metrics.json and flight.tlog in --out. '--policy scripted' flies a hand-made linear "
-        "guidance policy (not learned, blind to obstacles) through the same MAVLink path. The SITL runs in "
+        "write report.md, metrics.json and flight.tlog in --out. '--policy scripted' flies the scripted baseline "
+        "(checkpoint guidance with reactive avoidance from the same rays, the one swarm evaluate flies) through "
+        "the same MAVLink path. The SITL runs in "
         "lockstep with the pilots (one decision period at a time: the flight does not depend on the machine's "
         "speed) unless --realtime; see docs/fly.md.",
     )
@@ -130,12 +131,15 @@ def add_parser(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
-def _load_policy(arg: str, n_rays: int) -> tuple[Any, str, bool]:
+def _load_policy(arg: str, scn: Any) -> tuple[Any, str, bool]:
     """(policy, name, discrete) for --policy, every problem as a UserError."""
-    from autopilot.policy_pilot import GuidancePolicy, course3d_spec, load_onnx_policy
+    from autopilot.policy_pilot import course3d_spec, load_onnx_policy
 
     if arg == "scripted":
-        return GuidancePolicy(n_rays), "scripted", False
+        from flightsim.avoidance import AvoidancePilot
+
+        return AvoidancePilot.for_scenario(scn), "scripted", False
+    n_rays = len(scn.sensors.rays.planes_deg) * scn.sensors.rays.per_plane
     from policies.onnx_policy import PolicyFileError, PolicySpecError
 
     path = Path(arg)
@@ -190,8 +194,7 @@ def _validate(args: argparse.Namespace) -> tuple[Any, int, Any, str, bool]:
     _parse_kill(args.kill_pilot, count)
     if args.air_start and args.ground_start:
         raise UserError("--air-start and --ground-start: choose one")
-    n_rays = len(scn.sensors.rays.planes_deg) * scn.sensors.rays.per_plane
-    policy, name, discrete = _load_policy(args.policy, n_rays)
+    policy, name, discrete = _load_policy(args.policy, scn)
     return scn, count, policy, name, discrete
 
 

@@ -103,7 +103,9 @@ def test_evaluate_scripted_pilot_on_course3d(tmp_path: Path) -> None:
     # 6 s at ~22 m/s, still on the first leg: out of time, flown 120-150 m, rays recorded for the OHP
     assert u["outcome"] == "timeout" and u["completion_mark"] == "∞"
     assert 110 < u["tdc_m"] < 150 and u["ohp"] is not None
-    assert m["episodes"][0]["values"]["return"] is None  # the scripted pilot has no reward
+    # flown through Course3D like a policy, so it has the env's return: ~0.005 per metre gained towards
+    # checkpoint 1 (130 m) less the time penalty
+    assert 0.4 < m["episodes"][0]["values"]["return"] < 0.8
     assert (out / "episode0.png").stat().st_size > 0
 
 

@@ -1,0 +1,126 @@
+"""The scripted Course3D baseline (flightsim.avoidance.AvoidancePilot) on constructed observations and one flight."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from flightsim.avoidance import AvoidanceConfig, AvoidancePilot
+from flightsim.envs.course3d import OUTCOME_NAMES, Course3DCore
+from flightsim.policy_io import build_observations, ray_directions_body
+from flightsim.scenario import parse_scenario
+
+DIRS = ray_directions_body()  # level plane rays 0-4, up 5-9, down 10-14, each left (-70) to right (+70)
+RANGE = 250.0
+
+
+def observe(
+    checkpoint_ned_m: tuple[float, float, float] = (400.0, 0.0, 0.0),
+    ray_m: dict[int, float] | None = None,
+    euler_deg: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    pos_ned_m: tuple[float, float, float] = (0.0, 0.0, -100.0),
+) -> np.ndarray:
+    """One (54,) observation of a UAV at pos heading north at 23 m/s; rays free except those in ray_m (index -> m)."""
+    d = np.full(15, RANGE)
+    for k, v in (ray_m or {}).items():
+        d[k] = v
+    e = np.radians(euler_deg)
+    yaw = e[2]
+    vel = 23.0 * np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    cp = np.asarray(pos_ned_m) + np.asarray(checkpoint_ned_m)
+    return build_observations(vel, np.asarray(pos_ned_m), e, cp, d[:, None] * DIRS)
+
+
+def test_flies_straight_at_a_clear_checkpoint_and_turns_towards_one_on_the_right() -> None:
+    pilot = AvoidancePilot()
+    ahead = pilot(observe())
+    assert ahead[0] == 0.0 and abs(ahead[1]) < 0.05
+    right = AvoidancePilot()(observe((300.0, 200.0, 0.0)))  # 34 deg right
+    left = AvoidancePilot()(observe((300.0, -200.0, 0.0)))
+    assert 0.4 <= right[0] <= 1.0 and left[0] == -right[0]
+
+
+def test_turns_away_from_a_wall_straight_ahead_to_its_open_side() -> None:
+    # a wall 80 m ahead seen by the level centre ray and the one 35 deg left: turn right, hard
+    wall = {2: 80.0, 1: 95.0}
+    a = AvoidancePilot()(observe(ray_m=wall))
+    assert a[0] >= 0.6
+    mirrored = AvoidancePilot()(observe(ray_m={2: 80.0, 3: 95.0}))
+    assert mirrored[0] <= -0.6
+    # the same wall 240 m ahead (past the lookahead) changes nothing
+    far = AvoidancePilot()(observe(ray_m={2: 240.0, 1: 240.0}))
+    assert far[0] == 0.0
+
+
+def test_climbs_to_a_checkpoint_above_and_away_from_a_floor_close_below() -> None:
+    up = AvoidancePilot()(observe((300.0, 0.0, -40.0)))
+    down = AvoidancePilot()(observe((300.0, 0.0, 40.0)))
+    assert up[1] > 0.2 and down[1] < -0.2
+    # a down ray hitting 30 m out: a floor 15 m below -- climb even though the checkpoint is below
+    floor = AvoidancePilot()(observe((300.0, 0.0, 40.0), ray_m={12: 30.0}))
+    assert floor[1] > 0.2
+
+
+def test_reads_roll_and_pitch_from_the_rays() -> None:
+    obs = observe(euler_deg=(30.0, 5.0, 0.0))
+    roll, pitch = AvoidancePilot().roll_pitch_rad(obs[None].astype(float))
+    assert math.degrees(roll[0]) == pytest.approx(30.0, abs=0.05)
+    assert math.degrees(pitch[0]) == pytest.approx(5.0, abs=0.05)
+
+
+def test_remembers_an_obstacle_that_fell_between_the_rays() -> None:
+    # step 1: a tower 100 m straight ahead, near the line to the checkpoint 400 m away (3 deg right)
+    first = observe((400.0, 20.0, 0.0), ray_m={2: 100.0})
+    # step 2, 0.1 s on: the UAV has turned 10 deg right and the tower is between two rays
+    turned = observe((400.0 - 2.3, 20.0, 0.0), euler_deg=(0.0, 0.0, 10.0), pos_ned_m=(2.3, 0.0, -100.0))
+    pilot = AvoidancePilot()
+    assert pilot(first)[0] > 0.0
+    with_memory = pilot(turned)[0]
+    fresh = AvoidancePilot()(turned)[0]
+    assert fresh < 0.0  # without the memory it turns back into the tower
+    assert with_memory >= 0.0
+    pilot.reset()
+    assert pilot(turned)[0] == fresh
+    assert pilot.fork()(turned)[0] == fresh  # a fork starts with an empty memory
+
+
+def test_spec_and_bad_input() -> None:
+    core = Course3DCore(count=1)
+    pilot = AvoidancePilot.for_scenario(core.scenario)
+    spec = core.spec
+    assert (pilot.spec["obs_dim"], pilot.spec["act_dim"], pilot.spec["discrete"]) == (spec.obs_dim, 2, False)
+    assert tuple(pilot.spec["obs_names"]) == spec.obs_names
+    assert pilot.config.observation == core.preset.observation
+    with pytest.raises(ValueError, match="expected observations of 54 values"):
+        pilot(np.zeros((2, 50)))
+    with pytest.raises(ValueError, match="clearance_m must be > 0"):
+        AvoidanceConfig(clearance_m=0.0)
+
+
+def test_flies_around_a_tower_that_the_blind_guidance_hits() -> None:
+    from autopilot.policy_pilot import GuidancePolicy
+
+    scn = parse_scenario(
+        {
+            "name": "tower",
+            "origin": {"lat_deg": 47.4, "lon_deg": 8.5, "alt_m": 400.0},
+            "world": {"north_m": [-500.0, 1500.0], "east_m": [-600.0, 600.0], "ceiling_m": 400.0},
+            "obstacles": [{"shape": "cylinder", "center_ned_m": [500.0, 3.0, -125.0], "radius_m": 12.0,
+                           "height_m": 250.0}],  # fmt: skip
+            "fleet": {"count": 1, "starts": [{"pos_ned_m": [0.0, 0.0, -100.0], "heading_deg": 0.0}]},
+            "course": {"goal": {"pos_ned_m": [1000.0, 0.0, -100.0], "radius_m": 30.0}},
+        }
+    )
+    outcomes = {}
+    for name, policy in (("avoidance", AvoidancePilot.for_scenario(scn)), ("blind", GuidancePolicy())):
+        core = Course3DCore(scn, seed=0, episode_limit_s=80.0)
+        obs = core.reset(0)
+        closest = np.inf
+        while not core.done:
+            obs, *_ = core.step(policy(obs))
+            closest = min(closest, float(np.hypot(*(core.last_step.truth.pos_ned_m[0, :2] - [500.0, 3.0]))))
+        outcomes[name] = (OUTCOME_NAMES[int(core.outcome[0])], closest)
+    assert outcomes["blind"][0] == "collision"
+    assert outcomes["avoidance"][0] == "goal" and outcomes["avoidance"][1] > 12.0 + 4.0  # measured 7 m clear
