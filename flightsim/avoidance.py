@@ -35,6 +35,14 @@ z down; metres, m/s):
    ``pitch_cmd = pitch_gain * (sin(gamma_cmd) - sin(gamma))`` (clipped), as the pitch target
    integrates it.
 
+Measured (``swarm evaluate --policy scripted``, turbulence seeds 0-19 on ``scenarios/course3d.toml``,
+5 episodes on each test course; tuned on training-seed courses only): shipped course 5.90/6
+through all checkpoints (118 of 120; 19 of 20 episodes 6/6), 2 collisions, both in seed 16, UAVs 3
+and 4 touching 8 s after the start while climbing side by side to their layers; test courses
+01-04: 5.4, 6.0, 6.0, 5.8 of 6 (3, 0, 0, 1 collisions of 30); training courses (training_seed
+0-9): 56 of 60. Reading the checkpoint's exact bearing instead of the 5 deg grid in free flight
+measured worse on the shipped course (5.65/6, 7 collisions) and was left out.
+
 State: the memory, per row of the observation batch. One instance flies one fixed set of UAVs
 (the rows of every call, in the same order); call :meth:`AvoidancePilot.reset` at a new episode,
 and give each separately stepped vehicle its own :meth:`AvoidancePilot.fork`.
