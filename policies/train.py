@@ -77,13 +77,14 @@ def make_env(env: str, num_envs: int, scenario: str | None = None, options: dict
         from flightsim import envs
 
         procedural = options.get("worlds") == "procedural"
-        if procedural and env != "p2d":
-            raise TrainError(f"--env {env}: procedural worlds exist for p2d only")
-        if procedural and scenario is not None:
+        # P2D draws whole worlds; Course3D draws the course and takes the rest (fleet, sensors,
+        # timing) from --scenario, its template
+        if procedural and env == "p2d" and scenario is not None:
             raise TrainError("procedural worlds are drawn every episode: pass no --scenario")
-        if scenario is None and not procedural:
+        if scenario is None and not (procedural and env == "p2d"):
             alt = " (or --worlds procedural)" if env == "p2d" else ""
-            raise TrainError(f"--env {env} needs --scenario FILE{alt}")
+            why = " (the template of the procedural courses: fleet, sensors, timing)" if procedural else ""
+            raise TrainError(f"--env {env} needs --scenario FILE{alt}{why}")
         if scenario is not None and not Path(scenario).is_file():
             raise TrainError(f"scenario file not found: {scenario}")
         try:

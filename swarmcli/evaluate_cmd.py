@@ -30,8 +30,8 @@ def add_parser(sub: Any) -> None:
         "its sidecar names (p2d or course3d) on the scenario given, and write the paper's metrics (OHP, "
         "completion time with 'X' crashed and '∞' stuck, DTG, TDC, AV, per-checkpoint times and distances, "
         "path over the A* reference), the trajectories and plots. '--policy scripted' flies the non-learned "
-        "baseline: the scripted checkpoint pilot on a Course3D scenario, the A* pilot with reactive avoidance of "
-        "the other UAVs (and the speed action) on a P2D map.",
+        "baseline: on a Course3D scenario checkpoint guidance with reactive avoidance from the same 15 rays, on a "
+        "P2D map the A* pilot with reactive avoidance of the other UAVs (and the speed action).",
     )
     p.add_argument(
         "--policy", metavar="FILE", required=True, help="policy .onnx (its .onnx.json beside it), or 'scripted'"

@@ -37,9 +37,10 @@ def add_parser(sub: Any) -> None:
         "--worlds",
         choices=("scenario", "procedural"),
         default=None,
-        help="p2d: 'procedural' draws a new solvable world (obstacles, swarm size, starts, goals) every episode "
-        "of every copy instead of flying one --scenario (flightsim/envs/presets/p2d_worlds.toml; the test maps "
-        "are never drawn)",
+        help="'procedural': a new world every episode of every copy instead of one --scenario's; p2d draws "
+        "obstacles, swarm size, starts and goals (flightsim/envs/presets/p2d_worlds.toml), course3d draws the "
+        "checkpoint loop, obstacles, starts and turbulence with --scenario as the template of the rest "
+        "(flightsim/course_gen.py); the test maps and courses are never drawn",
     )
     p.add_argument(
         "--allow-test-map",
@@ -89,10 +90,10 @@ def _kv(items: list[str], what: str) -> dict[str, Any]:
 
 
 def _run_name(env: str, scenario: str | None, worlds: str | None = None) -> str:
-    if scenario:
-        return Path(scenario).stem
     if worlds == "procedural":
         return f"{env}-procedural"
+    if scenario:
+        return Path(scenario).stem
     return re.sub(r"[^A-Za-z0-9_.-]+", "-", env)
 
 
@@ -132,10 +133,10 @@ def run(args: argparse.Namespace) -> int:
     overrides = _kv(args.overrides, "--set")
     env_opts = _kv(args.env_opt, "--env-opt")
     if args.worlds is not None and args.resume is None:
-        if env != "p2d":
-            raise UserError(f"--worlds: procedural worlds exist for --env p2d only, not {env}")
-        if args.worlds == "procedural" and args.scenario is not None:
-            raise UserError("--worlds procedural draws its own worlds: drop --scenario")
+        if env not in ("p2d", "course3d"):
+            raise UserError(f"--worlds: procedural worlds exist for --env p2d and course3d, not {env}")
+        if args.worlds == "procedural" and env == "p2d" and args.scenario is not None:
+            raise UserError("--worlds procedural draws its own P2D worlds: drop --scenario")
         env_opts["worlds"] = args.worlds
     if out is None:
         out = new_run_dir(_run_name(env, args.scenario, env_opts.get("worlds")), algo, args.seed)
