@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.mission import GLOBAL_FRAMES, MissionItem
+from autopilot.mission import MissionItem, check_global_position
 
 M = mavlink
 FloatArray = NDArray[np.float64]
@@ -36,21 +36,12 @@ FENCE_COMMANDS = POLYGON_COMMANDS | CIRCLE_COMMANDS | {M.MAV_CMD_NAV_FENCE_RETUR
 INCLUSION_COMMANDS = {M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION}
 
 
-def _global_position(item: MissionItem) -> int:
-    if item.frame not in GLOBAL_FRAMES:
-        return int(M.MAV_MISSION_UNSUPPORTED_FRAME)
-    if not -90.0 <= item.lat_deg <= 90.0 or (item.x == 0 and item.y == 0):
-        return int(M.MAV_MISSION_INVALID_PARAM5_X)
-    if not -180.0 <= item.lon_deg <= 180.0:
-        return int(M.MAV_MISSION_INVALID_PARAM6_Y)
-    return int(M.MAV_MISSION_ACCEPTED)
-
 
 def validate_fence_item(item: MissionItem) -> int:
     """MAV_MISSION_ACCEPTED, or the MAV_MISSION_RESULT error for one fence item."""
     if item.command not in FENCE_COMMANDS:
         return int(M.MAV_MISSION_UNSUPPORTED)
-    result = _global_position(item)
+    result = check_global_position(item)
     if result != M.MAV_MISSION_ACCEPTED:
         return result
     if item.command in POLYGON_COMMANDS and not (math.isfinite(item.param1) and item.param1 >= 3):
@@ -81,7 +72,7 @@ def validate_rally_item(item: MissionItem) -> int:
     """MAV_MISSION_ACCEPTED, or the MAV_MISSION_RESULT error for one rally point."""
     if item.command != M.MAV_CMD_NAV_RALLY_POINT:
         return int(M.MAV_MISSION_UNSUPPORTED)
-    result = _global_position(item)
+    result = check_global_position(item)
     if result == M.MAV_MISSION_ACCEPTED and not (math.isfinite(item.z) and -1000.0 <= item.z <= 10000.0):
         return int(M.MAV_MISSION_INVALID_PARAM7)
     return result

@@ -118,6 +118,18 @@ class MissionItem:
         )  # fmt: skip
 
 
+def check_global_position(item: MissionItem) -> int:
+    """MAV_MISSION_ACCEPTED for an item in a global frame with a valid latitude / longitude, else the
+    MAV_MISSION_RESULT error (UNSUPPORTED_FRAME, INVALID_PARAM5_X, INVALID_PARAM6_Y); any plan type."""
+    if item.frame not in GLOBAL_FRAMES:
+        return int(M.MAV_MISSION_UNSUPPORTED_FRAME)
+    if not -90.0 <= item.lat_deg <= 90.0 or (item.x == 0 and item.y == 0):
+        return int(M.MAV_MISSION_INVALID_PARAM5_X)
+    if not -180.0 <= item.lon_deg <= 180.0:
+        return int(M.MAV_MISSION_INVALID_PARAM6_Y)
+    return int(M.MAV_MISSION_ACCEPTED)
+
+
 def validate_item(item: MissionItem) -> int:
     """MAV_MISSION_ACCEPTED, or the MAV_MISSION_RESULT error for an item this vehicle cannot fly."""
     if item.command not in SUPPORTED_COMMANDS:
@@ -127,12 +139,9 @@ def validate_item(item: MissionItem) -> int:
             if item.frame not in GLOBAL_FRAMES | {M.MAV_FRAME_MISSION}:
                 return int(M.MAV_MISSION_UNSUPPORTED_FRAME)
             return int(M.MAV_MISSION_ACCEPTED)
-        if item.frame not in GLOBAL_FRAMES:
-            return int(M.MAV_MISSION_UNSUPPORTED_FRAME)
-        if not -90.0 <= item.lat_deg <= 90.0 or (item.x == 0 and item.y == 0):
-            return int(M.MAV_MISSION_INVALID_PARAM5_X)
-        if not -180.0 <= item.lon_deg <= 180.0:
-            return int(M.MAV_MISSION_INVALID_PARAM6_Y)
+        where = check_global_position(item)
+        if where != M.MAV_MISSION_ACCEPTED:
+            return where
         if not (math.isfinite(item.z) and -1000.0 <= item.z <= 10000.0):
             return int(M.MAV_MISSION_INVALID_PARAM7)
         if item.command == M.MAV_CMD_NAV_WAYPOINT and math.isfinite(item.param2) and not 0.0 <= item.param2 <= 1000:
