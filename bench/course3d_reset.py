@@ -10,20 +10,25 @@ Usage: ``python bench/course3d_reset.py [--resets K] [--steps S] [--episode-step
 
 from __future__ import annotations
 
-import argparse
-import json
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from flightsim.envs.course3d import Course3DCore
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _cli import Parser, emit, positive_int  # noqa: E402
+
+from flightsim.envs.course3d import Course3DCore  # noqa: E402
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--resets", type=int, default=10, help="resets timed per mode")
-    ap.add_argument("--steps", type=int, default=300, help="steps timed")
-    ap.add_argument("--episode-steps", type=int, default=2500, help="steps of a typical episode (250 s)")
+    ap = Parser(description=__doc__.splitlines()[0])
+    ap.add_argument("--resets", type=positive_int, default=10, help="resets timed per mode")
+    ap.add_argument("--steps", type=positive_int, default=300, help="steps timed")
+    ap.add_argument("--episode-steps", type=positive_int, default=2500, help="steps of a typical episode (250 s)")
     args = ap.parse_args()
     scenario, procedural = Course3DCore(seed=1), Course3DCore(seed=1, worlds="procedural")
     t_s, t_p = [], []
@@ -40,7 +45,7 @@ def main() -> None:
             procedural.reset()
     step_s = (time.process_time() - t0) / args.steps
     episode_s = step_s * args.episode_steps
-    print(json.dumps({
+    emit({
         "reset_scenario_s": round(float(np.mean(t_s)), 4),
         "reset_procedural_s": round(float(np.mean(t_p)), 4),
         "step_s": round(step_s, 5),
@@ -48,7 +53,7 @@ def main() -> None:
         "episode_s": round(episode_s, 2),
         "procedural_reset_share": round(float(np.mean(t_p)) / (episode_s + float(np.mean(t_p))), 4),
         "extra_over_scenario_share": round(float(np.mean(t_p) - np.mean(t_s)) / episode_s, 4),
-    }))
+    })
 
 
 if __name__ == "__main__":

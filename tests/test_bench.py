@@ -72,6 +72,15 @@ CASES: dict[str, tuple[list[str], list[dict[str, Any]]]] = {
             for env, b in (("p2d", 1), ("p2d", 4), ("course3d", 1))
         ],
     ),
+    "course3d_reset.py": (
+        ["--resets", "1", "--steps", "5"],
+        [
+            {
+                "reset_scenario_s": POS, "reset_procedural_s": POS, "step_s": POS, "episode_steps": 2500,
+                "episode_s": POS, "procedural_reset_share": POS, "extra_over_scenario_share": ANY,
+            }
+        ],
+    ),
     # one algorithm, a few seconds a side: both sides train, are evaluated and report (neither reaches 0.8)
     "time_to_success.py": (
         ["--algos", "ppo", "--budget-s", "6", "--eval-every", "400", "--eval-episodes", "1"],
