@@ -81,7 +81,9 @@ def run_ours(env_name: str, algo: str, seed: int, eval_every: int, eval_episodes
 
     job = TrainSpec(env=env_name, algo=algo, steps=10**10, out=out, seed=seed, scenario=str(SCENARIOS[env_name]),
                     eval_every=eval_every, eval_episodes=eval_episodes, checkpoint_every=10**10,
-                    tensorboard=False, progress=False)  # fmt: skip
+                    tensorboard=False, progress=False,
+                    # the task is map 1 itself (a test map for generalisation, refused by default)
+                    allow_test_map=True)  # fmt: skip
     stop = threading.Event()
 
     def follow() -> None:  # metrics.csv is flushed per row: echo eval rows as they appear
@@ -193,7 +195,8 @@ def time_side(side: str, env_name: str, algo: str, args: argparse.Namespace) -> 
         assert proc.stdout is not None and proc.stderr is not None
         err_tail: list[str] = []
         threading.Thread(target=lambda: [lines.put(x) for x in proc.stdout], daemon=True).start()  # type: ignore[union-attr]
-        threading.Thread(target=lambda: [err_tail.append(x) for x in proc.stderr], daemon=True).start()  # type: ignore[union-attr]
+        err_reader = threading.Thread(target=lambda: [err_tail.append(x) for x in proc.stderr], daemon=True)  # type: ignore[union-attr]
+        err_reader.start()
         evals: list[tuple[float, float, int]] = []
         reached, t_s = False, float(args.budget_s)
         try:
@@ -211,8 +214,9 @@ def time_side(side: str, env_name: str, algo: str, args: argparse.Namespace) -> 
             if proc.poll() is None:
                 proc.kill()
             proc.wait()
+        err_reader.join(timeout=5.0)  # the child's last words (its error line) are read before we look
         err = "".join(err_tail[-5:])
-        if proc.returncode not in (0, -9) and not reached and time.monotonic() - t0 < args.budget_s:
+        if proc.returncode not in (0, -9, None) and not reached:
             tail = err.strip().splitlines()[-1] if err.strip() else f"exit {proc.returncode}"
             raise RuntimeError(f"{side} {algo} training failed: {tail}")
     return {"time_s": t_s, "reached": reached, "evals": evals}
