@@ -18,6 +18,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 SQRT2 = math.sqrt(2.0)
+_MOVES = np.array([[-1, 0], [1, 0], [0, -1], [0, 1], [-1, -1], [-1, 1], [1, -1], [1, 1]], dtype=np.int64)
+"""(8, 2) grid moves (d_row, d_col): the 4 straight ones first, then the diagonals (the kernels' move order)."""
 
 
 @numba.njit(cache=True, nogil=True)
@@ -78,22 +80,7 @@ def _field(occ: NDArray[np.bool_], gr: int, gc: int, cost: NDArray[np.float64], 
         # reverse search: the forward move (r', c') -> (r, c) costs step * cost[r, c]
         k = cost[r, c]
         for m in range(8 if diagonal else 4):
-            if m == 0:
-                dr, dc = -1, 0
-            elif m == 1:
-                dr, dc = 1, 0
-            elif m == 2:
-                dr, dc = 0, -1
-            elif m == 3:
-                dr, dc = 0, 1
-            elif m == 4:
-                dr, dc = -1, -1
-            elif m == 5:
-                dr, dc = -1, 1
-            elif m == 6:
-                dr, dc = 1, -1
-            else:
-                dr, dc = 1, 1
+            dr, dc = _MOVES[m, 0], _MOVES[m, 1]
             rr, cc = r + dr, c + dc
             if rr < 0 or rr >= h or cc < 0 or cc >= w or occ[rr, cc]:
                 continue
@@ -137,29 +124,13 @@ def _descend(field: NDArray[np.float64], occ: NDArray[np.bool_], cost: NDArray[n
     h, w = occ.shape
     out = np.empty((h * w, 2), dtype=np.int64)
     r, c = sr, sc
-    n = 0
     out[0, 0], out[0, 1] = r, c
     n = 1
     while field[r, c] > 0.0 and n < h * w:
         best = np.inf
         br, bc = -1, -1
         for m in range(8 if diagonal else 4):
-            if m == 0:
-                dr, dc = -1, 0
-            elif m == 1:
-                dr, dc = 1, 0
-            elif m == 2:
-                dr, dc = 0, -1
-            elif m == 3:
-                dr, dc = 0, 1
-            elif m == 4:
-                dr, dc = -1, -1
-            elif m == 5:
-                dr, dc = -1, 1
-            elif m == 6:
-                dr, dc = 1, -1
-            else:
-                dr, dc = 1, 1
+            dr, dc = _MOVES[m, 0], _MOVES[m, 1]
             rr, cc = r + dr, c + dc
             if rr < 0 or rr >= h or cc < 0 or cc >= w or occ[rr, cc]:
                 continue
