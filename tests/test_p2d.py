@@ -123,7 +123,8 @@ def test_observation_on_a_hand_built_map() -> None:
     obs, _ = env.reset(seed=0)
     g = env.params.obs_grid_size
     rng_m = env.params.obs_range_m
-    assert env.spec.obs_dim == g * g + 4 == obs["uav_0"].shape[0] and len(env.spec.obs_names) == env.spec.obs_dim
+    assert env.spec.obs_dim == g * g + 4 + 3 == obs["uav_0"].shape[0] and len(env.spec.obs_names) == env.spec.obs_dim
+    assert env.spec.obs_names[-3:] == p2d_mod.ROUTE_NAMES
     o = obs["uav_0"]
     grid = o[: g * g].reshape(g, g)
     c = g // 2
@@ -138,12 +139,60 @@ def test_observation_on_a_hand_built_map() -> None:
     # (4.5, 8.5): 0.5 m from the world's eastern edge, which counts as an obstacle
     assert grid[c, c + 4] * rng_m == pytest.approx(0.5, abs=0.09)
     assert o[g * g : g * g + 2] == pytest.approx([4.0 / 9.0, 4.0 / 9.0])  # goal - position over the extents
-    assert o[g * g + 2 :] == pytest.approx([1.0, 0.0])  # heading north
+    assert o[g * g + 2 : g * g + 4] == pytest.approx([1.0, 0.0])  # heading north
     # UAV 1 sees UAV 0 2 m east of it; its velocity points east
     o1 = obs["uav_1"]
     assert o1[: g * g].reshape(g, g)[c, c + 2] == 0.0
-    assert o1[g * g + 2 :] == pytest.approx([0.0, 1.0], abs=1e-7)
+    assert o1[g * g + 2 : g * g + 4] == pytest.approx([0.0, 1.0], abs=1e-7)
     assert env.observation_space("uav_0").contains(o) and env.observation_space("uav_1").contains(o1)
+
+
+# a wall across the map (north 4..5 m) with a 3-cell gap at its eastern end (east 6..9 m)
+WALL9 = ["." * 9] * 4 + ["######..."] + ["." * 9] * 4
+
+
+def test_route_observation_leads_round_a_wall() -> None:
+    # goal straight north of the UAV, behind the wall: the target vector says north, the route east
+    scn = tiny(WALL9, [(2.5, 1.5, 0.0)], [(7.5, 1.5)])
+    env = P2DParallelEnv(scn, **QUIET)
+    obs, _ = env.reset(seed=0)
+    o = obs["uav_0"]
+    g2 = env.params.obs_grid_size ** 2
+    assert o[g2 : g2 + 2] == pytest.approx([5.0 / 9.0, 0.0])  # target: due north
+    route_n, route_e, route_dist = o[-3:]
+    assert math.hypot(route_n, route_e) == pytest.approx(1.0, abs=1e-6)
+    assert route_e > 0.9 and abs(route_n) < 0.45  # along the wall towards the gap
+    # route_dist: the geodesic distance over north + east extent (18 m); the path runs east to the
+    # gap and back west: more than the 5 m straight line, less than 2 * 6 m east + 5 m north
+    geo = env._engine.potential_m(env._engine.pos)[0, 0]
+    assert route_dist == pytest.approx(geo / 18.0, rel=1e-6) and 5.0 / 18.0 < route_dist < 17.0 / 18.0
+    # a UAV that only steers along the route vector, at full speed, gets through the gap to its goal
+    outcome = None
+    for _ in range(80):
+        e = env._engine
+        want = math.atan2(obs["uav_0"][-2], obs["uav_0"][-3])
+        err = (want - e.heading[0, 0] + math.pi) % (2 * math.pi) - math.pi
+        a = max(-1.0, min(1.0, err / math.radians(env.params.max_turn_deg)))
+        obs, _, term, trunc, info = env.step({"uav_0": np.array([a, 0.0], np.float32)})
+        if term["uav_0"] or trunc["uav_0"]:
+            outcome = info["uav_0"]["outcome"]
+            break
+    assert outcome == "done"
+
+
+def test_route_observation_at_the_goal_and_off_by_option() -> None:
+    # one cell from the goal: the look-ahead reaches the goal's cell, so the vector aims at the goal itself
+    env = P2DParallelEnv(tiny(OPEN9, [(4.5, 3.2, 0.0)], [(4.5, 5.0)]), **QUIET)
+    obs, _ = env.reset(seed=0)
+    assert obs["uav_0"][-3:-1] == pytest.approx([0.0, 1.0], abs=1e-6)
+    # the geodesic potential runs through cell centres: 0.3 m to (4.5, 3.5), 2 cells, 0.5 m on to the goal
+    assert obs["uav_0"][-1] == pytest.approx(2.8 / 18.0, abs=1e-6)
+    plain = P2DParallelEnv(tiny(OPEN9, [(4.5, 3.2, 0.0)], [(4.5, 5.0)]), obs_route=False, **QUIET)
+    assert plain.spec.obs_dim == plain.params.obs_grid_size ** 2 + 4 and "route_north" not in plain.spec.obs_names
+    o, _ = plain.reset(seed=0)
+    assert np.array_equal(o["uav_0"], obs["uav_0"][:-3])  # the paper's observation, unchanged
+    assert p2d_mod.env_options_for(plain.spec)["obs_route"] is False
+    assert p2d_mod.env_options_for(env.spec)["obs_route"] is True
 
 
 def test_field_of_view_masks_cells_behind() -> None:
@@ -286,9 +335,9 @@ def test_distance_per_step_is_speed_over_control_rate() -> None:
 def test_observed_velocity_scales_with_speed() -> None:
     env = P2DParallelEnv(tiny(OPEN9, [(1.5, 4.5, 90.0)], [(8.5, 8.5)]), **ONLY_TERMINAL)
     obs, _ = env.reset(seed=0)
-    assert obs["uav_0"][-2:] == pytest.approx([0.0, 1.0], abs=1e-7)  # east at the fastest speed
+    assert obs["uav_0"][-5:-3] == pytest.approx([0.0, 1.0], abs=1e-7)  # east at the fastest speed
     obs, *_ = env.step(act(env, 0.0, -1.0))  # 0.4 m/s of 0.5
-    assert obs["uav_0"][-2:] == pytest.approx([0.0, 0.8], abs=1e-6)
+    assert obs["uav_0"][-5:-3] == pytest.approx([0.0, 0.8], abs=1e-6)
     assert env.observation_space("uav_0").contains(obs["uav_0"])
 
 
@@ -304,14 +353,16 @@ def test_heading_only_form_flies_the_scenario_speed() -> None:
     assert env.spec.act_dim == 1 and env.spec.act_names == ("heading_change",)
     assert env.action_space("uav_0").shape == (1,)
     obs, _ = env.reset(seed=0)
-    assert obs["uav_0"][-2:] == pytest.approx([1.0, 0.0])  # divided by its only speed
+    assert obs["uav_0"][-5:-3] == pytest.approx([1.0, 0.0])  # divided by its only speed
     env.step(act(env, 0.0))
     assert env.positions_m[0] == pytest.approx([1.8, 4.5])
     with pytest.raises(ValueError, match="action of 2 value"):
         env.step({"uav_0": np.zeros(2, np.float32)})
-    assert p2d_mod.env_options_for(env.spec) == {"discrete": False, "speed_action": False}
+    assert p2d_mod.env_options_for(env.spec) == {"discrete": False, "speed_action": False, "obs_route": True}
     speed = P2DParallelEnv(tiny(OPEN9, [(1.5, 4.5, 0.0)], [(8.5, 8.5)]), discrete=True, n_choices=3)
-    assert p2d_mod.env_options_for(speed.spec) == {"discrete": True, "speed_action": True, "n_choices": 3}
+    assert p2d_mod.env_options_for(speed.spec) == {
+        "discrete": True, "speed_action": True, "obs_route": True, "n_choices": 3
+    }
     with pytest.raises(ValueError, match="not a P2D action spec"):
         p2d_mod.env_options_for({"act_dim": 3})
 

@@ -21,7 +21,7 @@ episode; ``worlds='procedural'`` draws a new world (obstacles, swarm size, start
 N is the largest swarm size and the UAVs beyond a world's swarm never fly (``active`` False from
 the start, zero observations, outcome 0).
 
-Observation (per UAV, float32, length ``G*G + 4`` with G = ``obs_grid_size``):
+Observation (per UAV, float32, length ``G*G + 4`` with G = ``obs_grid_size``, ``+ 3`` with ``obs_route``):
 
 - ``grid_rR_cC`` (G*G values, row-major, row 0 the northern-most): a G x G grid of cells of
   ``obs_cell_m``, north up and centred on the UAV; each value is the distance from the cell's
@@ -33,6 +33,11 @@ Observation (per UAV, float32, length ``G*G + 4`` with G = ``obs_grid_size``):
   extents (so in [-1, 1]).
 - ``vel_north``, ``vel_east``: velocity divided by the maximum speed (max_speed_m_s with the speed
   action, so their norm is the normalised speed; the constant speed without it: (cos psi, sin psi)).
+- with ``obs_route`` (the preset's default), ``route_north``, ``route_east``: unit vector from the
+  UAV towards the cell ``route_lookahead_cells`` steepest-descent moves past the cell its shortest
+  grid path runs through (the goal itself once that is the goal's cell; zero if unreachable), and
+  ``route_dist``: that path's length divided by north + east extent, clipped to [0, 1]. The
+  planner's next waypoint; without it (``obs_route=False``) the observation is the paper's.
 
 Reward (per UAV, per step it flies): ``reward_step`` + ``reward_progress_per_m`` * (decrease of the
 shortest-path distance to the goal, m) + ``reward_clearance`` * (change of the normalised clearance
@@ -120,6 +125,14 @@ class P2DParams:
     """Distances in the grid are divided by this and clipped to [0, 1], metres."""
     fov_deg: float
     """Field of view centred on the heading, degrees (360: all cells seen); unseen cells read 1."""
+    obs_route: bool
+    """Add the planner's route to the observation (``route_north``, ``route_east``: unit vector along
+    the shortest grid path, ``route_dist``: its length over the world's perimeter / 2): what a
+    ground station that knows the map uplinks as the next waypoint. False: the paper's local grid,
+    target and velocity only (the form the map-1 policies shipped before issue 15 fly)."""
+    route_lookahead_cells: int
+    """The route vector points at the cell this many steepest-descent moves past the nearest path cell
+    (larger: smoother, cuts corners more)."""
     reward_collision: float
     """Reward on the step a UAV crashes (negative)."""
     reward_target: float
@@ -192,6 +205,8 @@ class P2DParams:
         """Raise ValueError on values outside their meaningful range."""
         if not 0.0 < self.max_turn_deg <= 180.0:
             raise ValueError(f"max_turn_deg must be in (0, 180], got {self.max_turn_deg}")
+        if self.route_lookahead_cells < 0:
+            raise ValueError(f"route_lookahead_cells must be >= 0, got {self.route_lookahead_cells}")
         if self.obs_grid_size < 1 or self.obs_grid_size % 2 == 0:
             raise ValueError(f"obs_grid_size must be odd and positive, got {self.obs_grid_size}")
         for name in ("obs_cell_m", "obs_range_m", "clearance_cap_m", "ray_range_m"):
@@ -355,6 +370,62 @@ def _potential_m(geo: F64, goals_m: F64, sel: Any, frame: GridFrame, geodesic: b
     return best
 
 
+ROUTE_WALL_COST = 3.0
+"""Route field: entering a free cell next to an obstacle (8-neighbourhood) costs this many times a
+free cell, so the route runs down the middle of passages rather than along walls."""
+
+
+def _route_table(occupied: NDArray[np.bool_], goal_cells: NDArray[np.int64], steps: int) -> NDArray[np.int32]:
+    """(N, (H + 2) * (W + 2)) flat padded index of the cell ``steps`` moves down each goal's route
+    field from every cell (the goal cell, occupied and unreachable cells map to themselves).
+
+    The route field is the grid's Dijkstra field with :data:`ROUTE_WALL_COST` on cells beside
+    obstacles; a move goes to the neighbour with the least step cost + field, diagonals only
+    between two free cells (as :func:`flightsim.envs.grid_kernels.descend_path`).
+    """
+    h, w = occupied.shape
+    near = np.pad(occupied, 1, constant_values=True)
+    wall = np.zeros((h, w), dtype=bool)
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            wall |= near[1 + dr : 1 + dr + h, 1 + dc : 1 + dc + w]
+    cost = np.where(wall, ROUTE_WALL_COST, 1.0)
+    hp, wp = h + 2, w + 2
+    idx = np.arange(hp * wp, dtype=np.int64).reshape(hp, wp)
+    free = np.pad(~occupied, 1, constant_values=False)
+    cost_p = np.pad(cost, 1, constant_values=np.inf)
+    out = []
+    for gc in goal_cells:
+        field = np.pad(distance_field_fast(occupied, (int(gc[0]), int(gc[1])), cell_cost=cost), 1,
+                       constant_values=np.inf)  # fmt: skip
+        big = np.pad(field, 1, constant_values=np.inf)
+        bigc = np.pad(cost_p, 1, constant_values=np.inf)
+        bigf = np.pad(free, 1, constant_values=False)
+        best = np.full(field.shape, np.inf)
+        nxt = idx.copy()
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                if dr == 0 and dc == 0:
+                    continue
+                step = math.sqrt(2.0) if dr and dc else 1.0
+                win = (slice(1 + dr, 1 + dr + hp), slice(1 + dc, 1 + dc + wp))
+                v = big[win] + step * bigc[win]
+                if dr and dc:  # no corner cutting
+                    ok = bigf[1 + dr : 1 + dr + hp, 1 : 1 + wp] & bigf[1 : 1 + hp, 1 + dc : 1 + dc + wp]
+                    v = np.where(ok, v, np.inf)
+                # only move to a lower field value (the goal cell stays)
+                v = np.where(big[win] < field, v, np.inf)
+                better = v < best
+                best = np.where(better, v, best)
+                nxt = np.where(better, idx + dr * wp + dc, nxt)
+        flat = nxt.reshape(-1)
+        cur = np.arange(hp * wp)
+        for _ in range(steps):
+            cur = flat[cur]
+        out.append(cur.astype(np.int32))
+    return np.stack(out)
+
+
 class P2DMap:
     """One world's static geometry for P2D: occupancy, starts, goals, distance tables, A* references.
 
@@ -500,6 +571,12 @@ class P2DMap:
             off = float(np.hypot(*(self.frame.center_m(gc) - g)))
             geo.append(np.pad(f * self.frame.cell_m + off, 1, constant_values=np.inf))
         self._geo = np.stack(geo)  # (N, H + 2, W + 2)
+        # route look-ahead: flat padded index of the cell route_lookahead_cells moves down the route from each cell
+        self._route_next = (
+            _route_table(self.occupied, self.frame.cell_of(self.goals_m), self.params.route_lookahead_cells)
+            if self.params.obs_route
+            else None
+        )
         self._ref: dict[int, tuple[F64, float]] = {}
 
     # lookups (one world) -----------------------------------------------------------------------
@@ -574,7 +651,8 @@ class _Engine:
         self.offsets_m = np.stack([(half - rr) * p.obs_cell_m, (cc - half) * p.obs_cell_m], axis=-1).reshape(-1, 2)
         self.offset_bearing = np.arctan2(self.offsets_m[:, 1], self.offsets_m[:, 0])
         self.offset_is_centre = np.all(self.offsets_m == 0.0, axis=1)
-        self.obs_dim = g * g + 4
+        self.obs_route = p.obs_route
+        self.obs_dim = g * g + 4 + (3 if p.obs_route else 0)
         self.pair_reach_m = p.obs_range_m + half * p.obs_cell_m * math.sqrt(2.0) + 1e-9
         self.max_turn_rad = math.radians(p.max_turn_deg)
         self.speed_action = p.speed_action
@@ -590,6 +668,9 @@ class _Engine:
         self.occ_pad = np.zeros((b, *m.occ_pad.shape), dtype=bool)
         self.table = np.zeros((b, *m._table.shape), dtype=np.float32)
         self.geo = np.zeros((b, n, *m._geo.shape[1:]))
+        hp, wp = m._geo.shape[1:]
+        self.route_next = np.zeros((b, n, hp * wp), dtype=np.int32) if p.obs_route else None
+        self.goal_flat = np.zeros((b, n), dtype=np.int64)
         self.goals_m = np.zeros((b, n, 2))
         self.goal_radius_m = np.zeros((b, n))
         self.starts_m = np.zeros((b, n, 2))
@@ -621,6 +702,13 @@ class _Engine:
         self.table[b] = m._table
         self.geo[b, :k] = m._geo
         self.geo[b, k:] = m._geo[0]
+        if self.route_next is not None:
+            assert m._route_next is not None
+            self.route_next[b, :k] = m._route_next
+            self.route_next[b, k:] = m._route_next[0]
+        gc = m.frame.cell_of(m.goals_m)
+        gf = (gc[:, 0] + 1) * (m._geo.shape[2]) + gc[:, 1] + 1
+        self.goal_flat[b, :k], self.goal_flat[b, k:] = gf, gf[0]
         self.goals_m[b, :k], self.goals_m[b, k:] = m.goals_m, m.goals_m[0]
         self.goal_radius_m[b, :k], self.goal_radius_m[b, k:] = m.goal_radius_m, m.goal_radius_m[0]
         self.starts_m[b, :k], self.starts_m[b, k:] = m.starts_m, m.starts_m[0]
@@ -693,10 +781,37 @@ class _Engine:
         vel = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
         if self.speed_action:
             vel = vel * (self.speed[idx] / p.max_speed_m_s)[..., None]
-        out = np.concatenate([grid, target, vel], axis=-1).astype(np.float32)
+        parts = [grid, target, vel]
+        if self.route_next is not None:
+            parts.append(self._route_obs(pos, idx))
+        out = np.concatenate(parts, axis=-1).astype(np.float32)
         if self.streams is not None:
             out[~self.present[idx]] = 0.0
         return out
+
+    def _route_obs(self, pos: F64, idx: NDArray[np.int64] | slice) -> F64:
+        """(b, N, 3) route_north, route_east (unit vector towards the look-ahead cell of the route from
+        the UAV's cell; the goal itself once that is the goal's cell; zero where unreachable) and route_dist."""
+        sel = self._sel(idx, 2)
+        dist = _potential_m(self.geo, self.goals_m, sel, self.frame, True, pos)
+        f = self.frame
+        wp = self.geo.shape[3]
+        hp = self.geo.shape[2]
+        rows = np.clip(np.floor((f.north_max_m - pos[..., 0]) / f.cell_m).astype(np.int64), -1, hp - 2)
+        cols = np.clip(np.floor((pos[..., 1] - f.east_min_m) / f.cell_m).astype(np.int64), -1, wp - 2)
+        agent = np.arange(self.N)[None, :]
+        assert self.route_next is not None
+        tgt = self.route_next[sel, agent, (rows + 1) * wp + cols + 1]
+        aim = np.stack([f.north_max_m - (tgt // wp - 1 + 0.5) * f.cell_m,
+                        f.east_min_m + (tgt % wp - 1 + 0.5) * f.cell_m], axis=-1)  # fmt: skip
+        aim = np.where((tgt == self.goal_flat[idx])[..., None], self.goals_m[idx], aim)
+        d = aim - pos
+        norm = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
+        ok = np.isfinite(dist) & (norm > 1e-6)
+        unit = np.where(ok[..., None], d / np.where(ok, norm, 1.0)[..., None], 0.0)
+        scale = float(self.span_m[0] + self.span_m[1])
+        rd = np.where(np.isfinite(dist), np.minimum(dist / scale, 1.0), 1.0)
+        return np.concatenate([unit, rd[..., None]], axis=-1)
 
     # reset and step ----------------------------------------------------------------------------
 
@@ -837,7 +952,7 @@ class _Engine:
 
 def _spaces(engine: _Engine, discrete: bool, n_choices: int) -> tuple[gymnasium.spaces.Box, gymnasium.spaces.Space]:
     g2 = engine.p.obs_grid_size**2
-    low = np.concatenate([np.zeros(g2), -np.ones(4)]).astype(np.float32)
+    low = np.concatenate([np.zeros(g2), -np.ones(4), [-1.0, -1.0, 0.0] if engine.obs_route else []]).astype(np.float32)
     obs_space = gymnasium.spaces.Box(low=low, high=np.ones(engine.obs_dim, dtype=np.float32), dtype=np.float32)
     k = 2 if engine.speed_action else 1
     act_space: gymnasium.spaces.Space
@@ -848,6 +963,9 @@ def _spaces(engine: _Engine, discrete: bool, n_choices: int) -> tuple[gymnasium.
     return obs_space, act_space
 
 
+ROUTE_NAMES: tuple[str, ...] = ("route_north", "route_east", "route_dist")
+"""Names of the route components of the observation (``obs_route``)."""
+
 ACT_NAMES: tuple[str, ...] = ("heading_change", "speed_change")
 """Names of the action components (the speed action has both, the heading-only form the first)."""
 
@@ -856,6 +974,8 @@ def _spec(engine: _Engine, discrete: bool, n_choices: int) -> SpaceSpec:
     g = engine.p.obs_grid_size
     names = tuple(f"grid_r{r}_c{c}" for r in range(g) for c in range(g))
     names += ("target_north", "target_east", "vel_north", "vel_east")
+    if engine.obs_route:
+        names += ROUTE_NAMES
     k = 2 if engine.speed_action else 1
     return SpaceSpec(
         env="p2d",
@@ -871,9 +991,10 @@ def _spec(engine: _Engine, discrete: bool, n_choices: int) -> SpaceSpec:
 def env_options_for(spec: Mapping[str, Any] | SpaceSpec) -> dict[str, Any]:
     """The P2D options that give a policy's spec (a SpaceSpec or its dict, e.g. a sidecar's "spec").
 
-    ``{"discrete", "n_choices" (discrete only), "speed_action"}``: a policy whose actions are
-    [heading change, speed change] flies the speed action, one with a heading change only the
-    heading-only form (the map-1 policies shipped before issue 15).
+    ``{"discrete", "n_choices" (discrete only), "speed_action", "obs_route"}``: a policy whose
+    actions are [heading change, speed change] flies the speed action, one with a heading change
+    only the heading-only form (the map-1 policies shipped before issue 15); one whose observation
+    names include ``route_north`` observes the route.
     """
     d = dict(spec) if isinstance(spec, Mapping) else dataclasses.asdict(spec)
     names = tuple(d.get("act_names") or ())
@@ -882,6 +1003,8 @@ def env_options_for(spec: Mapping[str, Any] | SpaceSpec) -> dict[str, Any]:
         raise ValueError(f"not a P2D action spec: act_dim {act_dim}, act_names {list(names)} "
                          f"(expected {list(ACT_NAMES[:1])} or {list(ACT_NAMES)})")  # fmt: skip
     out: dict[str, Any] = {"discrete": bool(d.get("discrete", False)), "speed_action": act_dim == 2}
+    obs_names = tuple(d.get("obs_names") or ())
+    out["obs_route"] = ROUTE_NAMES[0] in obs_names if obs_names else False
     if out["discrete"]:
         out["n_choices"] = int(d.get("n_choices") or 5)
     return out
