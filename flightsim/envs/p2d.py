@@ -110,6 +110,10 @@ class P2DParams:
     """Speed action: the slowest a UAV flies, m/s (> 0: fixed-wing UAVs cannot hover)."""
     max_speed_m_s: float
     """Speed action: the fastest a UAV flies, m/s; velocities in the observation are divided by it."""
+    speed_setpoint: bool
+    """Speed action: the second action value commands a speed, [-1, 1] -> [min_speed_m_s, max_speed_m_s],
+    which the UAV reaches at up to max_speed_change_m_s per step (True); or it is the speed change
+    itself, v * max_speed_change_m_s (False: the speed integrates the actions)."""
     max_speed_change_m_s: float
     """Speed action: largest speed change per step, m/s: the action's second value [-1, 1] maps to
     [-max, +max] (the new speed is then clamped to [min_speed_m_s, max_speed_m_s])."""
@@ -860,7 +864,12 @@ class _Engine:
         heading = np.where(acted, _wrap(self.heading + a * self.max_turn_rad), self.heading)
         if self.speed_action:
             s = np.where(acted, np.clip(np.nan_to_num(np.zeros_like(a) if dv is None else dv), -1.0, 1.0), 0.0)
-            speed = np.clip(self.speed + s * p.max_speed_change_m_s, p.min_speed_m_s, p.max_speed_m_s)
+            if p.speed_setpoint:
+                cmd = p.min_speed_m_s + 0.5 * (s + 1.0) * (p.max_speed_m_s - p.min_speed_m_s)
+                change = np.clip(cmd - self.speed, -p.max_speed_change_m_s, p.max_speed_change_m_s)
+                speed = np.clip(self.speed + change, p.min_speed_m_s, p.max_speed_m_s)
+            else:
+                speed = np.clip(self.speed + s * p.max_speed_change_m_s, p.min_speed_m_s, p.max_speed_m_s)
             speed = np.where(acted, speed, self.speed)
             step_m = speed * self.dt_s
         else:
@@ -911,7 +920,11 @@ class _Engine:
             + p.reward_collision * crash
         )
         if self.speed_action:
-            reward = reward - p.reward_speed_change * s * s
+            if p.speed_setpoint:  # the speed change flown, as a fraction of the largest
+                dvn = (speed - self.speed) / max(p.max_speed_change_m_s, 1e-12)
+                reward = reward - p.reward_speed_change * dvn * dvn
+            else:
+                reward = reward - p.reward_speed_change * s * s
         reward = np.where(acted, reward, 0.0)
         terminated = crash | reached
         # state update (agents that had ended stay frozen)
