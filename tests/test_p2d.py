@@ -341,6 +341,22 @@ def test_observed_velocity_scales_with_speed() -> None:
     assert env.observation_space("uav_0").contains(obs["uav_0"])
 
 
+def test_speed_setpoint_form() -> None:
+    # the second action value commands a speed in [0.2, 0.5] m/s, reached at up to 0.1 m/s per step
+    opts = {**ONLY_TERMINAL, "speed_setpoint": True, "reward_speed_change": 0.5}
+    env = P2DParallelEnv(tiny(OPEN9, [(1.5, 4.5, 0.0)], [(8.5, 8.5)]), **opts)
+    env.reset(seed=0)
+    speeds = []
+    for _ in range(4):
+        _, rew, *_ = env.step(act(env, 0.0, -1.0 / 3.0))  # command 0.2 + (2/3) / 2 * 0.3 = 0.3 m/s
+        speeds.append(float(env.speeds_m_s[0]))
+    assert speeds == pytest.approx([0.4, 0.3, 0.3, 0.3])
+    assert rew["uav_0"] == pytest.approx(env.params.reward_step)  # no change flown: no penalty
+    env.reset(seed=0)
+    _, rew, *_ = env.step(act(env, 0.0, -1.0))  # command 0.2: the largest change, 0.1 m/s, is flown
+    assert rew["uav_0"] == pytest.approx(env.params.reward_step - 0.5)
+
+
 def test_speed_change_penalty() -> None:
     env = P2DParallelEnv(tiny(OPEN9, [(1.5, 4.5, 0.0)], [(8.5, 8.5)]), **{**ONLY_TERMINAL, "reward_speed_change": 0.5})
     env.reset(seed=0)
