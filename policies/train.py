@@ -435,6 +435,7 @@ def train(job: TrainSpec) -> dict[str, Any]:
         bar = tqdm(total=job.steps, initial=step, unit="step", dynamic_ncols=True, desc=f"{job.algo} {job.env}")
     t0 = time.perf_counter()
     last_log_t, last_log_step = t0, step
+    transitions = 0  # agent transitions since the last log: agents that acted (procedural worlds fly fewer than n)
     losses: dict[str, list[float]] = {}
     next_eval = (step // eval_every + 1) * eval_every
     next_ckpt = (step // ckpt_every + 1) * ckpt_every
@@ -450,6 +451,7 @@ def train(job: TrainSpec) -> dict[str, Any]:
             for k, v in agent.observe(obs, from_env_actions(actions, spec), st, nxt).items():
                 losses.setdefault(k, []).append(v)
             ep_ret += np.where(st.active, st.rewards, 0.0)
+            transitions += int(np.count_nonzero(st.active))
             ep_len += 1
             for i in np.flatnonzero(reset):
                 flew = _flew(st.info, i, n)
@@ -465,7 +467,9 @@ def train(job: TrainSpec) -> dict[str, Any]:
             if step >= next_log or step >= job.steps:
                 now = time.perf_counter()
                 rate = (step - last_log_step) / max(now - last_log_t, 1e-9)
-                row = {"train/steps_per_s": rate, "train/agent_transitions_per_s": rate * n}
+                per_s = transitions / max(now - last_log_t, 1e-9)
+                row = {"train/steps_per_s": rate, "train/agent_transitions_per_s": per_s}
+                transitions = 0
                 if recent:
                     row["train/episode_return"] = float(np.mean(recent))
                 if recent_goal:
