@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 from autopilot.params import ParamStore
+from flightsim.constants import G_M_S2
 
-G_M_S2 = 9.80665
 _DEG = math.pi / 180.0
 
 

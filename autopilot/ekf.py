@@ -31,8 +31,9 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
 
+from flightsim.constants import G_M_S2
+
 FloatArray = NDArray[np.float64]
-G_M_S2 = 9.80665
 
 
 def quat_to_rot(q: FloatArray) -> FloatArray:

@@ -14,10 +14,11 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from flightsim.constants import WGS84_A_M, WGS84_E2
 from flightsim.geodesy import GeodeticOrigin
 
-_A = 6378137.0
-_E2 = 6.69437999014e-3
+_A = WGS84_A_M
+_E2 = WGS84_E2
 
 
 class LocalGeodetic:

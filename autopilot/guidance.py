@@ -15,8 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from flightsim.constants import G_M_S2
+
 FloatArray = NDArray[np.float64]
-G_M_S2 = 9.80665
 
 
 @dataclass

@@ -43,8 +43,8 @@ simulated time with speedup 1, so the pilot then behaves the same however fast t
 poll so the loop can decode while the SITL steps and act only between steps.
 
 No torch, gymnasium or training code here (tests/test_layering.py): the policy is any callable
-obs (M, obs_dim) float32 -> actions (M, 2); :func:`load_onnx_policy` imports
-``policies.onnx_policy`` (onnxruntime + numpy only) when called.
+obs (M, obs_dim) float32 -> actions (M, 2); :func:`load_onnx_policy` reads
+an exported policy with :mod:`deploy.onnx_policy` (onnxruntime + numpy only).
 """
 
 from __future__ import annotations
@@ -68,6 +68,7 @@ from pymavlink.dialects.v20 import common as M  # noqa: E402
 
 from autopilot.geo import LocalGeodetic  # noqa: E402
 from autopilot.modes import FlightMode, mode_from_custom_mode  # noqa: E402
+from deploy.onnx_policy import load_policy  # noqa: E402
 from flightsim.geodesy import GeodeticOrigin  # noqa: E402
 from flightsim.policy_io import (  # noqa: E402
     ACTION_NAMES,
@@ -144,9 +145,7 @@ def load_preset_configs(
 
 
 def load_onnx_policy(path: str | Path, env_spec: dict[str, Any] | None = None) -> Any:
-    """An exported policy (policies.onnx_policy: onnxruntime + numpy), checked against env_spec."""
-    from policies.onnx_policy import load_policy
-
+    """An exported policy (deploy.onnx_policy: onnxruntime + numpy), checked against env_spec."""
     return load_policy(path, env_spec)
 
 

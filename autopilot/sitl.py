@@ -55,8 +55,8 @@ import numpy as np
 from pymavlink.dialects.v20 import common as M
 
 from autopilot.node import Ports, VehicleNode
+from autopilot.ray_frame import RayFrame, ray_quaternions
 from autopilot.signing import LinkSigning, key_for
-from autopilot.telemetry import RayFrame, ray_quaternions
 from autopilot.transport import RX_DATAGRAMS_PER_TICK, bind_udp
 from autopilot.vehicle import SensorSample, TruthSample, Vehicle
 from flightsim.aircraft import Aircraft

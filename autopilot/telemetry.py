@@ -15,7 +15,6 @@ from __future__ import annotations
 import math
 import struct
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -23,6 +22,7 @@ from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.wire import Encoded, packer, truncate
+from flightsim.constants import G_M_S2
 
 if TYPE_CHECKING:
     from autopilot.vehicle import Vehicle
@@ -56,31 +56,6 @@ CAPABILITIES = (
     | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
     | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
 )
-
-
-@dataclass
-class RayFrame:
-    """The latest ray distances of one vehicle."""
-
-    distance_m: FloatArray
-    """(R,) distances, m (range_m where nothing is hit)."""
-    quats: FloatArray
-    """(R, 4) per-ray orientation quaternions (w, x, y, z) in the body frame."""
-    range_m: float
-
-
-def ray_quaternions(dirs_body: FloatArray) -> FloatArray:
-    """(R, 4) quaternions rotating body x onto each (R, 3) unit ray direction (yaw then pitch)."""
-    out = np.zeros((len(dirs_body), 4))
-    for k, d in enumerate(dirs_body):
-        yaw = math.atan2(d[1], d[0])
-        pitch = math.atan2(-d[2], math.hypot(d[0], d[1]))  # positive = up
-        # body x -> direction: yaw about z, then pitch about the new y (in z-down axes a positive
-        # rotation about y lifts the nose: R_y(pitch) x = (cos, 0, -sin))
-        cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-        cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-        out[k] = (cy * cp, -sy * sp, cy * sp, sy * cp)
-    return out
 
 
 def _time_ms(v: Vehicle) -> int:
@@ -261,7 +236,7 @@ def hil_state_quaternion(v: Vehicle) -> Any:
     from autopilot.ekf import quat_from_euler
 
     q = quat_from_euler(*t.euler_rad)
-    acc_mg = np.asarray(t.accel_body_m_s2) / 9.80665 * 1000.0
+    acc_mg = np.asarray(t.accel_body_m_s2) / G_M_S2 * 1000.0
     vel = t.vel_ned_m_s
     return M.MAVLink_hil_state_quaternion_message(
         _time_us(v), [float(x) for x in q], float(t.rates_rad_s[0]), float(t.rates_rad_s[1]),

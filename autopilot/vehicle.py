@@ -40,14 +40,14 @@ from autopilot.guidance import L1Gains, L1Guidance
 from autopilot.mission import LOITER_COMMANDS, POSITION_COMMANDS, MissionItem
 from autopilot.modes import FlightMode
 from autopilot.params import ParamStore
-from autopilot.telemetry import RayFrame
+from autopilot.ray_frame import RayFrame
+from flightsim.constants import G_M_S2
 from flightsim.geodesy import GeodeticOrigin
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 M = mavlink
 _DEG = math.pi / 180.0
-G_M_S2 = 9.80665
 ARM_FORCE_MAGIC = 21196.0
 EKF_RATE_DIVIDER = 2
 """The navigation EKF runs at control_hz / EKF_RATE_DIVIDER."""

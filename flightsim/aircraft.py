@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from flightsim import properties as P
+from flightsim.constants import KG_M3_PER_SLUG_FT3, KG_PER_SLUG, M_PER_FT, N_PER_LBF
 from flightsim.geodesy import GeodeticOrigin
 from flightsim.models import MODELS_ROOT
 
@@ -35,10 +36,22 @@ FloatArray = NDArray[np.float64]
 MODELS_DIR = str(MODELS_ROOT)
 """JSBSim root directory shipped with the package (aircraft/, engine/, systems/)."""
 
-M_PER_FT = 0.3048
-N_PER_LBF = 4.4482216152605
-KG_PER_SLUG = 14.593902937206364
-KG_M3_PER_SLUG_FT3 = KG_PER_SLUG / M_PER_FT**3
+
+# Columns of the raw per-aircraft rows a swarm reads for the whole fleet at once (JSBSim units):
+# Aircraft.pose_getters -> (N, POSE_COLUMNS), Aircraft.kinematics_getters -> (N, KIN_COLUMNS).
+POSE_LAT_DEG, POSE_LON_DEG, POSE_ALT_FT = 0, 1, 2
+POSE_EULER_RAD = slice(3, 6)
+"""roll, pitch, yaw, rad."""
+POSE_COLUMNS = 6
+KIN_VEL_NED_FT_S = slice(0, 3)
+"""v_north, v_east, v_down, ft/s."""
+KIN_BODY_RATES_RAD_S = slice(3, 6)
+"""p, q, r, rad/s."""
+KIN_FORCE_BODY_LBF = slice(6, 9)
+"""f_x, f_y, f_z (aerodynamic + propulsive + ground), lbf."""
+KIN_AIRSPEED_FT_S = 9
+KIN_MASS_SLUG = 10
+KIN_COLUMNS = 11
 
 # Below ~60 Hz the shipped model's ground-contact springs (after a crash) and, below ~30 Hz, its
 # propeller-RPM integration go numerically unstable.

@@ -59,6 +59,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from flightsim.constants import G_M_S2
 from flightsim.policy_io import (
     ACTION_NAMES,
     CommandConfig,
@@ -235,7 +236,7 @@ class AvoidancePilot:
         from_cp = (from_cp + math.pi) % (2.0 * math.pi) - math.pi
         roll, _ = self.roll_pitch_rad(x)
         speed = np.maximum(np.hypot(vel1[:, 0], vel1[:, 1]), 5.0)
-        from_bank = 9.80665 * np.tan(roll) / speed * dt
+        from_bank = G_M_S2 * np.tan(roll) / speed * dt
         return np.asarray(np.where(same, from_cp, from_bank))
 
     def _remember(self, x: FloatArray) -> FloatArray:

@@ -50,12 +50,12 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from flightsim.constants import G_M_S2
 from flightsim.geometry import rotations_ned_from_body
 
 FloatArray = NDArray[np.float64]
 ObsFrame = Literal["heading", "body"]
 
-G_M_S2 = 9.80665
 """Standard gravity, m/s^2."""
 N_RAYS_PAPER = 15
 """The paper's ray count (3 planes x 5 rays)."""

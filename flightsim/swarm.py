@@ -26,7 +26,21 @@ import jsbsim
 import numpy as np
 from numpy.typing import NDArray
 
-from flightsim.aircraft import KG_PER_SLUG, M_PER_FT, N_PER_LBF, Aircraft, AircraftError, AircraftState
+from flightsim.aircraft import (
+    KIN_AIRSPEED_FT_S,
+    KIN_BODY_RATES_RAD_S,
+    KIN_COLUMNS,
+    KIN_FORCE_BODY_LBF,
+    KIN_MASS_SLUG,
+    KIN_VEL_NED_FT_S,
+    POSE_ALT_FT,
+    POSE_COLUMNS,
+    POSE_EULER_RAD,
+    Aircraft,
+    AircraftError,
+    AircraftState,
+)
+from flightsim.constants import G_M_S2, KG_PER_SLUG, M_PER_FT, N_PER_LBF
 from flightsim.geodesy import GeodeticOrigin
 from flightsim.geometry import rotations_ned_from_body
 from flightsim.rays import RayHits, RayLayout, RaySensor
@@ -79,6 +93,12 @@ class SwarmEvent:
     """Readable description, e.g. 'obstacle 3 (box)', 'ground', 'UAV 2'."""
     contact: Contact | None = None
     """The contact behind a collision (indices in it are fleet indices)."""
+
+
+NORTH, EAST, DOWN = 0, 1, 2
+"""Columns of SwarmTruth's (N, 3) NED arrays (pos_ned_m, vel_ned_m_s)."""
+ROLL, PITCH, YAW = 0, 1, 2
+"""Columns of SwarmTruth.euler_rad (N, 3)."""
 
 
 @dataclass(frozen=True)
@@ -239,7 +259,9 @@ class Swarm:
             self._bind()
         n = len(self._bound)
         # one flat pass over bound readers: (N, 6) of lat, lon, alt (ft, scaled below), roll, pitch, yaw
-        raw = np.fromiter(map(operator.call, self._pose_getters), dtype=float, count=6 * n).reshape(n, 6)
+        raw = np.fromiter(map(operator.call, self._pose_getters), dtype=float, count=POSE_COLUMNS * n).reshape(
+            n, POSE_COLUMNS
+        )
         self._kin = None  # called from outside too (after aircraft were replaced): truth() reads afresh
         self._pending: FloatArray | None = None
         self._free_ref = None  # called from outside after aircraft were moved or replaced
@@ -309,7 +331,7 @@ class Swarm:
                     if not -_HUGE < k[9] + g_udot() + g_watch3() + alt_ft + lat < _HUGE:
                         watch_ok = False
                 self._watch_ok = watch_ok
-                self._kin = np.array(kin).reshape(n, 11)
+                self._kin = np.array(kin).reshape(n, KIN_COLUMNS)
             elif commands is not None:
                 for (run, g0, g1, g2, g3, g4, g5, sa, se, sr, st), cmd in zip(
                     self._command_items, commands, strict=True
@@ -334,11 +356,11 @@ class Swarm:
         except jsbsim.BaseError as exc:
             # the aircraft being stepped is the one after those already read
             self._bound[len(poses) // 6].raise_step_failure(exc)
-        return np.array(poses).reshape(n, 6)
+        return np.array(poses).reshape(n, POSE_COLUMNS)
 
     def _set_poses(self, raw: FloatArray) -> None:
         """Take raw poses (N, 6) (lat, lon deg, alt ft, roll, pitch, yaw rad): checks and converts them."""
-        raw[:, 2] *= M_PER_FT
+        raw[:, POSE_ALT_FT] *= M_PER_FT
         if not math.isfinite(float(raw.sum())):  # any NaN or inf (or a harmless overflow) -> look closer
             for i in np.flatnonzero(~np.isfinite(raw).all(axis=1)):
                 self.aircraft[i].check_finite()
@@ -346,7 +368,7 @@ class Swarm:
                     f"UAV {self.aircraft[i].name!r}: non-finite position or attitude at t = {self.time_s:.4f} s"
                 )
         self._pos = self.origin.rows_to_ned(raw)
-        self._euler = raw[:, 3:]
+        self._euler = raw[:, POSE_EULER_RAD]
         self._rot: FloatArray | None = None
 
     def _sync(self) -> None:
@@ -491,7 +513,7 @@ class Swarm:
         if margin > 0.0:
             self._free_ref = raw_ft
             self._free_m = margin
-            self._free_h_max_m = float(raw_ft[:, 2].max()) * M_PER_FT
+            self._free_h_max_m = float(raw_ft[:, POSE_ALT_FT].max()) * M_PER_FT
             self._free_since = self.steps
             mask = np.zeros(self.count, dtype=bool)
             mask[idx] = True
@@ -586,16 +608,18 @@ class Swarm:
         # physics step (right after each aircraft's step), or now in one flat pass over bound readers
         k = self._kin if self._kin is not None and self._kin_step == self.steps else None
         if k is None:
-            k = np.fromiter(map(operator.call, self._kinematics_getters), dtype=float, count=11 * n).reshape(n, 11)
-        f_per_m = N_PER_LBF / (k[:, 10] * KG_PER_SLUG)
-        vel, rates = k[:, 0:3] * M_PER_FT, k[:, 3:6].copy()
-        force, airspeed = k[:, 6:9] * f_per_m[:, None], k[:, 9] * M_PER_FT
+            k = np.fromiter(map(operator.call, self._kinematics_getters), dtype=float, count=KIN_COLUMNS * n).reshape(
+                n, KIN_COLUMNS
+            )
+        f_per_m = N_PER_LBF / (k[:, KIN_MASS_SLUG] * KG_PER_SLUG)
+        vel, rates = k[:, KIN_VEL_NED_FT_S] * M_PER_FT, k[:, KIN_BODY_RATES_RAD_S].copy()
+        force, airspeed = k[:, KIN_FORCE_BODY_LBF] * f_per_m[:, None], k[:, KIN_AIRSPEED_FT_S] * M_PER_FT
         if not self.alive.all():
             dead = ~self.alive
             vel[dead] = 0.0
             rates[dead] = 0.0
             airspeed[dead] = 0.0
-            force[dead] = [0.0, 0.0, -9.80665]  # at rest on whatever it hit
+            force[dead] = [0.0, 0.0, -G_M_S2]  # at rest on whatever it hit
         return SwarmTruth(
             time_s=self.time_s,
             pos_ned_m=self._pos.copy(),

@@ -3,7 +3,7 @@
 A *policy* is anything callable as ``policy(obs) -> actions`` with obs (M, obs_dim) float32 and
 actions (M, act_dim) (float32 in [-1, 1], or int64 choices when discrete), with a ``spec`` dict of
 :class:`~flightsim.envs.api.SpaceSpec` fields and, optionally, ``check(env_spec)`` raising on a
-mismatch (:class:`policies.onnx_policy.OnnxPolicy` is one), and, if it keeps a memory, ``reset()``
+mismatch (:class:`deploy.onnx_policy.OnnxPolicy` is one), and, if it keeps a memory, ``reset()``
 (called at every episode's start). The string ``"scripted"`` flies the non-learned baseline
 instead: in Course3D :class:`flightsim.avoidance.AvoidancePilot` (guidance with reactive avoidance
 from the same rays, flown through the environment like a policy), in P2D
@@ -11,7 +11,7 @@ from the same rays, flown through the environment like a policy), in P2D
 with the speed action).
 
 Episode k is seeded ``seed + k``. Every UAV's episode becomes one
-:class:`~ground_station.metrics.Trajectory`; :mod:`ground_station.metrics` turns them into the
+:class:`~flightsim.episode.Trajectory`; :mod:`flightsim.metrics` turns them into the
 paper's metrics, the same code the MAVLink ground station uses.
 """
 
@@ -28,7 +28,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ground_station.metrics import Outcome, RunMetrics, Trajectory, run_metrics
+from deploy.spec import spec_differences
+from flightsim.episode import EpisodeRecorder, Trajectory
+from flightsim.metrics import RunMetrics, run_metrics
 from ground_station.stats import Summary, summarize
 
 FloatArray = NDArray[np.float64]
@@ -49,10 +51,6 @@ SUMMARY_KEYS = (
     "return",
 )
 """Per-episode swarm values summarised over episodes (means over UAVs; completed/crashed are counts)."""
-
-# Course3D outcome codes (flightsim.envs.course3d.OUTCOME_NAMES) -> the metrics' outcomes:
-# a checkpoint timeout is the paper's "stuck" ('∞'), leaving the world counts as a crash ('X')
-_C3D_OUTCOMES: dict[int, Outcome] = {0: "running", 1: "done", 2: "crashed", 3: "stuck", 4: "crashed", 5: "timeout"}
 
 
 class EvaluationError(ValueError):
@@ -123,30 +121,6 @@ def _spec_of(policy: Policy) -> dict[str, Any]:
 
 class SpecMismatch(EvaluationError):
     """The policy's observation/action spec is not the environment's."""
-
-
-def spec_differences(policy_spec: dict[str, Any], env_spec: Any) -> list[str]:
-    """Short descriptions of how a policy's spec differs from an environment's SpaceSpec ([] if it fits).
-
-    Name lists are compared only where the policy lists names, and reported by their first
-    difference, so the message stays one short line.
-    """
-    out = []
-    for k in ("env", "obs_dim", "act_dim", "discrete"):
-        a, b = policy_spec.get(k), getattr(env_spec, k)
-        if a is not None and a != b:
-            out.append(f"{k} {a!r} (environment: {b!r})")
-    if env_spec.discrete and policy_spec.get("discrete") and policy_spec.get("n_choices") != env_spec.n_choices:
-        out.append(f"n_choices {policy_spec.get('n_choices')!r} (environment: {env_spec.n_choices!r})")
-    if not out:
-        for k in ("obs_names", "act_names"):
-            a, b = list(policy_spec.get(k) or []), list(getattr(env_spec, k))
-            if a and b and a != b:
-                i = next((j for j, (x, y) in enumerate(zip(a, b, strict=False)) if x != y), min(len(a), len(b)))
-                x = a[i] if i < len(a) else "<end>"
-                y = b[i] if i < len(b) else "<end>"
-                out.append(f"{k}[{i}] {x!r} (environment: {y!r})")
-    return out
 
 
 def _check_policy(policy: Policy, env_spec: Any, scenario_name: str) -> None:
@@ -263,43 +237,10 @@ def _p2d_runner(
 # --- Course3D --------------------------------------------------------------------------------------
 
 
-def _c3d_trajectories(
-    times: list[float],
-    pos: list[FloatArray],
-    rays: list[FloatArray],
-    seg: list[NDArray[np.int64]],
-    end: NDArray[np.int64],
-    outcomes: list[Outcome],
-    reached: list[list[float]],
-    goals: FloatArray,
-    collisions: NDArray[np.int64],
-) -> list[Trajectory]:
-    t = np.asarray(times)
-    p = np.stack(pos)
-    r = np.stack(rays)
-    sg = np.stack(seg)
-    out = []
-    for i in range(p.shape[1]):
-        e = int(end[i]) + 1 if end[i] >= 0 else len(t)
-        out.append(
-            Trajectory(
-                time_s=t[:e],
-                pos_m=p[:e, i].copy(),
-                goal_m=goals[i].copy(),
-                segment=sg[:e, i].copy(),
-                outcome=outcomes[i],
-                ray_dist_m=r[:e, i].copy(),
-                reached_time_s=tuple(reached[i]),
-                collisions=int(collisions[i]),
-            )
-        )
-    return out
-
-
 def _course3d_runner(
     scn: Any, policy: Policy, count: int | None, episode_limit_s: float | None
 ) -> Callable[[int], EpisodeRecord]:
-    from flightsim.envs.course3d import Course3DCore
+    from flightsim.envs.course3d import Course3DCore, episode_outcomes
 
     spec = _spec_of(policy)
     core = Course3DCore(scn, count=count, discrete=bool(spec.get("discrete", False)), episode_limit_s=episode_limit_s)
@@ -311,29 +252,21 @@ def _course3d_runner(
         if callable(reset):
             reset()  # a policy with a memory (the scripted pilot) starts every episode afresh
         st = core.last_step
-        times, pos, rays, seg = (
-            [st.truth.time_s],
-            [st.truth.pos_ned_m],
-            [st.rays.distance_m],
-            [core.course.next_index.copy()],
-        )
-        end = np.full(core.n, -1, dtype=np.int64)
+        rec = EpisodeRecorder(core.n)
+        rec.record(st.truth.time_s, st.truth.pos_ned_m, st.rays.distance_m, core.course.next_index)
         collisions = np.zeros(core.n, dtype=np.int64)
         while not core.done:
             obs, _, term, trunc, active = core.step(np.asarray(policy(obs)))
             st = core.last_step
-            times.append(st.truth.time_s)
-            pos.append(st.truth.pos_ned_m)
-            rays.append(st.rays.distance_m)
-            seg.append(core.course.next_index.copy())
+            rec.record(st.truth.time_s, st.truth.pos_ned_m, st.rays.distance_m, core.course.next_index)
             for e in st.events:
                 if e.kind == "collision" and active[e.uav]:
                     collisions[e.uav] += 1
-            end[(term | trunc) & (end < 0)] = len(times) - 1
-        outcomes = [_C3D_OUTCOMES[int(c)] for c in core.outcome]
-        trajs = _c3d_trajectories(
-            times, pos, rays, seg, end, outcomes, core.course.reached_s, core.course.targets_ned_m[:, -1], collisions
+            rec.end_where(term | trunc)
+        trajs = rec.trajectories(
+            episode_outcomes(core.outcome), core.course.reached_s, core.course.targets_ned_m[:, -1], collisions
         )
+        times = rec.times_s
         return EpisodeRecord(s, trajs, np.asarray(core.episode_return, dtype=float).copy(), float(times[-1] - times[0]))
 
     return run

@@ -22,7 +22,7 @@
    ends the episode at the next :meth:`GroundStation.update`, after the samples received with it:
    in swarm fly's lockstep loop the last sample is the one at the end of the decision period of the
    crash, as Course3D records the step in which a UAV crashed.
-5. **Record.** Per UAV a :class:`~ground_station.metrics.Trajectory` (positions at the position
+5. **Record.** Per UAV a :class:`~flightsim.episode.Trajectory` (positions at the position
    samples; ray distances at the latest DISTANCE_SENSOR readings, asked at ``ray_hz``; readings of
    the sample's own time, which follow its position in the SITL's datagram, replace the older ones).
 
@@ -42,9 +42,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flightsim.course import CourseProgress
+from flightsim.episode import Outcome, Trajectory
 from flightsim.scenario import Scenario, start_poses, to3
 from ground_station.link import GcsLink, M
-from ground_station.metrics import Outcome, Trajectory
 
 FloatArray = NDArray[np.float64]
 

@@ -595,8 +595,8 @@ def _run_eval(unit: Unit, work: Path, inputs: dict[str, bytes]) -> tuple[dict[st
 
     import numpy as np
 
+    from deploy.onnx_policy import load_policy
     from ground_station.evaluation import evaluate, metrics_document, trajectory_arrays
-    from policies.onnx_policy import load_policy
 
     (work / "policy.onnx").write_bytes(inputs["policy.onnx"])
     (work / "policy.onnx.json").write_bytes(inputs["policy.onnx.json"])

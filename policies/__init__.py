@@ -11,7 +11,7 @@ Modules (nothing here is imported by ``import policies``; torch loads only with 
   ``logger`` (CSV + TensorBoard), ``config`` (presets in ``presets/``, validation).
 * ``train`` -- the shared loop: ``train(TrainSpec(...))``, evaluation, atomic checkpoints, resume.
 * ``export`` -- ``export_run(run_dir, out)``: the actor as ONNX + JSON sidecar.
-* ``onnx_policy`` -- ``load_policy(path, env_spec)``: onnxruntime + numpy only, refuses a spec mismatch.
+* the exported policy runs without torch through :mod:`deploy.onnx_policy` (the deployment package).
 * ``gym_adapter`` -- ``GymBatched``: B copies of a Gymnasium env as a BatchedEnv (N = 1).
 * ``toy_envs`` -- tiny batched envs with known optima (``toy:bandit``, ``toy:bandit-discrete``, ``toy:signal``).
 """

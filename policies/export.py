@@ -4,7 +4,7 @@ The ONNX graph maps ``obs`` (batch, obs_dim) float32 to ``action`` (batch, act_d
 [-1, 1] for continuous actions, int64 choice indices for discrete ones. Observation
 normalisation, when the run used it, is inside the graph. The sidecar ``<file>.json`` holds the
 SpaceSpec fields, environment, algorithm, scenario, run folder, checkpoint step and the file's
-sha256; :mod:`policies.onnx_policy` reads both without torch.
+sha256; :mod:`deploy.onnx_policy` reads both without torch.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from policies.onnx_policy import POLICY_FORMAT, sidecar_path
+from deploy.onnx_policy import POLICY_FORMAT, sidecar_path
 from policies.train import agent_from_run
 
 

@@ -63,7 +63,7 @@ def _load(args: argparse.Namespace, scn: Any) -> tuple[str, Any, str, dict[str, 
     if args.policy == "scripted":
         # the scripted baseline of the scenario's environment: 2D maps are P2D
         return ("p2d" if scn.dim == 2 else "course3d"), "scripted", "scripted", {}
-    from policies.onnx_policy import PolicyFileError, load_policy
+    from deploy.onnx_policy import PolicyFileError, load_policy
 
     path = Path(args.policy)
     if not path.is_file():

@@ -15,7 +15,7 @@ def add_parser(sub: Any) -> None:
         help="export a trained run's policy as ONNX with a JSON spec sidecar",
         description="Write the run's actor as ONNX (deterministic action: the mean or argmax; obs (batch, obs_dim) "
         "float32 -> action (batch, act_dim)) and OUT.json describing the observation and action spec, "
-        "environment, algorithm, scenario and training run. onnxruntime alone runs it (policies.onnx_policy).",
+        "environment, algorithm, scenario and training run. onnxruntime alone runs it (deploy.onnx_policy).",
     )
     p.add_argument("run_dir", metavar="RUN_DIR", type=Path, help="a run folder written by 'swarm train'")
     p.add_argument("--out", metavar="FILE", type=Path, default=None, help="ONNX file (default RUN_DIR/policy.onnx)")

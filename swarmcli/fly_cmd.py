@@ -145,7 +145,7 @@ def _load_policy(arg: str, scn: Any) -> tuple[Any, str, bool]:
 
         return AvoidancePilot.for_scenario(scn), "scripted", False
     n_rays = len(scn.sensors.rays.planes_deg) * scn.sensors.rays.per_plane
-    from policies.onnx_policy import PolicyFileError, PolicySpecError
+    from deploy.onnx_policy import PolicyFileError, PolicySpecError
 
     path = Path(arg)
     if not path.is_file():

@@ -91,9 +91,10 @@ def fly(scn: Any, count: int | None, seed: int, max_time_s: float | None, progre
     from tqdm import tqdm
 
     from flightsim.course import CourseProgress
+    from flightsim.episode import Trajectory
+    from flightsim.metrics import run_metrics
     from flightsim.pilot import CheckpointPilot
     from flightsim.swarm import Swarm
-    from ground_station.metrics import Trajectory, run_metrics
 
     swarm = Swarm(scn, count=count, seed=seed)
     n = swarm.count

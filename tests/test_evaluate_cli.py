@@ -38,8 +38,8 @@ def make_policy(path: Path, env: str, obs_dim: int | None = None, sidecar: bool 
     (``obs_dim`` overrides the spec's, for a mismatched policy)."""
     import torch
 
+    from deploy.onnx_policy import POLICY_FORMAT
     from policies.export import export_onnx
-    from policies.onnx_policy import POLICY_FORMAT
 
     spec = _spec(env)
     if obs_dim is not None:

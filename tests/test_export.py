@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from policies.onnx_policy import PolicyFileError, PolicySpecError, load_policy
+from deploy.onnx_policy import PolicyFileError, PolicySpecError, load_policy
 from policies.train import agent_from_run
 from swarmcli.main import main
 
@@ -93,7 +93,7 @@ def test_onnx_policy_loads_and_runs_without_torch(tmp_path: Path) -> None:
     code = (
         "import sys; sys.modules['torch'] = None\n"
         "import numpy as np\n"
-        "from policies.onnx_policy import load_policy\n"
+        "from deploy.onnx_policy import load_policy\n"
         f"p = load_policy({str(tmp_path / 'p.onnx')!r}, {{'env': 'toy:bandit', 'obs_dim': 2, 'act_dim': 2, "
         "'discrete': False})\n"
         "print(p(np.zeros((3, 2), np.float32)).shape)\n"

@@ -86,7 +86,7 @@ def test_live_view_renders_in_place_and_as_lines() -> None:
 def test_observation_from_mavlink_equals_the_training_builder() -> None:
     """Truth state of a Course3D core -> the SITL's telemetry encodings -> pilot telemetry -> observation."""
     from autopilot.geo import LocalGeodetic
-    from autopilot.telemetry import ray_quaternions
+    from autopilot.ray_frame import ray_quaternions
     from flightsim.envs.course3d import Course3DCore
     from ground_station.sequencer import lla_of_ned
 

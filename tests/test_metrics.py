@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ground_station.metrics import Trajectory, ohp, proximity, run_metrics, uav_metrics
+from flightsim.episode import Trajectory
+from flightsim.metrics import ohp, proximity, run_metrics, uav_metrics
 
 
 def _square() -> Trajectory:

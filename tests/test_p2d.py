@@ -31,8 +31,8 @@ from flightsim.envs.p2d import (
     rollout,
 )
 from flightsim.envs.single_agent import SingleAgentEnv
+from flightsim.metrics import run_metrics
 from flightsim.scenario import Scenario, parse_scenario
-from ground_station.metrics import run_metrics
 
 ROOT = Path(__file__).resolve().parents[1]
 MAP = ROOT / "scenarios" / "p2d"

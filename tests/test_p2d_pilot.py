@@ -7,8 +7,8 @@ import pytest
 
 from flightsim.envs.p2d import P2DParallelEnv, rollout
 from flightsim.envs.p2d_pilot import P2DPilot
+from flightsim.metrics import run_metrics
 from flightsim.scenario import Scenario, parse_scenario
-from ground_station.metrics import run_metrics
 
 
 def open_map(starts: list[tuple[float, float, float]], goals: list[tuple[float, float]], rows: list[str]) -> Scenario:

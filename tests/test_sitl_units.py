@@ -87,7 +87,7 @@ def test_wire_frames_equal_pymavlinks_bytes() -> None:
     # the hand-packed DISTANCE_SENSOR equals the generated class's frame
     from types import SimpleNamespace
 
-    from autopilot.telemetry import RayFrame
+    from autopilot.ray_frame import RayFrame
 
     rays = RayFrame(np.array([12.5, 200.0]), np.array([[1.0, 0, 0, 0], [0.9, 0.1, 0.2, 0.3]]), 200.0)
     v = SimpleNamespace(rays=rays, time_s=3.25)

@@ -142,8 +142,8 @@ P2D_N6 = Path(__file__).resolve().parents[1] / "scenarios" / "p2d" / "map01_n6.t
 )  # fmt: skip
 def test_trains_and_exports_on_p2d(tmp_path: Path, algo: str, extra: list[str], opts: dict[str, Any]) -> None:
     pytest.importorskip("flightsim.envs.p2d")
+    from deploy.onnx_policy import load_policy
     from flightsim import envs
-    from policies.onnx_policy import load_policy
 
     out = tmp_path / algo
     argv = ["train", "--env", "p2d", "--algo", algo, "--steps", "64", "--out", str(out)]

@@ -51,11 +51,12 @@ from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 
 from flightsim import properties as P
-from flightsim.aircraft import M_PER_FT
+from flightsim.constants import M_PER_FT
 from flightsim.control import AttitudeSpeedGains, AttitudeSpeedHold
 from flightsim.course import CourseProgress
 from flightsim.course_gen import CourseGenParams, generate_course, resolve_params, training_seed
 from flightsim.envs.api import BatchStep, SpaceSpec
+from flightsim.episode import Outcome
 from flightsim.policy_io import (
     ACTION_NAMES,
     AttitudeCommander,
@@ -70,7 +71,7 @@ from flightsim.policy_io import (
 from flightsim.presets import COURSE3D_PRESET, PresetError, load_sections
 from flightsim.rays import HIT_NONE
 from flightsim.scenario import Scenario, load_scenario
-from flightsim.swarm import Controls, Swarm, SwarmStep
+from flightsim.swarm import YAW, Controls, Swarm, SwarmStep
 
 FloatArray = NDArray[np.float64]
 ObsSource = Literal["truth", "sensors"]
@@ -86,6 +87,21 @@ DEFAULT_PRESET = COURSE3D_PRESET
 OUTCOME_NAMES = ("flying", "goal", "collision", "timeout", "out_of_bounds", "episode_limit")
 """Names of the per-agent outcome codes (index = code; 0-3 mean what P2D's codes mean)."""
 FLYING, GOAL, COLLISION, TIMEOUT, OUT_OF_BOUNDS, EPISODE_LIMIT = range(6)
+EPISODE_OUTCOMES: dict[str, Outcome] = {
+    "flying": "running",
+    "goal": "done",
+    "collision": "crashed",
+    "timeout": "stuck",
+    "out_of_bounds": "crashed",
+    "episode_limit": "timeout",
+}
+"""The episode outcome (:data:`flightsim.episode.OUTCOMES`) of each code's name: a checkpoint
+timeout is the paper's "stuck" ('∞'), leaving the world counts as a crash ('X')."""
+
+
+def episode_outcomes(codes: NDArray[np.integer[Any]]) -> list[Outcome]:
+    """(N,) outcome codes -> each UAV's episode outcome (see :data:`EPISODE_OUTCOMES`)."""
+    return [EPISODE_OUTCOMES[OUTCOME_NAMES[int(c)]] for c in codes]
 
 
 # --- preset --------------------------------------------------------------------------------------
@@ -291,7 +307,7 @@ class Course3DCore:
             h.reset()
         self.course.reset(step.truth.time_s)
         self.course.update(step.truth.time_s, step.truth.pos_ned_m)  # the first segment starts at the start
-        self.commander.reset(yaw_rad=step.truth.euler_rad[:, 2])
+        self.commander.reset(yaw_rad=step.truth.euler_rad[:, YAW])
         self._target_dist_m = self._target_distance(step.truth.pos_ned_m)
         self.steps = 0
         self.ended = np.zeros(self.n, dtype=bool)
@@ -346,7 +362,7 @@ class Course3DCore:
         yaw_cmd, pitch_cmd = self._commands(actions)
         truth = self.last_step.truth
         sp = self.commander.update(
-            yaw_cmd, pitch_cmd, self.control_dt_s, airspeed_m_s=truth.airspeed_m_s, yaw_rad=truth.euler_rad[:, 2]
+            yaw_cmd, pitch_cmd, self.control_dt_s, airspeed_m_s=truth.airspeed_m_s, yaw_rad=truth.euler_rad[:, YAW]
         )
         self._roll_sp = sp.roll_rad.tolist()
         self._pitch_sp = sp.pitch_rad.tolist()
@@ -623,6 +639,7 @@ class Course3DBatched:
 __all__ = [
     "DEFAULT_PRESET",
     "DEFAULT_SCENARIO",
+    "EPISODE_OUTCOMES",
     "OUTCOME_NAMES",
     "Course3DBatched",
     "Course3DCore",
@@ -632,5 +649,6 @@ __all__ = [
     "PresetError",
     "RewardConfig",
     "WORLDS",
+    "episode_outcomes",
     "load_preset",
 ]

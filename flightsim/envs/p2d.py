@@ -73,8 +73,8 @@ from flightsim.envs.astar import distance_field
 from flightsim.envs.grid_kernels import distance_field_fast, distance_table_fast
 from flightsim.envs.p2d_maps import GridFrame, MapLayout, paper_map_layout, reference_path, scenario_toml
 from flightsim.envs.p2d_worlds import WorldParams, WorldStream, default_world_params
+from flightsim.episode import Outcome, Trajectory
 from flightsim.scenario import Scenario, goals, load_scenario, parse_scenario, start_poses
-from ground_station.metrics import Outcome, Trajectory
 
 PRESET_PATH = Path(__file__).resolve().parent / "presets" / "p2d.toml"
 """The default parameter preset."""

@@ -1,4 +1,4 @@
-"""The study's metrics from trajectories, whatever produced them (in-process or over MAVLink).
+"""The study's metrics from trajectories (:mod:`flightsim.episode`), whatever flew them (in-process or MAVLink).
 
 Definitions follow the paper (section 4): OHP from ray proximities (4.2), distance to goal (4.3),
 total distance covered (4.4), average velocity (4.5), completion time with crashed ('X') and stuck
@@ -9,39 +9,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from flightsim.episode import Outcome, Trajectory
+
 FloatArray = NDArray[np.float64]
-Outcome = Literal["done", "crashed", "stuck", "timeout", "running"]
 
 _MIN_RAY_M = 1e-3  # a zero ray distance (touching) would make 1/d infinite
-
-
-@dataclass(frozen=True)
-class Trajectory:
-    """One UAV's recorded episode, sampled at the control rate."""
-
-    time_s: FloatArray
-    """(T,) sample times, seconds from the episode start."""
-    pos_m: FloatArray
-    """(T, D) positions (D = 2 or 3; local NED metres in 3D)."""
-    goal_m: FloatArray
-    """(D,) the final goal position."""
-    segment: NDArray[np.int64]
-    """(T,) index of the checkpoint being flown to at each sample (0 .. K, K = the final goal)."""
-    outcome: Outcome
-    """How the episode ended for this UAV."""
-    ray_dist_m: FloatArray | None = None
-    """(T, R) ray distances (range where nothing is hit), or None when no rays were recorded."""
-    reached_time_s: tuple[float, ...] = ()
-    """Time each checkpoint (and finally the goal) was reached, in order, seconds."""
-    collisions: int = 0
-    """Number of collisions (obstacle, ground or UAV contacts that started) in the episode."""
-    reference_length_m: float | None = None
-    """Length of the A* reference path for this UAV, when there is one."""
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Run an exported policy with onnxruntime and numpy only (no torch): for the MAVLink autopilot.
+"""Run an exported policy with onnxruntime and numpy only (no torch): for the autopilot and evaluation.
 
 ``swarm export`` writes ``policy.onnx`` and ``policy.onnx.json`` (the sidecar: SpaceSpec fields,
 environment, algorithm, scenario and run). :func:`load_policy` reads both, checks the file's
@@ -19,8 +19,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from deploy.spec import spec_as_dict, spec_mismatches
+
 POLICY_FORMAT = "swarm-policy/1"
-SPEC_FIELDS = ("env", "obs_dim", "act_dim", "discrete", "n_choices", "obs_names", "act_names")
 
 
 class PolicyFileError(ValueError):
@@ -34,32 +35,6 @@ class PolicySpecError(ValueError):
 def sidecar_path(onnx_path: str | Path) -> Path:
     p = Path(onnx_path)
     return p.with_name(p.name + ".json")
-
-
-def _spec_as_dict(spec: Any) -> dict[str, Any]:
-    src = spec if isinstance(spec, dict) else {k: getattr(spec, k) for k in SPEC_FIELDS if hasattr(spec, k)}
-    d = dict(src)
-    for k in ("obs_names", "act_names"):
-        d[k] = list(d.get(k) or [])
-    return d
-
-
-def spec_mismatches(policy_spec: dict[str, Any], env_spec: Any) -> list[str]:
-    """Human-readable differences between a policy's spec and an environment's ([] when they fit).
-
-    Names are compared only where both sides list them.
-    """
-    env = _spec_as_dict(env_spec)
-    out = []
-    for k in SPEC_FIELDS:
-        a, b = policy_spec.get(k), env.get(k)
-        if k in ("obs_names", "act_names") and (not a or not b):
-            continue
-        if k == "n_choices" and not (policy_spec.get("discrete") or env.get("discrete")):
-            continue
-        if a != b:
-            out.append(f"{k}: policy has {a!r}, environment has {b!r}")
-    return out
 
 
 class OnnxPolicy:
@@ -91,7 +66,7 @@ class OnnxPolicy:
             self.session = ort.InferenceSession(blob, sess_options=opts, providers=["CPUExecutionProvider"])
         except Exception as exc:  # noqa: BLE001 - onnxruntime raises its own exception types
             raise PolicyFileError(f"{self.path}: not a loadable ONNX model ({str(exc)[:160]})") from None
-        self.spec: dict[str, Any] = _spec_as_dict(self.meta["spec"])
+        self.spec: dict[str, Any] = spec_as_dict(self.meta["spec"])
         inp = self.session.get_inputs()[0]
         if inp.shape[-1] != self.spec["obs_dim"]:
             raise PolicyFileError(

@@ -1,0 +1,111 @@
+"""One episode's record: per-UAV trajectories and how each ended, whatever flew them.
+
+In-process simulation (:func:`flightsim.simulate.simulate`), the environments' evaluation and the
+MAVLink ground station all record :class:`Trajectory` objects; :mod:`flightsim.metrics` turns them
+into the paper's metrics. The outcome names are defined here, once (:data:`OUTCOMES`); the
+environments map their own outcome codes onto them. Pure numpy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal, get_args
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+Outcome = Literal["done", "crashed", "stuck", "timeout", "running"]
+"""How a UAV's episode ended: 'done' (reached its goal), 'crashed' (the paper's 'X'), 'stuck'
+(a checkpoint timed out: the paper's '∞'), 'timeout' (the episode's time ran out: '∞' too) or
+'running' (not ended, or never started)."""
+
+OUTCOMES: tuple[Outcome, ...] = get_args(Outcome)
+"""Every outcome name."""
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """One UAV's recorded episode, sampled at the control rate."""
+
+    time_s: FloatArray
+    """(T,) sample times, seconds from the episode start."""
+    pos_m: FloatArray
+    """(T, D) positions (D = 2 or 3; local NED metres in 3D)."""
+    goal_m: FloatArray
+    """(D,) the final goal position."""
+    segment: NDArray[np.int64]
+    """(T,) index of the checkpoint being flown to at each sample (0 .. K, K = the final goal)."""
+    outcome: Outcome
+    """How the episode ended for this UAV."""
+    ray_dist_m: FloatArray | None = None
+    """(T, R) ray distances (range where nothing is hit), or None when no rays were recorded."""
+    reached_time_s: tuple[float, ...] = ()
+    """Time each checkpoint (and finally the goal) was reached, in order, seconds."""
+    collisions: int = 0
+    """Number of collisions (obstacle, ground or UAV contacts that started) in the episode."""
+    reference_length_m: float | None = None
+    """Length of the A* reference path for this UAV, when there is one."""
+
+
+class EpisodeRecorder:
+    """Samples of a swarm's episode at the control rate -> one :class:`Trajectory` per UAV.
+
+    Call :meth:`record` once per sample (the first at the reset), :meth:`end_where` after a
+    sample with the UAVs whose episode ended at it, and :meth:`trajectories` at the end.
+    """
+
+    def __init__(self, n_uavs: int) -> None:
+        self.times_s: list[float] = []
+        self._pos: list[FloatArray] = []
+        self._rays: list[FloatArray] = []
+        self._seg: list[NDArray[np.int64]] = []
+        self.end = np.full(n_uavs, -1, dtype=np.int64)
+        """(N,) index of each UAV's last sample (-1 while it flies)."""
+
+    def record(self, time_s: float, pos_m: FloatArray, ray_dist_m: FloatArray, segment: NDArray[np.int64]) -> None:
+        """One sample: pos_m (N, D) metres, ray_dist_m (N, R) metres, segment (N,) target indices (copied)."""
+        self.times_s.append(time_s)
+        self._pos.append(pos_m)
+        self._rays.append(ray_dist_m)
+        self._seg.append(np.array(segment, copy=True))
+
+    def end_where(self, ended: NDArray[np.bool_]) -> None:
+        """The UAVs of the (N,) mask whose episode had not ended before end at the last sample."""
+        self.end[ended & (self.end < 0)] = len(self.times_s) - 1
+
+    def trajectories(
+        self,
+        outcomes: list[Outcome],
+        reached_s: list[list[float]],
+        goals_m: FloatArray,
+        collisions: NDArray[np.int64],
+    ) -> list[Trajectory]:
+        """One :class:`Trajectory` per UAV; a UAV that never ended keeps every sample.
+
+        outcomes, reached_s (times each target was reached, s), goals_m (N, D) and collisions (N,): per UAV.
+        """
+        t = np.asarray(self.times_s)
+        p = np.stack(self._pos)
+        r = np.stack(self._rays)
+        sg = np.stack(self._seg)
+        out = []
+        for i in range(p.shape[1]):
+            e = int(self.end[i]) + 1 if self.end[i] >= 0 else len(t)
+            out.append(
+                Trajectory(
+                    time_s=t[:e],
+                    pos_m=p[:e, i].copy(),
+                    goal_m=goals_m[i].copy(),
+                    segment=sg[:e, i].copy(),
+                    outcome=outcomes[i],
+                    ray_dist_m=r[:e, i].copy(),
+                    reached_time_s=tuple(reached_s[i]),
+                    collisions=int(collisions[i]),
+                )
+            )
+        return out
+
+
+__all__ = ["OUTCOMES", "EpisodeRecorder", "Outcome", "Trajectory"]
