@@ -24,7 +24,7 @@ def add_parser(sub: Any) -> None:
         description="Train (or, with --reuse, take shipped policies) and evaluate DDPG, SAC, PPO, TRPO and MADDPG on "
         "P2D maps and swarm sizes and on Course3D over K seeds, as the preset says, then write DIR/report.md with "
         "the paper's tables beside ours, the figures, statistics over seeds and the raw data. Resumable: each "
-        "cell writes its own result and a rerun skips finished cells. Presets: ground_station/presets/"
+        "cell writes its own result and a rerun skips finished cells. Presets: experiments/presets/"
         "compare_<name>.toml (tiny: a minute; quick: under an hour; paper: the full study, hundreds of core-hours).",
     )
     p.add_argument(
@@ -68,7 +68,7 @@ def add_parser(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ground_station.study import SHIPPED_POLICIES, StudyError, load_preset, plan, run_study
+    from experiments.study import SHIPPED_POLICIES, StudyError, load_preset, plan, run_study
 
     if args.seeds is not None and args.seeds < 1:
         raise UserError(f"--seeds: expected a positive integer, got {args.seeds}")
@@ -118,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
             f"study {preset.name}: {len(units)} cells ({n_train} training runs, {len(units) - n_train} evaluations): "
             f"{result.skipped} already done, {result.ran} ran, {len(result.failed)} failed; {result.wall_s:.1f} s"
         )
-    from ground_station.report import build_report
+    from experiments.report import build_report
 
     report = build_report(out, preset, units, result, reuse)
     print(f"report: {report}")

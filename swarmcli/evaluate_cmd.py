@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
     if args.count is not None and not 1 <= args.count <= scn.fleet.count:
         raise UserError(f"--count: expected 1..{scn.fleet.count} (the scenario's fleet.count), got {args.count}")
 
-    from ground_station.evaluation import EvaluationError, SpecMismatch, evaluate
+    from experiments.evaluation import EvaluationError, SpecMismatch, evaluate
 
     max_steps = None
     limit_s = args.max_time
@@ -137,8 +137,8 @@ def write_outputs(ev: Any, out: Path, args: argparse.Namespace, sidecar: dict[st
     """metrics.json, metrics.csv, trajectories.npz, figures and report.md in ``out``; returns the report."""
     import numpy as np
 
-    from ground_station.evaluation import CSV_COLUMNS, csv_rows, episode_paths, metrics_document, trajectory_arrays
-    from ground_station.plots import course_figure, p2d_figure
+    from experiments.evaluation import CSV_COLUMNS, csv_rows, episode_paths, metrics_document, trajectory_arrays
+    from experiments.plots import course_figure, p2d_figure
 
     out.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(args.scenario, out / "scenario.toml")

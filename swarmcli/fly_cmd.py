@@ -585,7 +585,7 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     import numpy as np
 
-    from ground_station.evaluation import EpisodeRecord, Evaluation
+    from experiments.evaluation import EpisodeRecord, Evaluation
 
     trajs = gs.trajectories()
     sim = max((float(t.time_s[-1] - t.time_s[0]) for t in trajs), default=0.0)
@@ -593,7 +593,7 @@ def run(args: argparse.Namespace) -> int:
                     float(info.get("wall_s", 0.0)))  # fmt: skip
     inproc = None
     if args.compare_inprocess:
-        from ground_station.evaluation import evaluate
+        from experiments.evaluation import evaluate
 
         inproc = evaluate("course3d", scn, policy, 1, seed, count=count, episode_limit_s=args.max_time,
                           policy_name=f"{name} (in-process)")  # fmt: skip
@@ -674,8 +674,8 @@ def write_outputs(
 ) -> Path:
     import numpy as np
 
-    from ground_station.evaluation import episode_paths, metrics_document, trajectory_arrays
-    from ground_station.plots import course3d_comparison
+    from experiments.evaluation import episode_paths, metrics_document, trajectory_arrays
+    from experiments.plots import course3d_comparison
 
     out.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(args.scenario, out / "scenario.toml")

@@ -177,7 +177,7 @@ def fly(scn: Any, count: int | None, seed: int, max_time_s: float | None, progre
 
 def write_outputs(scn: Any, result: dict[str, Any], out: Path) -> Path:
     """Trajectories, metrics (JSON, CSV), the course figure and report.md; returns the report's path."""
-    from ground_station.plots import course_figure
+    from experiments.plots import course_figure
 
     a = result["arrays"]
     np.savez_compressed(

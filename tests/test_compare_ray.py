@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from ground_station.study import is_done, load_preset, plan, run_study
+from experiments.study import is_done, load_preset, plan, run_study
 
 # ray itself is imported by the study code only, after the fixture has set the auth token it reads
 pytestmark = pytest.mark.skipif(

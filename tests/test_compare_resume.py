@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from ground_station.study import RESULT, StudyError, Unit, is_done, load_preset, plan, run_study
+from experiments.study import RESULT, StudyError, Unit, is_done, load_preset, plan, run_study
 from swarmcli.main import main
 
 

@@ -65,12 +65,17 @@ LAYERS: dict[str, Layer] = {
         "the RL algorithms, training and ONNX export",
     ),
     "ground_station": Layer(
-        ("flightsim", "deploy", "autopilot", "flightsim.envs", "policies"),
-        ("numpy", "pymavlink", "matplotlib", "tqdm", "ray"),
+        ("flightsim", "deploy", "autopilot"),
+        ("numpy", "pymavlink"),
         "the MAVLink ground station: swarm link, checkpoint sequencing, telemetry logs, live view",
     ),
+    "experiments": Layer(
+        ("flightsim", "flightsim.envs", "deploy", "policies"),
+        ("numpy", "matplotlib", "tqdm", "ray"),
+        "the offline experiment pipeline: evaluation, the comparison study, its report, stats, plots, paper data",
+    ),
     "swarmcli": Layer(
-        ("flightsim", "flightsim.envs", "deploy", "autopilot", "policies", "ground_station"),
+        ("flightsim", "flightsim.envs", "deploy", "autopilot", "policies", "ground_station", "experiments"),
         ANY,
         "the `swarm` command: argparse and one library call per subcommand",
     ),

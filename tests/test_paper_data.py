@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from ground_station.paper_data import TABLES, PaperDataError, load_all, load_table
+from experiments.paper_data import TABLES, PaperDataError, load_all, load_table
 
 ROOT = Path(__file__).resolve().parents[1]
 _PAPER = "seed/000_09faf9ca739d3cc6.txt"

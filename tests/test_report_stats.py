@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from ground_station.stats import betainc, kendall_tau, mean, ranks, std, summarize, t_cdf, t_ppf
+from experiments.stats import betainc, kendall_tau, mean, ranks, std, summarize, t_cdf, t_ppf
 
 
 def test_mean_std_ci_of_four_values_by_hand() -> None:
@@ -70,7 +70,7 @@ def test_ranks_and_kendall_tau() -> None:
 
 
 def test_convergence_step_of_a_training_curve() -> None:
-    from ground_station.report import convergence
+    from experiments.report import convergence
 
     # rise from -10 to 10: 90% of it is 8, first reached at step 300
     curve = [(100, -10.0), (200, 0.0), (300, 9.0), (400, 10.0), (500, 9.5)]

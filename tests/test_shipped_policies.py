@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from deploy.onnx_policy import load_policy
+from experiments.evaluation import evaluate
 from flightsim import envs
 from flightsim.envs.p2d import env_options_for
-from ground_station.evaluation import evaluate
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "policies" / "shipped"

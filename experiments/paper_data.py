@@ -1,6 +1,6 @@
-"""The paper's reported numbers (Tables 4-7, A1-A7) as data: ``ground_station/paper/*.csv``.
+"""The paper's reported numbers (Tables 4-7, A1-A7) as data: ``experiments/paper/*.csv``.
 
-See ``ground_station/paper/README.md`` for where each file comes from. Values parse to ``int``
+See ``experiments/paper/README.md`` for where each file comes from. Values parse to ``int``
 (the ``uav`` and ``map`` columns), ``float`` (numbers) or ``str`` (names, the ``table`` column
 of p2d_ohp included, and the marks ``X`` for crashed and ``∞`` for stuck)::
 

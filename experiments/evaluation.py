@@ -29,9 +29,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from deploy.spec import spec_differences
+from experiments.stats import Summary, summarize
 from flightsim.episode import EpisodeRecorder, Trajectory
 from flightsim.metrics import RunMetrics, run_metrics
-from ground_station.stats import Summary, summarize
 
 FloatArray = NDArray[np.float64]
 ENVS = ("p2d", "course3d")
