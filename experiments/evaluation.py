@@ -254,18 +254,14 @@ def _course3d_runner(
         st = core.last_step
         rec = EpisodeRecorder(core.n)
         rec.record(st.truth.time_s, st.truth.pos_ned_m, st.rays.distance_m, core.course.next_index)
-        collisions = np.zeros(core.n, dtype=np.int64)
         while not core.done:
             obs, _, term, trunc, active = core.step(np.asarray(policy(obs)))
             st = core.last_step
             rec.record(st.truth.time_s, st.truth.pos_ned_m, st.rays.distance_m, core.course.next_index)
-            for e in st.events:
-                if e.kind == "collision" and active[e.uav]:
-                    collisions[e.uav] += 1
+            rec.count_collisions(st.events, active)
             rec.end_where(term | trunc)
-        trajs = rec.trajectories(
-            episode_outcomes(core.outcome), core.course.reached_s, core.course.targets_ned_m[:, -1], collisions
-        )
+        goals = core.course.targets_ned_m[:, -1]
+        trajs = rec.trajectories(episode_outcomes(core.outcome), core.course.reached_s, goals)
         times = rec.times_s
         return EpisodeRecord(s, trajs, np.asarray(core.episode_return, dtype=float).copy(), float(times[-1] - times[0]))
 

@@ -8,8 +8,9 @@ environments map their own outcome codes onto them. Pure numpy.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Literal, get_args
+from typing import Any, Literal, get_args
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,6 +50,16 @@ class Trajectory:
     """Length of the A* reference path for this UAV, when there is one."""
 
 
+def course_outcome(done: bool, alive: bool, timed_out: bool) -> Outcome:
+    """A course episode's outcome: reached the goal, else crashed, else a checkpoint timed out
+    ('stuck'), else the time ran out ('timeout')."""
+    if done:
+        return "done"
+    if not alive:
+        return "crashed"
+    return "stuck" if timed_out else "timeout"
+
+
 class EpisodeRecorder:
     """Samples of a swarm's episode at the control rate -> one :class:`Trajectory` per UAV.
 
@@ -63,6 +74,8 @@ class EpisodeRecorder:
         self._seg: list[NDArray[np.int64]] = []
         self.end = np.full(n_uavs, -1, dtype=np.int64)
         """(N,) index of each UAV's last sample (-1 while it flies)."""
+        self.collisions = np.zeros(n_uavs, dtype=np.int64)
+        """(N,) collisions counted so far (:meth:`count_collisions`)."""
 
     def record(self, time_s: float, pos_m: FloatArray, ray_dist_m: FloatArray, segment: NDArray[np.int64]) -> None:
         """One sample: pos_m (N, D) metres, ray_dist_m (N, R) metres, segment (N,) target indices (copied)."""
@@ -70,6 +83,14 @@ class EpisodeRecorder:
         self._pos.append(pos_m)
         self._rays.append(ray_dist_m)
         self._seg.append(np.array(segment, copy=True))
+
+    def count_collisions(self, events: Iterable[Any], active: NDArray[np.bool_]) -> None:
+        """Count a step's collision events (objects with ``kind`` and ``uav``, as
+        :class:`flightsim.swarm.SwarmEvent`) of the UAVs still in their episode: active (N,) marks
+        those that had not ended before the step. The one place collisions are counted."""
+        for e in events:
+            if e.kind == "collision" and active[e.uav]:
+                self.collisions[e.uav] += 1
 
     def end_where(self, ended: NDArray[np.bool_]) -> None:
         """The UAVs of the (N,) mask whose episode had not ended before end at the last sample."""
@@ -80,11 +101,10 @@ class EpisodeRecorder:
         outcomes: list[Outcome],
         reached_s: list[list[float]],
         goals_m: FloatArray,
-        collisions: NDArray[np.int64],
     ) -> list[Trajectory]:
         """One :class:`Trajectory` per UAV; a UAV that never ended keeps every sample.
 
-        outcomes, reached_s (times each target was reached, s), goals_m (N, D) and collisions (N,): per UAV.
+        outcomes, reached_s (times each target was reached, s) and goals_m (N, D): per UAV.
         """
         t = np.asarray(self.times_s)
         p = np.stack(self._pos)
@@ -102,10 +122,10 @@ class EpisodeRecorder:
                     outcome=outcomes[i],
                     ray_dist_m=r[:e, i].copy(),
                     reached_time_s=tuple(reached_s[i]),
-                    collisions=int(collisions[i]),
+                    collisions=int(self.collisions[i]),
                 )
             )
         return out
 
 
-__all__ = ["OUTCOMES", "EpisodeRecorder", "Outcome", "Trajectory"]
+__all__ = ["OUTCOMES", "EpisodeRecorder", "Outcome", "Trajectory", "course_outcome"]

@@ -9,8 +9,6 @@ summary) and the raw CSV/JSON are rebuilt at the end of every run.
 from __future__ import annotations
 
 import argparse
-import json
-import time
 from pathlib import Path
 from typing import Any
 
@@ -68,59 +66,27 @@ def add_parser(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from experiments.study import SHIPPED_POLICIES, StudyError, load_preset, plan, run_study
+    from experiments.compare import compare
+    from experiments.study import StudyError
 
     if args.seeds is not None and args.seeds < 1:
         raise UserError(f"--seeds: expected a positive integer, got {args.seeds}")
     if args.workers < 0:
         raise UserError(f"--workers: expected 0 (one per CPU) or more, got {args.workers}")
+    reuse = None if args.reuse is None else (Path(args.reuse) if args.reuse else True)
     try:
-        preset = load_preset(args.preset)
-        if args.seeds is not None:
-            preset = preset.with_seeds(args.seeds)
-        reuse = None if args.reuse is None else (Path(args.reuse) if args.reuse else SHIPPED_POLICIES)
-        units = plan(preset, reuse)
+        res = compare(args.preset, args.out, seeds=args.seeds, reuse=reuse, workers=args.workers,
+                      ray_address=args.ray, progress=not args.quiet, report_only=args.report_only)  # fmt: skip
     except StudyError as exc:
         raise UserError(str(exc)) from None
-    out = (
-        args.out
-        if args.out is not None
-        else Path("runs") / f"compare_{preset.name}__{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}"
-    )
-    out.mkdir(parents=True, exist_ok=True)
-    n_train = sum(u.kind == "train" for u in units)
-    (out / "study.json").write_text(
-        json.dumps(
-            {
-                "preset": preset.as_dict(),
-                "reuse": None if reuse is None else str(reuse),
-                "units": len(units),
-                "training_runs": n_train,
-            },
-            indent=2,
-        )
-        + "\n"
-    )
-    result = None
-    if not args.report_only:
-        try:
-            result = run_study(
-                units,
-                out,
-                workers=args.workers,
-                ray_address=args.ray,
-                progress=not args.quiet,
-                desc=f"compare {preset.name}",
-            )
-        except StudyError as exc:
-            raise UserError(str(exc)) from None
+    result, units, report = res.run, res.units, res.report
+    if result is not None:
+        n_train = sum(u.kind == "train" for u in units)
         print(
-            f"study {preset.name}: {len(units)} cells ({n_train} training runs, {len(units) - n_train} evaluations): "
-            f"{result.skipped} already done, {result.ran} ran, {len(result.failed)} failed; {result.wall_s:.1f} s"
+            f"study {res.preset.name}: {len(units)} cells ({n_train} training runs, {len(units) - n_train} "
+            f"evaluations): {result.skipped} already done, {result.ran} ran, {len(result.failed)} failed; "
+            f"{result.wall_s:.1f} s"
         )
-    from experiments.report import build_report
-
-    report = build_report(out, preset, units, result, reuse)
     print(f"report: {report}")
     if result is not None and result.failed:
         first = sorted(result.failed.items())[0]

@@ -11,14 +11,17 @@ import csv
 import json
 import shutil
 import sys
-import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from flightsim.formatting import fmt
 from swarmcli.errors import RunFailed, UserError
 from swarmcli.runs import new_run_dir
+
+if TYPE_CHECKING:
+    from flightsim.simulation import SimulationResult
 
 
 def add_parser(sub: Any) -> None:
@@ -76,110 +79,42 @@ def run(args: argparse.Namespace) -> int:
     except AircraftError as exc:
         raise RunFailed(f"{args.scenario}: {exc}") from None
     report = write_outputs(scn, result, out)
-    m = result["metrics"]
+    m = result.metrics
     print(
         f"{m.completed}/{len(m.uavs)} UAVs completed the course, {m.crashed} crashed; "
-        f"{result['sim_time_s']:.1f} s simulated in {result['wall_s']:.1f} s "
-        f"({result['sim_time_s'] / max(result['wall_s'], 1e-9):.1f}x real time)"
+        f"{result.sim_time_s:.1f} s simulated in {result.wall_s:.1f} s "
+        f"({result.sim_time_s / max(result.wall_s, 1e-9):.1f}x real time)"
     )
     print(f"report: {report}")
     return 0
 
 
-def fly(scn: Any, count: int | None, seed: int, max_time_s: float | None, progress: bool) -> dict[str, Any]:
-    """Fly the scenario; returns the recorded arrays, events and metrics."""
+def fly(scn: Any, count: int | None, seed: int, max_time_s: float | None, progress: bool) -> SimulationResult:
+    """:func:`flightsim.simulation.simulate` with a progress bar on stderr."""
     from tqdm import tqdm
 
-    from flightsim.course import CourseProgress
-    from flightsim.episode import Trajectory
-    from flightsim.metrics import run_metrics
-    from flightsim.pilot import CheckpointPilot
-    from flightsim.swarm import Swarm
+    from flightsim.simulation import simulate
 
-    swarm = Swarm(scn, count=count, seed=seed)
-    n = swarm.count
-    course = CourseProgress(scn, n)
-    pilot = CheckpointPilot(swarm)
-    limit_s = scn.timing.episode_limit_s if max_time_s is None else max_time_s
-    steps = int(round(limit_s * swarm.control_hz))
-    first = swarm.reset()
-    rec: dict[str, list[Any]] = {k: [] for k in ("time_s", "pos", "vel", "euler", "airspeed", "alive", "rays", "seg")}
-    events: list[dict[str, Any]] = []
-
-    def record(st: Any) -> None:
-        rec["time_s"].append(st.truth.time_s)
-        rec["pos"].append(st.truth.pos_ned_m)
-        rec["vel"].append(st.truth.vel_ned_m_s)
-        rec["euler"].append(st.truth.euler_rad)
-        rec["airspeed"].append(st.truth.airspeed_m_s)
-        rec["alive"].append(st.truth.alive)
-        rec["rays"].append(st.rays.distance_m)
-        rec["seg"].append(course.next_index.copy())
-
-    record(first)
-    t0 = time.perf_counter()
+    steps = int(round((scn.timing.episode_limit_s if max_time_s is None else max_time_s) * scn.timing.control_hz))
     bar = tqdm(
         total=steps, disable=not progress, unit="step", desc=f"simulate {scn.name}", file=sys.stderr, mininterval=1.0
     )
-    for _ in range(steps):
-        target, _ = course.target()
-        pilot.set_targets(target)
-        st = swarm.step(pilot)
-        for e in st.events:
-            events.append({"time_s": e.time_s, "uav": e.uav, "kind": e.kind, "detail": e.detail})
-        for r in course.update(swarm.time_s, st.truth.pos_ned_m, st.truth.alive):
-            what = "goal" if r.is_goal else f"checkpoint {r.index + 1}"
-            events.append({"time_s": r.time_s, "uav": r.uav, "kind": "reached", "detail": what})
-        record(st)
+
+    def on_step(step: int, total: int, done: int, crashed: int) -> None:
         bar.update(1)
-        bar.set_postfix(done=int(course.done.sum()), crashed=int((~st.truth.alive).sum()), refresh=False)
-        if not (st.truth.alive & ~course.done & ~course.timed_out).any():
-            break
-    bar.close()
-    wall = time.perf_counter() - t0
-    arrays = {k: np.array(v) for k, v in rec.items()}
-    alive_end = arrays["alive"][-1]
-    trajectories = []
-    for i in range(n):
-        # a UAV's episode ends when it reaches its goal, crashes or times out
-        end = len(arrays["time_s"])
-        if course.done[i]:
-            end = int(np.searchsorted(arrays["time_s"], course.reached_s[i][-1])) + 1
-        elif not alive_end[i]:
-            end = int(np.argmin(arrays["alive"][:, i])) + 1
-        outcome = (
-            "done"
-            if course.done[i]
-            else ("crashed" if not alive_end[i] else ("stuck" if course.timed_out[i] else "timeout"))
-        )
-        trajectories.append(
-            Trajectory(
-                time_s=arrays["time_s"][:end],
-                pos_m=arrays["pos"][:end, i],
-                goal_m=course.targets_ned_m[i, -1],
-                segment=arrays["seg"][:end, i],
-                outcome=outcome,  # type: ignore[arg-type]
-                ray_dist_m=arrays["rays"][:end, i],
-                reached_time_s=tuple(course.reached_s[i]),
-                collisions=sum(1 for e in events if e["kind"] == "collision" and e["uav"] == i),
-            )
-        )
-    return {
-        "arrays": arrays,
-        "events": events,
-        "metrics": run_metrics(trajectories),
-        "n": n,
-        "sim_time_s": swarm.time_s,
-        "wall_s": wall,
-        "seed": seed,
-    }
+        bar.set_postfix(done=done, crashed=crashed, refresh=False)
+
+    try:
+        return simulate(scn, count=count, seed=seed, max_time_s=max_time_s, on_step=on_step)
+    finally:
+        bar.close()
 
 
-def write_outputs(scn: Any, result: dict[str, Any], out: Path) -> Path:
+def write_outputs(scn: Any, result: SimulationResult, out: Path) -> Path:
     """Trajectories, metrics (JSON, CSV), the course figure and report.md; returns the report's path."""
     from experiments.plots import course_figure
 
-    a = result["arrays"]
+    a = result.arrays
     np.savez_compressed(
         out / "trajectories.npz",
         time_s=a["time_s"],
@@ -191,17 +126,17 @@ def write_outputs(scn: Any, result: dict[str, Any], out: Path) -> Path:
         ray_distance_m=a["rays"],
         next_checkpoint=a["seg"],
     )
-    m = result["metrics"]
+    m = result.metrics
     (out / "metrics.json").write_text(
         json.dumps(
             {
                 "scenario": scn.name,
-                "seed": result["seed"],
+                "seed": result.seed,
                 "pilot": "scripted",
-                "sim_time_s": result["sim_time_s"],
-                "wall_s": result["wall_s"],
+                "sim_time_s": result.sim_time_s,
+                "wall_s": result.wall_s,
                 "metrics": m.to_dict(),
-                "events": result["events"],
+                "events": result.events,
             },
             indent=2,
             default=float,
@@ -228,26 +163,22 @@ def write_outputs(scn: Any, result: dict[str, Any], out: Path) -> Path:
     pos = a["pos"].transpose(1, 0, 2)  # (N, T, 3)
     crashed = ~a["alive"][-1]
     fig = course_figure(
-        scn, pos, out / "course.png", title=f"{scn.name}: scripted pilot, seed {result['seed']}", crashed=crashed
+        scn, pos, out / "course.png", title=f"{scn.name}: scripted pilot, seed {result.seed}", crashed=crashed
     )
     report = out / "report.md"
     report.write_text(_report_md(scn, result, fig.name))
     return report
 
 
-def _fmt(x: float | None, spec: str) -> str:
-    return "–" if x is None else format(x, spec)
-
-
-def _report_md(scn: Any, result: dict[str, Any], fig: str) -> str:
-    m = result["metrics"]
+def _report_md(scn: Any, result: SimulationResult, fig: str) -> str:
+    m = result.metrics
     lines = [
         f"# {scn.name}: scripted checkpoint pilot",
         "",
         f"{scn.description}",
         "",
-        f"Seed {result['seed']}; {result['n']} UAVs; {result['sim_time_s']:.1f} s simulated in "
-        f"{result['wall_s']:.1f} s of wall time. The pilot flies straight at each checkpoint and does not "
+        f"Seed {result.seed}; {result.n} UAVs; {result.sim_time_s:.1f} s simulated in "
+        f"{result.wall_s:.1f} s of wall time. The pilot flies straight at each checkpoint and does not "
         "avoid obstacles or other UAVs: it is the non-learned reference.",
         "",
         f"**{m.completed} of {len(m.uavs)} UAVs completed the course; {m.crashed} crashed; "
@@ -261,12 +192,12 @@ def _report_md(scn: Any, result: dict[str, Any], fig: str) -> str:
     for i, u in enumerate(m.uavs):
         lines.append(
             f"| {i} | {u.outcome} | {u.completion_mark} | {len(u.checkpoint_times_s)} | {u.dtg_m:.1f} | "
-            f"{u.tdc_m:.1f} | {u.av_m_s:.2f} | {_fmt(u.ohp, '.4f')} |"
+            f"{u.tdc_m:.1f} | {u.av_m_s:.2f} | {fmt(u.ohp, '.4f')} |"
         )
     mean = m.mean
     lines.append(
-        f"| mean | | {_fmt(mean['completion_time_s'], '.2f')} | | {_fmt(mean['dtg_m'], '.1f')} | "
-        f"{_fmt(mean['tdc_m'], '.1f')} | {_fmt(mean['av_m_s'], '.2f')} | {_fmt(mean['ohp'], '.4f')} |"
+        f"| mean | | {fmt(mean['completion_time_s'], '.2f')} | | {fmt(mean['dtg_m'], '.1f')} | "
+        f"{fmt(mean['tdc_m'], '.1f')} | {fmt(mean['av_m_s'], '.2f')} | {fmt(mean['ohp'], '.4f')} |"
     )
     lines += [
         "",
@@ -286,7 +217,7 @@ def _report_md(scn: Any, result: dict[str, Any], fig: str) -> str:
             row = [f"{u.checkpoint_times_s[j]:.1f}" if j < len(u.checkpoint_times_s) else "–" for u in m.uavs]
             lines.append(f"| {name} | " + " | ".join(row) + " |")
     lines += ["", "## Events", ""]
-    for e in result["events"]:
+    for e in result.events:
         if e["kind"] != "reached":
             lines.append(f"- t = {e['time_s']:.2f} s: UAV {e['uav']} {e['kind'].replace('_', ' ')}: {e['detail']}")
     lines.append("")

@@ -8,7 +8,8 @@ from pathlib import Path
 from typing import Any
 
 from experiments.report.loading import StudyData
-from experiments.report.tables import _f, training_stats
+from experiments.report.tables import training_stats
+from flightsim.formatting import fmt
 
 # --- raw data -----------------------------------------------------------------------------------------
 
@@ -81,10 +82,10 @@ def write_raw(data: StudyData, raw_dir: Path, tables: dict[str, list[dict[str, A
                             f"{u['dtg_m']:.4f}",
                             f"{u['tdc_m']:.4f}",
                             f"{u['av_m_s']:.4f}",
-                            _f(u["ohp"], ".6f"),
-                            _f(u["path_over_reference"], ".4f"),
+                            fmt(u["ohp"], ".6f"),
+                            fmt(u["path_over_reference"], ".4f"),
                             u["collisions"],
-                            _f(r, ".4f"),
+                            fmt(r, ".4f"),
                         ]
                     )
     groups = sorted({(c.unit.env, c.unit.map, c.unit.size, c.unit.algo) for c in data.cells})
@@ -103,10 +104,10 @@ def write_raw(data: StudyData, raw_dir: Path, tables: dict[str, list[dict[str, A
                         a,
                         key,
                         s.n,
-                        _f(s.mean, ".6g"),
-                        _f(s.std, ".6g"),
-                        _f(s.ci_low, ".6g"),
-                        _f(s.ci_high, ".6g"),
+                        fmt(s.mean, ".6g"),
+                        fmt(s.std, ".6g"),
+                        fmt(s.ci_low, ".6g"),
+                        fmt(s.ci_high, ".6g"),
                     ]
                 )
                 summary_rows.append(

@@ -17,12 +17,9 @@ from typing import Any
 from experiments.paper_data import PaperTable, load_table
 from experiments.report.loading import Cell, StudyData, Train
 from experiments.stats import Summary, kendall_tau, mean, ranks, summarize
+from flightsim.formatting import fmt
 
 # --- formatting ------------------------------------------------------------------------------------
-
-
-def _f(x: float | None, spec: str) -> str:
-    return "–" if x is None or not math.isfinite(x) else format(x, spec)
 
 
 def _paper(v: Any, sd: Any = None, spec: str = ".10g") -> str:
@@ -141,7 +138,7 @@ def p2d_map_table(data: StudyData, paper_name: str, key: str, spec: str) -> tupl
     rows, raw = [], []
     for m in sorted(set(p.maps)):
         cov = paper.number("coverage_pct", map=m)
-        row = [f"Map {m}", _f(cov, "g") + "%"]
+        row = [f"Map {m}", fmt(cov, "g") + "%"]
         for a in data.algos:
             s = data.over_seeds(key, "p2d", m, size, a)
             pv = paper.number(a, map=m)
@@ -249,7 +246,7 @@ def c3d_checkpoint_table(
     for a in data.algos:
         ms = [s.mean for s in per[a]]
         tot = None if not ms or any(m is None for m in ms) else float(sum(m for m in ms if m is not None))
-        row.append(_cell(_f(tot, spec), _paper(paper.number(a, checkpoint="Total"))))
+        row.append(_cell(fmt(tot, spec), _paper(paper.number(a, checkpoint="Total"))))
     rows.append(row)
     return _table(["checkpoint", *[a.upper() for a in data.algos]], rows), raw
 
@@ -339,7 +336,7 @@ def table7(data: StudyData) -> tuple[list[str], list[dict[str, Any]]]:
                     }
                 )
             sd = summarize([x["final_return"] for x in stats]).std
-            row.append(_cell(_f(sd, ".3f"), _paper(paper.number("reward_sd", env=penv, algo=a))))
+            row.append(_cell(fmt(sd, ".3f"), _paper(paper.number("reward_sd", env=penv, algo=a))))
             rows.append(row)
     header = [
         "env",
@@ -466,7 +463,7 @@ def stats_section(data: StudyData) -> list[str]:
             for key in keys:
                 s = data.over_seeds(key, env, m, n, a)
                 ci = "–" if s.ci_low is None else f"[{s.ci_low:.4g}, {s.ci_high:.4g}]"
-                rows.append([a.upper(), key, str(s.n), _f(s.mean, ".4g"), _f(s.std, ".4g"), ci])
+                rows.append([a.upper(), key, str(s.n), fmt(s.mean, ".4g"), fmt(s.std, ".4g"), ci])
         lines += (
             [f"### {title}", ""] + _table(["algorithm", "metric", "seeds", "mean", "std", "95% CI (t)"], rows) + [""]
         )
