@@ -188,7 +188,8 @@ def test_best_checkpoint_is_the_best_evaluation_and_exports(tmp_path: Path, caps
     # the first evaluation with the highest (success rate, return)
     best_step = max(sorted(ret), key=lambda s: (succ[s], ret[s]))
     best = torch.load(out / "best.pt", weights_only=False)
-    assert best["step"] == best_step and best["eval"]["eval/return"] == pytest.approx(ret[best_step], rel=1e-5)  # the CSV keeps 6 digits
+    # the CSV keeps 6 significant digits
+    assert best["step"] == best_step and best["eval"]["eval/return"] == pytest.approx(ret[best_step], rel=1e-5)
     assert main(["export", str(out), "--checkpoint", "best", "--out", str(tmp_path / "b.onnx")]) == 0
     side = json.loads((tmp_path / "b.onnx.json").read_text())
     assert side["checkpoint"] == "best" and side["checkpoint_step"] == best_step
