@@ -119,12 +119,12 @@ def test_observation_on_a_hand_built_map() -> None:
     rows = list(OPEN9)
     rows[2] = "......#.."  # one obstacle cell: north 6..7, east 6..7
     scn = tiny(rows, [(4.5, 4.5, 0.0), (4.5, 2.5, 90.0)], [(8.5, 8.5), (0.5, 8.5)])
-    env = P2DParallelEnv(scn, **QUIET)
+    env = P2DParallelEnv(scn, obs_body_frame=False, **QUIET)  # the paper's frame: north up
     obs, _ = env.reset(seed=0)
     g = env.params.obs_grid_size
     rng_m = env.params.obs_range_m
     assert env.spec.obs_dim == g * g + 4 + 3 == obs["uav_0"].shape[0] and len(env.spec.obs_names) == env.spec.obs_dim
-    assert env.spec.obs_names[-3:] == p2d_mod.ROUTE_NAMES
+    assert env.spec.obs_names[-3:] == p2d_mod.ROUTE_NAMES and body_names_absent(env)
     o = obs["uav_0"]
     grid = o[: g * g].reshape(g, g)
     c = g // 2
@@ -145,6 +145,17 @@ def test_observation_on_a_hand_built_map() -> None:
     assert o1[: g * g].reshape(g, g)[c, c + 2] == 0.0
     assert o1[g * g + 2 : g * g + 4] == pytest.approx([0.0, 1.0], abs=1e-7)
     assert env.observation_space("uav_0").contains(o) and env.observation_space("uav_1").contains(o1)
+    # in the UAV's own frame (the preset's default) UAV 1, heading east, has UAV 0 2 m dead ahead, its
+    # goal (0.5, 8.5) 6 m ahead and 4 m to the right (over the larger extent, 9 m), speed [1, 0]
+    body = P2DParallelEnv(scn, **QUIET)
+    assert body.spec.obs_names[g * g : g * g + 4] == p2d_mod.BODY_NAMES
+    b_obs, _ = body.reset(seed=0)
+    b1 = b_obs["uav_1"]
+    assert b1[: g * g].reshape(g, g)[c - 2, c] == pytest.approx(0.0, abs=1e-9)
+    assert b1[: g * g].reshape(g, g)[c, c - 2] > 0.0  # nothing 2 m to its left (north of it: the world frame's cell)
+    assert b1[g * g : g * g + 4] == pytest.approx([6.0 / 9.0, 4.0 / 9.0, 1.0, 0.0], abs=1e-6)
+    # UAV 0 heads north: its own frame is the world frame
+    assert np.array_equal(b_obs["uav_0"][: g * g + 2], o[: g * g + 2])
 
 
 # a wall across the map (north 4..5 m) with a 3-cell gap at its eastern end (east 6..9 m)
@@ -170,8 +181,7 @@ def test_route_observation_leads_round_a_wall() -> None:
     outcome = None
     for _ in range(80):
         e = env._engine
-        want = math.atan2(obs["uav_0"][-2], obs["uav_0"][-3])
-        err = (want - e.heading[0, 0] + math.pi) % (2 * math.pi) - math.pi
+        err = math.atan2(obs["uav_0"][-2], obs["uav_0"][-3])  # route [forward, right]: the bearing off the nose
         a = max(-1.0, min(1.0, err / math.radians(env.params.max_turn_deg)))
         obs, _, term, trunc, info = env.step({"uav_0": np.array([a, 0.0], np.float32)})
         if term["uav_0"] or trunc["uav_0"]:
@@ -192,7 +202,11 @@ def test_route_observation_at_the_goal_and_off_by_option() -> None:
     o, _ = plain.reset(seed=0)
     assert np.array_equal(o["uav_0"], obs["uav_0"][:-3])  # the paper's observation, unchanged
     assert p2d_mod.env_options_for(plain.spec)["obs_route"] is False
-    assert p2d_mod.env_options_for(env.spec)["obs_route"] is True
+    assert p2d_mod.env_options_for(env.spec)["obs_route"] is True and p2d_mod.env_options_for(env.spec)["obs_body_frame"]
+
+
+def body_names_absent(env: P2DParallelEnv) -> bool:
+    return not set(p2d_mod.BODY_NAMES) & set(env.spec.obs_names)
 
 
 def test_field_of_view_masks_cells_behind() -> None:
@@ -333,7 +347,7 @@ def test_distance_per_step_is_speed_over_control_rate() -> None:
 
 
 def test_observed_velocity_scales_with_speed() -> None:
-    env = P2DParallelEnv(tiny(OPEN9, [(1.5, 4.5, 90.0)], [(8.5, 8.5)]), **ONLY_TERMINAL)
+    env = P2DParallelEnv(tiny(OPEN9, [(1.5, 4.5, 90.0)], [(8.5, 8.5)]), obs_body_frame=False, **ONLY_TERMINAL)
     obs, _ = env.reset(seed=0)
     assert obs["uav_0"][-5:-3] == pytest.approx([0.0, 1.0], abs=1e-7)  # east at the fastest speed
     obs, *_ = env.step(act(env, 0.0, -1.0))  # 0.4 m/s of 0.5
@@ -374,10 +388,10 @@ def test_heading_only_form_flies_the_scenario_speed() -> None:
     assert env.positions_m[0] == pytest.approx([1.8, 4.5])
     with pytest.raises(ValueError, match="action of 2 value"):
         env.step({"uav_0": np.zeros(2, np.float32)})
-    assert p2d_mod.env_options_for(env.spec) == {"discrete": False, "speed_action": False, "obs_route": True}
+    assert p2d_mod.env_options_for(env.spec) == {"discrete": False, "speed_action": False, "obs_route": True, "obs_body_frame": True}
     speed = P2DParallelEnv(tiny(OPEN9, [(1.5, 4.5, 0.0)], [(8.5, 8.5)]), discrete=True, n_choices=3)
     assert p2d_mod.env_options_for(speed.spec) == {
-        "discrete": True, "speed_action": True, "obs_route": True, "n_choices": 3
+        "discrete": True, "speed_action": True, "obs_route": True, "obs_body_frame": True, "n_choices": 3
     }
     with pytest.raises(ValueError, match="not a P2D action spec"):
         p2d_mod.env_options_for({"act_dim": 3})

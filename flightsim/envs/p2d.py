@@ -21,7 +21,12 @@ episode; ``worlds='procedural'`` draws a new world (obstacles, swarm size, start
 N is the largest swarm size and the UAVs beyond a world's swarm never fly (``active`` False from
 the start, zero observations, outcome 0).
 
-Observation (per UAV, float32, length ``G*G + 4`` with G = ``obs_grid_size``, ``+ 3`` with ``obs_route``):
+Observation (per UAV, float32, length ``G*G + 4`` with G = ``obs_grid_size``, ``+ 3`` with ``obs_route``),
+described in the world frame (``obs_body_frame=False``, the paper's). With ``obs_body_frame`` (the
+preset's default) the same quantities are in the UAV's frame: the grid's row 0 lies farthest ahead
+and column 0 farthest left; ``target_fwd``, ``target_right`` (goal minus position, divided by the
+larger world extent), ``speed_fwd``, ``speed_right`` (= [speed / max speed, 0]), ``route_fwd``,
+``route_right``; the field of view is then fixed in the grid.
 
 - ``grid_rR_cC`` (G*G values, row-major, row 0 the northern-most): a G x G grid of cells of
   ``obs_cell_m``, north up and centred on the UAV; each value is the distance from the cell's
@@ -129,6 +134,11 @@ class P2DParams:
     """Distances in the grid are divided by this and clipped to [0, 1], metres."""
     fov_deg: float
     """Field of view centred on the heading, degrees (360: all cells seen); unseen cells read 1."""
+    obs_body_frame: bool
+    """Observe in the UAV's own frame (True): grid row 0 farthest ahead and column 0 farthest left,
+    target and route as [forward, right], velocity as [speed, 0] over max speed (a policy learns
+    "turn towards the route" as a sign, not as a cross product of two world-frame vectors); or in
+    the world frame, north up, as the paper (False)."""
     obs_route: bool
     """Add the planner's route to the observation (``route_north``, ``route_east``: unit vector along
     the shortest grid path, ``route_dist``: its length over the world's perimeter / 2): what a
@@ -756,8 +766,15 @@ class _Engine:
         pos = self.pos[idx]
         heading = self.heading[idx]
         active = self.active[idx]
-        off = self.offsets_m
-        centres = pos[:, :, None, :] + off[None, None]  # (b, N, G*G, 2)
+        cos_h, sin_h = np.cos(heading), np.sin(heading)
+        if p.obs_body_frame:
+            # grid offsets are [forward, right]: world = fwd * (cos, sin) + right * (-sin, cos)
+            f, r = self.offsets_m[:, 0], self.offsets_m[:, 1]
+            off = np.stack([f * cos_h[..., None] - r * sin_h[..., None], f * sin_h[..., None] + r * cos_h[..., None]],
+                           axis=-1)  # (b, N, G*G, 2)  # fmt: skip
+        else:
+            off = np.broadcast_to(self.offsets_m, (*pos.shape[:2], *self.offsets_m.shape))
+        centres = pos[:, :, None, :] + off  # (b, N, G*G, 2)
         dist = _static_distance_m(self.table, self._sel(idx, 3), self.frame, self.pad, centres)  # (b, N, G*G)
         if self.N > 1:
             rel = pos[:, :, None, :] - pos[:, None, :, :]  # (b, i, j, 2): p_i - p_j
@@ -768,30 +785,46 @@ class _Engine:
             bb, ii, jj = np.nonzero(valid)  # C order: sorted by (b, i)
             if len(bb):
                 rp = rel[bb, ii, jj]  # (P, 2)
-                dn = rp[:, 0, None] + off[:, 0]  # (P, G*G): cell centre of i minus p_j
-                de = rp[:, 1, None] + off[:, 1]
+                oi = off[bb, ii]  # (P, G*G, 2) i's cell offsets
+                dn = rp[:, 0, None] + oi[..., 0]  # (P, G*G): cell centre of i minus p_j
+                de = rp[:, 1, None] + oi[..., 1]
                 d = np.sqrt(dn * dn + de * de)
                 key = bb * self.N + ii
                 first = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
-                rows = dist.reshape(-1, off.shape[0])
+                rows = dist.reshape(-1, self.offsets_m.shape[0])
                 k = key[first]
                 rows[k] = np.minimum(rows[k], np.minimum.reduceat(d, first, axis=0))
         grid = np.clip(dist / p.obs_range_m, 0.0, 1.0)
         if p.fov_deg < 360.0:
-            rel_bearing = _wrap(self.offset_bearing[None, None] - heading[..., None])
-            seen = (np.abs(rel_bearing) <= math.radians(0.5 * p.fov_deg)) | self.offset_is_centre
+            bearing = self.offset_bearing[None, None]
+            if not p.obs_body_frame:
+                bearing = bearing - heading[..., None]
+            seen = (np.abs(_wrap(bearing)) <= math.radians(0.5 * p.fov_deg)) | self.offset_is_centre
             grid = np.where(seen, grid, 1.0)
-        target = np.clip((self.goals_m[idx] - pos) / self.span_m, -1.0, 1.0)
-        vel = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
-        if self.speed_action:
-            vel = vel * (self.speed[idx] / p.max_speed_m_s)[..., None]
+        speed = self.speed[idx] / p.max_speed_m_s if self.speed_action else np.ones(pos.shape[:2])
+        to_goal = self.goals_m[idx] - pos
+        if p.obs_body_frame:
+            target = np.clip(self._to_body(to_goal, cos_h, sin_h) / float(np.max(self.span_m)), -1.0, 1.0)
+            vel = np.stack([speed, np.zeros_like(speed)], axis=-1)
+        else:
+            target = np.clip(to_goal / self.span_m, -1.0, 1.0)
+            vel = np.stack([cos_h, sin_h], axis=-1) * speed[..., None]
         parts = [grid, target, vel]
         if self.route_next is not None:
-            parts.append(self._route_obs(pos, idx))
+            route = self._route_obs(pos, idx)
+            if p.obs_body_frame:
+                route[..., :2] = self._to_body(route[..., :2], cos_h, sin_h)
+            parts.append(route)
         out = np.concatenate(parts, axis=-1).astype(np.float32)
         if self.streams is not None:
             out[~self.present[idx]] = 0.0
         return out
+
+    @staticmethod
+    def _to_body(v_ne: F64, cos_h: F64, sin_h: F64) -> F64:
+        """(..., 2) [north, east] -> [forward, right] for headings with these cos / sin (...)."""
+        n, e = v_ne[..., 0], v_ne[..., 1]
+        return np.stack([n * cos_h + e * sin_h, -n * sin_h + e * cos_h], axis=-1)
 
     def _route_obs(self, pos: F64, idx: NDArray[np.int64] | slice) -> F64:
         """(b, N, 3) route_north, route_east (unit vector towards the look-ahead cell of the route from
@@ -977,7 +1010,11 @@ def _spaces(engine: _Engine, discrete: bool, n_choices: int) -> tuple[gymnasium.
 
 
 ROUTE_NAMES: tuple[str, ...] = ("route_north", "route_east", "route_dist")
-"""Names of the route components of the observation (``obs_route``)."""
+"""Names of the route components of the observation (``obs_route``, world frame)."""
+BODY_NAMES: tuple[str, ...] = ("target_fwd", "target_right", "speed_fwd", "speed_right")
+"""Names of the target and velocity components in the UAV's frame (``obs_body_frame``)."""
+BODY_ROUTE_NAMES: tuple[str, ...] = ("route_fwd", "route_right", "route_dist")
+"""Names of the route components in the UAV's frame."""
 
 ACT_NAMES: tuple[str, ...] = ("heading_change", "speed_change")
 """Names of the action components (the speed action has both, the heading-only form the first)."""
@@ -985,10 +1022,11 @@ ACT_NAMES: tuple[str, ...] = ("heading_change", "speed_change")
 
 def _spec(engine: _Engine, discrete: bool, n_choices: int) -> SpaceSpec:
     g = engine.p.obs_grid_size
+    body = engine.p.obs_body_frame
     names = tuple(f"grid_r{r}_c{c}" for r in range(g) for c in range(g))
-    names += ("target_north", "target_east", "vel_north", "vel_east")
+    names += BODY_NAMES if body else ("target_north", "target_east", "vel_north", "vel_east")
     if engine.obs_route:
-        names += ROUTE_NAMES
+        names += BODY_ROUTE_NAMES if body else ROUTE_NAMES
     k = 2 if engine.speed_action else 1
     return SpaceSpec(
         env="p2d",
@@ -1017,7 +1055,8 @@ def env_options_for(spec: Mapping[str, Any] | SpaceSpec) -> dict[str, Any]:
                          f"(expected {list(ACT_NAMES[:1])} or {list(ACT_NAMES)})")  # fmt: skip
     out: dict[str, Any] = {"discrete": bool(d.get("discrete", False)), "speed_action": act_dim == 2}
     obs_names = tuple(d.get("obs_names") or ())
-    out["obs_route"] = ROUTE_NAMES[0] in obs_names if obs_names else False
+    out["obs_route"] = bool({ROUTE_NAMES[0], BODY_ROUTE_NAMES[0]} & set(obs_names))
+    out["obs_body_frame"] = BODY_NAMES[0] in obs_names
     if out["discrete"]:
         out["n_choices"] = int(d.get("n_choices") or 5)
     return out
