@@ -180,7 +180,6 @@ def test_route_observation_leads_round_a_wall() -> None:
     # a UAV that only steers along the route vector, at full speed, gets through the gap to its goal
     outcome = None
     for _ in range(80):
-        e = env._engine
         err = math.atan2(obs["uav_0"][-2], obs["uav_0"][-3])  # route [forward, right]: the bearing off the nose
         a = max(-1.0, min(1.0, err / math.radians(env.params.max_turn_deg)))
         obs, _, term, trunc, info = env.step({"uav_0": np.array([a, 0.0], np.float32)})
