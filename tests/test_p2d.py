@@ -201,7 +201,8 @@ def test_route_observation_at_the_goal_and_off_by_option() -> None:
     o, _ = plain.reset(seed=0)
     assert np.array_equal(o["uav_0"], obs["uav_0"][:-3])  # the paper's observation, unchanged
     assert p2d_mod.env_options_for(plain.spec)["obs_route"] is False
-    assert p2d_mod.env_options_for(env.spec)["obs_route"] is True and p2d_mod.env_options_for(env.spec)["obs_body_frame"]
+    opts = p2d_mod.env_options_for(env.spec)
+    assert opts["obs_route"] is True and opts["obs_body_frame"] is True
 
 
 def body_names_absent(env: P2DParallelEnv) -> bool:
@@ -387,7 +388,9 @@ def test_heading_only_form_flies_the_scenario_speed() -> None:
     assert env.positions_m[0] == pytest.approx([1.8, 4.5])
     with pytest.raises(ValueError, match="action of 2 value"):
         env.step({"uav_0": np.zeros(2, np.float32)})
-    assert p2d_mod.env_options_for(env.spec) == {"discrete": False, "speed_action": False, "obs_route": True, "obs_body_frame": True}
+    assert p2d_mod.env_options_for(env.spec) == {
+        "discrete": False, "speed_action": False, "obs_route": True, "obs_body_frame": True
+    }
     speed = P2DParallelEnv(tiny(OPEN9, [(1.5, 4.5, 0.0)], [(8.5, 8.5)]), discrete=True, n_choices=3)
     assert p2d_mod.env_options_for(speed.spec) == {
         "discrete": True, "speed_action": True, "obs_route": True, "obs_body_frame": True, "n_choices": 3
