@@ -11,7 +11,13 @@ import pytest
 
 from flightsim.envs import p2d_worlds as pw
 from flightsim.envs.astar import astar, distance_field
-from flightsim.envs.grid_kernels import descend_path, distance_field_fast, distance_table_fast
+from flightsim.envs.grid_kernels import (
+    descend_path,
+    distance_field_fast,
+    distance_table_fast,
+    geodesic_potential,
+    route_next,
+)
 from flightsim.envs.p2d import P2DBatched, P2DParallelEnv, _distance_table
 from flightsim.envs.p2d_maps import paper_map_layout
 from flightsim.scenario import load_scenario
@@ -44,6 +50,42 @@ def test_fast_kernels_equal_the_reference_ones() -> None:
     padded = np.pad(occ, 10, constant_values=True)
     ref_t = _distance_table.__wrapped__(padded.tobytes(), padded.shape, 4)
     assert np.allclose(distance_table_fast(padded, 8, 4), ref_t, atol=1e-6)
+
+
+def test_potential_and_route_kernels() -> None:
+    occ = paper_map_layout(3).occupied
+    h, w = occ.shape
+    goal = (30, 44)
+    field = distance_field_fast(occ, goal)
+    geo = np.pad(field, 1, constant_values=np.inf)[None, None]  # (1 world, 1 UAV, H + 2, W + 2), 1 m cells
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(-1.0, 49.0, (200, 1, 2))
+    got = geodesic_potential(geo, np.zeros(200, np.int64), pts, 48.0, 0.0, 1.0)[:, 0]
+    # the definition, by hand: min over the 3 x 3 cells (clipped to the padded grid) of field + distance to centre
+    for (pn, pe), g in zip(pts[:, 0], got, strict=True):
+        r0, c0 = min(max(int(np.floor(48.0 - pn)), -1), h), min(max(int(np.floor(pe)), -1), w)
+        want = min(
+            geo[0, 0, r + 1, c + 1] + np.hypot(pn - (48.0 - (r + 0.5)), pe - (c + 0.5))
+            for r in {min(max(r0 + d, -1), h) for d in (-1, 0, 1)}
+            for c in {min(max(c0 + d, -1), w) for d in (-1, 0, 1)}
+        )
+        assert g == pytest.approx(want, abs=1e-12) or (np.isinf(g) and np.isinf(want))
+    # one move at a time down the field: each a neighbour, the field strictly lower, ending at the goal
+    one = route_next(occ, field, np.ones(occ.shape), 1)
+    cur, seen = (20 + 1) * (w + 2) + 2 + 1, 0
+    while True:
+        nxt = int(one[cur])
+        if nxt == cur:
+            break
+        (r, c), (rn, cn) = divmod(cur, w + 2), divmod(nxt, w + 2)
+        assert max(abs(rn - r), abs(cn - c)) == 1 and field[rn - 1, cn - 1] < field[r - 1, c - 1]
+        cur, seen = nxt, seen + 1
+    assert divmod(cur, w + 2) == (goal[0] + 1, goal[1] + 1) and seen <= field[20, 2] + 1
+    # k moves at once equal k single moves
+    three = route_next(occ, field, np.ones(occ.shape), 3)
+    assert np.array_equal(three, one[one[one]])
+    blocked = np.flatnonzero(np.pad(occ, 1, constant_values=True).reshape(-1))  # padding and obstacle cells
+    assert np.array_equal(one[blocked], blocked)
 
 
 # --- worlds ----------------------------------------------------------------------------------------

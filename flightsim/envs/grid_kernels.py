@@ -219,3 +219,92 @@ def distance_table_fast(occupied: NDArray[np.bool_], samples_per_cell: int, reac
     """The static-distance table of ``p2d._distance_table`` (same samples, same definition), compiled."""
     occ = np.ascontiguousarray(occupied, dtype=np.bool_)
     return np.asarray(_table(occ, int(samples_per_cell), int(reach_cells)))
+
+
+@numba.njit(cache=True, nogil=True)
+def _potential(geo: NDArray[np.float64], world: NDArray[np.int64], pos: NDArray[np.float64], north_max_m: float,
+               east_min_m: float, cell_m: float) -> NDArray[np.float64]:  # fmt: skip
+    m_rows, n = pos.shape[0], pos.shape[1]
+    h, w = geo.shape[2] - 2, geo.shape[3] - 2
+    out = np.empty((m_rows, n))
+    for m in range(m_rows):
+        k = world[m]
+        for a in range(n):
+            pn, pe = pos[m, a, 0], pos[m, a, 1]
+            r0 = min(max(int(math.floor((north_max_m - pn) / cell_m)), -1), h)
+            c0 = min(max(int(math.floor((pe - east_min_m) / cell_m)), -1), w)
+            best = np.inf
+            for dr in range(-1, 2):
+                r = min(max(r0 + dr, -1), h)
+                cn = north_max_m - (r + 0.5) * cell_m
+                for dc in range(-1, 2):
+                    c = min(max(c0 + dc, -1), w)
+                    ce = east_min_m + (c + 0.5) * cell_m
+                    v = geo[k, a, r + 1, c + 1] + math.sqrt((pn - cn) ** 2 + (pe - ce) ** 2)
+                    if v < best:
+                        best = v
+            out[m, a] = best
+    return out
+
+
+def geodesic_potential(geo: NDArray[np.float64], world: NDArray[np.int64], pos_m: NDArray[np.float64],
+                       north_max_m: float, east_min_m: float, cell_m: float) -> NDArray[np.float64]:  # fmt: skip
+    """(M, N) geodesic distance of points pos_m (M, N, 2) [north, east] m to each UAV's goal.
+
+    geo (K, N, H + 2, W + 2): one padded Dijkstra field per world and UAV, metres (inf where blocked);
+    world (M,): the world of each row. The value is min over the 3 x 3 cells c around the point of
+    geo[c] + |point - centre(c)| (``flightsim.envs.p2d._potential_m``'s definition, compiled).
+    """
+    return np.asarray(_potential(np.ascontiguousarray(geo), np.ascontiguousarray(world, dtype=np.int64),
+                                 np.ascontiguousarray(pos_m, dtype=np.float64), float(north_max_m), float(east_min_m),
+                                 float(cell_m)))  # fmt: skip
+
+
+@numba.njit(cache=True, nogil=True)
+def _route_next(occ: NDArray[np.bool_], field: NDArray[np.float64], cost: NDArray[np.float64],
+                steps: int) -> NDArray[np.int32]:  # fmt: skip
+    h, w = occ.shape
+    hp, wp = h + 2, w + 2
+    nxt = np.arange(hp * wp).astype(np.int64)  # padded flat index -> next cell (itself by default)
+    for r in range(h):
+        for c in range(w):
+            f0 = field[r, c]
+            if occ[r, c] or not np.isfinite(f0):
+                continue
+            best = np.inf
+            bi = -1
+            for m in range(8):
+                dr, dc = _MOVES[m, 0], _MOVES[m, 1]
+                rr, cc = r + dr, c + dc
+                if rr < 0 or rr >= h or cc < 0 or cc >= w or occ[rr, cc]:
+                    continue
+                step = 1.0
+                if m >= 4:
+                    if occ[r + dr, c] or occ[r, c + dc]:
+                        continue
+                    step = SQRT2
+                if not field[rr, cc] < f0:
+                    continue
+                v = field[rr, cc] + step * cost[rr, cc]
+                if v < best:
+                    best, bi = v, (rr + 1) * wp + cc + 1
+            if bi >= 0:
+                nxt[(r + 1) * wp + c + 1] = bi
+    out = np.empty(hp * wp, dtype=np.int32)
+    for i in range(hp * wp):
+        j = i
+        for _ in range(steps):
+            j = nxt[j]
+        out[i] = j
+    return out
+
+
+def route_next(occupied: NDArray[np.bool_], field: NDArray[np.float64], cell_cost: NDArray[np.float64],
+               steps: int) -> NDArray[np.int32]:  # fmt: skip
+    """((H + 2) * (W + 2),) flat index, on the grid padded by one cell, of the cell ``steps`` moves down
+    ``field`` (a :func:`distance_field_fast` field with ``cell_cost``) from every cell: each move to the
+    neighbour with the least step cost + field among those with a lower field value (diagonals only
+    between two free cells, as :func:`descend_path`). Goal, occupied, unreachable and padding cells
+    map to themselves."""
+    return np.asarray(_route_next(np.ascontiguousarray(occupied, dtype=np.bool_), np.ascontiguousarray(field),
+                                  np.ascontiguousarray(cell_cost, dtype=np.float64), int(steps)))  # fmt: skip

@@ -80,7 +80,7 @@ from pettingzoo import ParallelEnv
 
 from flightsim.envs.api import BatchStep, SpaceSpec
 from flightsim.envs.astar import distance_field
-from flightsim.envs.grid_kernels import distance_field_fast, distance_table_fast
+from flightsim.envs.grid_kernels import distance_field_fast, distance_table_fast, geodesic_potential, route_next
 from flightsim.envs.p2d_maps import GridFrame, MapLayout, paper_map_layout, reference_path, scenario_toml
 from flightsim.envs.p2d_worlds import WorldParams, WorldStream, default_world_params
 from flightsim.episode import Outcome, Trajectory
@@ -360,28 +360,20 @@ def _occupied_at(occ_pad: NDArray[np.bool_], sel: Any, frame: GridFrame, pad: in
 
 
 def _potential_m(geo: F64, goals_m: F64, sel: Any, frame: GridFrame, geodesic: bool, pos_m: F64) -> F64:
-    """(..., N, 2) -> (..., N): geo (K, N, H + 2, W + 2) padded fields, goals_m (K, N, 2)."""
+    """(..., N, 2) -> (..., N): geo (K, N, H + 2, W + 2) padded fields, goals_m (K, N, 2); sel the
+    world index of each leading position (an int or an array broadcastable to pos_m's leading shape).
+
+    Geodesic: :func:`flightsim.envs.grid_kernels.geodesic_potential` (min over the 3 x 3 cells around
+    the point of field + distance to the cell's centre); otherwise the straight-line distance.
+    """
     if not geodesic:
         d = pos_m - goals_m[sel, np.arange(pos_m.shape[-2])]
         return np.asarray(np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2))
-    f = frame
-    rows = (f.north_max_m - pos_m[..., 0]) / f.cell_m
-    cols = (pos_m[..., 1] - f.east_min_m) / f.cell_m
-    h, w = geo.shape[2] - 2, geo.shape[3] - 2
-    r0 = np.clip(np.floor(rows).astype(np.int64), -1, h)
-    c0 = np.clip(np.floor(cols).astype(np.int64), -1, w)
-    agent = np.arange(pos_m.shape[-2])
-    best = np.full(rows.shape, np.inf)
-    for dr in (-1, 0, 1):
-        r = np.clip(r0 + dr, -1, h)
-        for dc in (-1, 0, 1):
-            c = np.clip(c0 + dc, -1, w)
-            g = geo[sel, agent, r + 1, c + 1]
-            cn = f.north_max_m - (r + 0.5) * f.cell_m
-            ce = f.east_min_m + (c + 0.5) * f.cell_m
-            d = np.sqrt((pos_m[..., 0] - cn) ** 2 + (pos_m[..., 1] - ce) ** 2)
-            best = np.minimum(best, g + d)
-    return best
+    lead = pos_m.shape[:-2]
+    world = np.broadcast_to(np.asarray(sel, dtype=np.int64).reshape(np.shape(sel)[: len(lead)] or ()), lead)
+    flat = pos_m.reshape(-1, *pos_m.shape[-2:])
+    out = geodesic_potential(geo, world.reshape(-1), flat, frame.north_max_m, frame.east_min_m, frame.cell_m)
+    return out.reshape(pos_m.shape[:-1])
 
 
 ROUTE_WALL_COST = 3.0
@@ -394,8 +386,7 @@ def _route_table(occupied: NDArray[np.bool_], goal_cells: NDArray[np.int64], ste
     field from every cell (the goal cell, occupied and unreachable cells map to themselves).
 
     The route field is the grid's Dijkstra field with :data:`ROUTE_WALL_COST` on cells beside
-    obstacles; a move goes to the neighbour with the least step cost + field, diagonals only
-    between two free cells (as :func:`flightsim.envs.grid_kernels.descend_path`).
+    obstacles (:func:`flightsim.envs.grid_kernels.route_next` walks it).
     """
     h, w = occupied.shape
     near = np.pad(occupied, 1, constant_values=True)
@@ -404,40 +395,10 @@ def _route_table(occupied: NDArray[np.bool_], goal_cells: NDArray[np.int64], ste
         for dc in (-1, 0, 1):
             wall |= near[1 + dr : 1 + dr + h, 1 + dc : 1 + dc + w]
     cost = np.where(wall, ROUTE_WALL_COST, 1.0)
-    hp, wp = h + 2, w + 2
-    idx = np.arange(hp * wp, dtype=np.int64).reshape(hp, wp)
-    free = np.pad(~occupied, 1, constant_values=False)
-    cost_p = np.pad(cost, 1, constant_values=np.inf)
-    out = []
-    for gc in goal_cells:
-        field = np.pad(distance_field_fast(occupied, (int(gc[0]), int(gc[1])), cell_cost=cost), 1,
-                       constant_values=np.inf)  # fmt: skip
-        big = np.pad(field, 1, constant_values=np.inf)
-        bigc = np.pad(cost_p, 1, constant_values=np.inf)
-        bigf = np.pad(free, 1, constant_values=False)
-        best = np.full(field.shape, np.inf)
-        nxt = idx.copy()
-        for dr in (-1, 0, 1):
-            for dc in (-1, 0, 1):
-                if dr == 0 and dc == 0:
-                    continue
-                step = math.sqrt(2.0) if dr and dc else 1.0
-                win = (slice(1 + dr, 1 + dr + hp), slice(1 + dc, 1 + dc + wp))
-                v = big[win] + step * bigc[win]
-                if dr and dc:  # no corner cutting
-                    ok = bigf[1 + dr : 1 + dr + hp, 1 : 1 + wp] & bigf[1 : 1 + hp, 1 + dc : 1 + dc + wp]
-                    v = np.where(ok, v, np.inf)
-                # only move to a lower field value (the goal cell stays)
-                v = np.where(big[win] < field, v, np.inf)
-                better = v < best
-                best = np.where(better, v, best)
-                nxt = np.where(better, idx + dr * wp + dc, nxt)
-        flat = nxt.reshape(-1)
-        cur = np.arange(hp * wp)
-        for _ in range(steps):
-            cur = flat[cur]
-        out.append(cur.astype(np.int32))
-    return np.stack(out)
+    return np.stack([
+        route_next(occupied, distance_field_fast(occupied, (int(gc[0]), int(gc[1])), cell_cost=cost), cost, steps)
+        for gc in goal_cells
+    ])  # fmt: skip
 
 
 class P2DMap:
@@ -830,7 +791,11 @@ class _Engine:
         """(b, N, 3) route_north, route_east (unit vector towards the look-ahead cell of the route from
         the UAV's cell; the goal itself once that is the goal's cell; zero where unreachable) and route_dist."""
         sel = self._sel(idx, 2)
-        dist = _potential_m(self.geo, self.goals_m, sel, self.frame, True, pos)
+        # the state's potential is this distance already (step and reset set it for self.pos first)
+        if self.p.progress_geodesic:
+            dist = self.phi[idx]
+        else:
+            dist = _potential_m(self.geo, self.goals_m, sel, self.frame, True, pos)
         f = self.frame
         wp = self.geo.shape[3]
         hp = self.geo.shape[2]
