@@ -1,5 +1,10 @@
 """``swarm evaluate``: fly an exported policy (or the scripted pilot) for K episodes; write metrics and plots.
 
+Several ``--policy`` and/or ``--scenario`` options fly every policy on every scenario (the same
+seeds for each) into one sub-folder per cell, and write ``table.md`` and ``table.json`` (policies x
+scenarios: UAVs at target, collision rate, path over A* for arrivals, average velocity:
+:mod:`experiments.table`) in the run folder.
+
 The environment comes from the policy's sidecar (``env``: p2d or course3d) and the scenario file;
 a policy whose observation/action spec does not fit that environment is refused in one line. The
 run folder holds metrics.json (per episode and UAV, and mean ± std with 95% t intervals over
@@ -31,12 +36,24 @@ def add_parser(sub: Any) -> None:
         "completion time with 'X' crashed and '∞' stuck, DTG, TDC, AV, per-checkpoint times and distances, "
         "path over the A* reference), the trajectories and plots. '--policy scripted' flies the non-learned "
         "baseline: on a Course3D scenario checkpoint guidance with reactive avoidance from the same 15 rays, on a "
-        "P2D map the A* pilot with reactive avoidance of the other UAVs (and the speed action).",
+        "P2D map the A* pilot with reactive avoidance of the other UAVs (and the speed action). Several --policy "
+        "and --scenario options fly every policy on every scenario and add table.md / table.json (policies x "
+        "scenarios: UAVs at target, collision rate, path over A* for arrivals, average velocity).",
     )
     p.add_argument(
-        "--policy", metavar="FILE", required=True, help="policy .onnx (its .onnx.json beside it), or 'scripted'"
+        "--policy",
+        metavar="FILE",
+        required=True,
+        action="append",
+        help="policy .onnx (its .onnx.json beside it), or 'scripted'; repeat for several",
     )
-    p.add_argument("--scenario", metavar="FILE", required=True, help="scenario .toml (2D for p2d, 3D for course3d)")
+    p.add_argument(
+        "--scenario",
+        metavar="FILE",
+        required=True,
+        action="append",
+        help="scenario .toml (2D for p2d, 3D for course3d); repeat for several",
+    )
     p.add_argument("--episodes", metavar="K", type=int, default=1, help="episodes to fly (default 1)")
     p.add_argument("--seed", metavar="S", type=int, default=0, help="seed of the first episode (default 0)")
     p.add_argument("--count", metavar="N", type=int, default=None, help="fly only the first N UAVs of the fleet")
@@ -59,7 +76,7 @@ def add_parser(sub: Any) -> None:
 
 
 def _load(args: argparse.Namespace, scn: Any) -> tuple[str, Any, str, dict[str, Any]]:
-    """(env, policy, algo, sidecar) from --policy, with every problem as a UserError."""
+    """(env, policy, algo, sidecar) from --policy (one file), with every problem as a UserError."""
     if args.policy == "scripted":
         # the scripted baseline of the scenario's environment: 2D maps are P2D
         return ("p2d" if scn.dim == 2 else "course3d"), "scripted", "scripted", {}
@@ -79,6 +96,55 @@ def _load(args: argparse.Namespace, scn: Any) -> tuple[str, Any, str, dict[str, 
 
 
 def run(args: argparse.Namespace) -> int:
+    policies, scenarios = list(args.policy), list(args.scenario)
+    if len(policies) == 1 and len(scenarios) == 1:
+        args.policy, args.scenario = policies[0], scenarios[0]
+        return run_one(args)
+    return run_table(args, policies, scenarios)
+
+
+def run_table(args: argparse.Namespace, policies: list[str], scenarios: list[str]) -> int:
+    """Every policy on every scenario: one sub-folder per cell, then table.md and table.json."""
+    from experiments.table import Table, cell_of
+
+    out = args.out if args.out is not None else new_run_dir("table", "eval", args.seed)
+    table = Table(episodes=args.episodes, seed=args.seed)
+    labels: dict[str, str] = {}
+    for pol in policies:
+        for scn_path in scenarios:
+            cell_args = argparse.Namespace(**{**vars(args), "policy": pol, "scenario": scn_path})
+            ev, sidecar = _evaluate_one(cell_args)
+            if pol not in labels:  # the algorithm, or the file's stem when two files share one
+                labels[pol] = ev.policy_name if ev.policy_name not in labels.values() else Path(pol).stem
+            cell_args.out = out / f"{labels[pol]}__{Path(scn_path).stem}"
+            write_outputs(ev, cell_args.out, cell_args, sidecar)
+            c = cell_of(labels[pol], ev)
+            table.cells.append(c)
+            print(f"{labels[pol]} on {ev.scenario.name}: {100 * c.at_target:.0f} % at target, "
+                  f"{100 * c.collision_rate:.0f} % crashed")  # fmt: skip
+    md, _ = table.write(out)
+    print(f"table: {md}")
+    return 0
+
+
+def run_one(args: argparse.Namespace) -> int:
+    ev, sidecar = _evaluate_one(args)
+    algo = ev.policy_name
+    out = args.out if args.out is not None else new_run_dir(ev.scenario.name, f"eval-{algo}", args.seed)
+    report = write_outputs(ev, out, args, sidecar)
+    s = ev.summary()
+    done = s["completed"].mean or 0.0
+    print(
+        f"{args.episodes} episode(s) of {algo} on {ev.scenario.name}: {done:.1f}/{ev.n_uavs} UAVs completed on "
+        f"average, return {s['return'].fmt('.2f')}; {ev.wall_s:.1f} s"
+    )
+    print(f"report: {report}")
+    return 0
+
+
+def _evaluate_one(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
+    """(evaluation, sidecar) of one policy file on one scenario file (args.policy, args.scenario);
+    every problem a UserError."""
     from flightsim.scenario import ScenarioError, load_scenario
 
     if args.episodes < 1:
@@ -121,16 +187,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--scenario {args.scenario}: {exc}") from None
     except ValueError as exc:  # the flight model or environment refused the input
         raise RunFailed(f"{args.scenario}: {exc}") from None
-    out = args.out if args.out is not None else new_run_dir(scn.name, f"eval-{algo}", args.seed)
-    report = write_outputs(ev, out, args, sidecar)
-    s = ev.summary()
-    done = s["completed"].mean or 0.0
-    print(
-        f"{args.episodes} episode(s) of {algo} on {scn.name}: {done:.1f}/{ev.n_uavs} UAVs completed on average, "
-        f"return {s['return'].fmt('.2f')}; {ev.wall_s:.1f} s"
-    )
-    print(f"report: {report}")
-    return 0
+    return ev, sidecar
 
 
 def write_outputs(ev: Any, out: Path, args: argparse.Namespace, sidecar: dict[str, Any]) -> Path:

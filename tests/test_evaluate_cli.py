@@ -122,6 +122,33 @@ def test_evaluate_scripted_pilot_on_p2d(tmp_path: Path) -> None:
     assert (out / "episode0.png").stat().st_size > 0
 
 
+def test_evaluate_table_of_policies_by_scenarios(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    held = ROOT / "scenarios" / "p2d" / "heldout" / "held01_n6.toml"
+    pol = make_policy(tmp_path / "lin.onnx", "p2d")
+    out = tmp_path / "t"
+    argv = ["evaluate", "--policy", "scripted", "--policy", str(pol), "--scenario", str(MAP1), "--scenario", str(held)]
+    assert main([*argv, "--episodes", "2", "--max-time", "150", "--out", str(out), "--quiet"]) == 0
+    doc = json.loads((out / "table.json").read_text())
+    cells = {(c["policy"], c["scenario"]): c for c in doc["cells"]}
+    # cells are named by the sidecar's algorithm ("random" for make_policy's)
+    assert set(cells) == {(p, s) for p in ("scripted", "random") for s in ("map01_n6", "held01_n6")}
+    for (p, s), c in cells.items():
+        # each cell pools its sub-folder's 2 episodes x 6 UAVs
+        rows = list(csv.DictReader((out / f"{p}__{s}" / "metrics.csv").read_text().splitlines()))
+        assert len(rows) == 12 and c["episodes"] == 2 and c["uavs"] == 6
+        assert c["at_target"] == pytest.approx(sum(r["outcome"] == "done" for r in rows) / 12)
+        assert c["collision_rate"] == pytest.approx(sum(r["outcome"] == "crashed" for r in rows) / 12)
+        done = [float(r["path_over_reference"]) for r in rows if r["outcome"] == "done"]
+        # the CSV keeps 4 decimals
+        assert c["path_over_astar"] == (pytest.approx(sum(done) / len(done), abs=1e-3) if done else None)
+    # the A* pilot reaches its goals on both maps within 150 s; a random linear policy does not
+    assert cells[("scripted", "map01_n6")]["at_target"] >= 5 / 6
+    assert cells[("scripted", "held01_n6")]["at_target"] >= 5 / 6
+    assert doc["means"]["random"]["at_target"] < 0.5
+    md = (out / "table.md").read_text()
+    assert "| scripted |" in md and "map01_n6" in md and "held01_n6" in md and "table:" in capsys.readouterr().out
+
+
 def test_evaluate_course3d_policy_takes_the_env_from_the_sidecar(tmp_path: Path) -> None:
     pol = make_policy(tmp_path / "c3d.onnx", "course3d")
     out = tmp_path / "run"
