@@ -13,20 +13,19 @@ Precedence: dataclass defaults (the paper's Table 2 where it gives a value) < pr
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
-import types
-import typing
 from pathlib import Path
 from typing import Any, TypeVar
+
+from flightsim.presets import PresetError, build
 
 PRESETS = Path(__file__).parent / "presets"
 
 C = TypeVar("C")
 
 
-class ConfigError(ValueError):
-    """A preset or override that does not fit the config dataclass (message names the key)."""
+ConfigError = PresetError
+"""A preset or override that does not fit the config dataclass (the one loader's error; the message names the key)."""
 
 
 def preset_table(env: str, algo: str, root: Path = PRESETS) -> tuple[dict[str, Any], str]:
@@ -47,73 +46,10 @@ def preset_table(env: str, algo: str, root: Path = PRESETS) -> tuple[dict[str, A
     return tomllib.loads(path.read_text()), str(path)
 
 
-def _coerce(name: str, tp: Any, value: Any) -> Any:
-    """Check/convert one TOML value to the field's annotated type."""
-    origin = typing.get_origin(tp)
-    if origin in (typing.Union, types.UnionType):
-        errors = []
-        for arg in typing.get_args(tp):
-            try:
-                return _coerce(name, arg, value)
-            except ConfigError as exc:
-                errors.append(str(exc))
-        raise ConfigError(errors[0])
-    if origin is typing.Literal:
-        if value not in typing.get_args(tp):
-            allowed = ", ".join(repr(a) for a in typing.get_args(tp))
-            raise ConfigError(f"{name}: {value!r} is not one of {allowed}")
-        return value
-    if origin is tuple:
-        if not isinstance(value, list | tuple):
-            raise ConfigError(f"{name}: expected a list, got {value!r}")
-        (elem,) = typing.get_args(tp)[:1]
-        return tuple(_coerce(f"{name}[{i}]", elem, v) for i, v in enumerate(value))
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{name}: expected true or false, got {value!r}")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            if isinstance(value, float) and value.is_integer():
-                return int(value)
-            raise ConfigError(f"{name}: expected an integer, got {value!r}")
-        return value
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{name}: expected a number, got {value!r}")
-        if not math.isfinite(float(value)):
-            raise ConfigError(f"{name}: expected a finite number, got {value!r}")
-        return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{name}: expected a string, got {value!r}")
-        return value
-    raise ConfigError(f"{name}: unsupported config type {tp!r}")
-
-
 def build_config(cls: type[C], values: dict[str, Any], where: str = "config") -> C:
-    """An instance of dataclass ``cls`` from ``values``; unknown keys and bad types raise ConfigError.
-
-    The dataclass may define ``validate(self)`` raising ValueError for out-of-range values.
-    """
-    assert dataclasses.is_dataclass(cls)
-    hints = typing.get_type_hints(cls)
-    fields = {f.name for f in dataclasses.fields(cls)}
-    kwargs = {}
-    for k, v in values.items():
-        if k not in fields:
-            close = [f for f in fields if f.replace("_", "") == k.replace("_", "").replace("-", "")]
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ConfigError(f"{where}: unknown key {k!r}{hint}; expected one of: {', '.join(sorted(fields))}")
-        kwargs[k] = _coerce(f"{where}: {k}", hints[k], v)
-    cfg = cls(**kwargs)
-    validate = getattr(cfg, "validate", None)
-    if validate is not None:
-        try:
-            validate()
-        except ValueError as exc:
-            raise ConfigError(f"{where}: {exc}") from None
-    return cfg
+    """An instance of dataclass ``cls`` from ``values`` (:func:`flightsim.presets.build`); unknown keys,
+    bad types and a failed ``validate()`` raise ConfigError."""
+    return build(cls, values, where)
 
 
 def load_config(cls: type[C], env: str, algo: str, overrides: dict[str, Any] | None = None) -> tuple[C, str]:

@@ -95,7 +95,7 @@ def test_shipped_preset_matches_the_documented_defaults(tmp_path: Path) -> None:
     with pytest.raises(PresetError, match=r"bad.toml: reward.checkpont: unknown key \(did you mean 'checkpoint'\?\)"):
         load_preset(bad)
     bad.write_text('[command]\nbank_limit_deg = "45"\n')
-    with pytest.raises(PresetError, match="command.bank_limit_deg: expected float"):
+    with pytest.raises(PresetError, match="command.bank_limit_deg: expected a number"):
         load_preset(bad)
 
 

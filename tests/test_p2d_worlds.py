@@ -166,10 +166,12 @@ def test_shipped_heldout_maps_are_the_generator_output(tmp_path: Path) -> None:
 
 def test_world_params_are_checked() -> None:
     p = pw.default_world_params()
-    with pytest.raises(ValueError, match="unknown world parameter"):
+    with pytest.raises(ValueError, match="colour: unknown key"):
         pw.WorldParams.from_mapping({**p.__dict__, "colour": 1})
-    with pytest.raises(ValueError, match="swarm_sizes: expected"):
+    with pytest.raises(ValueError, match=r"swarm_sizes\[0\]: expected an integer"):
         p.replace(swarm_sizes=[6.5])
+    with pytest.raises(ValueError, match="swarm_sizes must be positive"):
+        p.replace(swarm_sizes=[])
     with pytest.raises(ValueError, match="coverage_min <= coverage_max"):
         p.replace(coverage_min=0.8)
 

@@ -51,7 +51,7 @@ def test_table2_defaults() -> None:
 
 def test_config_validation_messages() -> None:
     cls = algo_module("sac").Config
-    with pytest.raises(pconfig.ConfigError, match="unknown key 'batchsize'.*did you mean 'batch_size'"):
+    with pytest.raises(pconfig.ConfigError, match=r"batchsize: unknown key \(did you mean 'batch_size'"):
         pconfig.build_config(cls, {"batchsize": 3})
     with pytest.raises(pconfig.ConfigError, match="batch_size: expected an integer"):
         pconfig.build_config(cls, {"batch_size": "big"})

@@ -91,7 +91,7 @@ def test_ppo_resume_mid_rollout_is_exact(tmp_path: Path) -> None:
         (["--env", "p2d", "--algo", "sac", "--steps", "10", "--scenario", "missing.toml"], "scenario file not found"),
         (["--env", "toy:bandit", "--algo", "sac", "--steps", "0"], "--steps must be a positive integer"),
         (["--env", "toy:bandit", "--algo", "sac", "--steps", "ten"], "invalid int value"),
-        (["--env", "toy:bandit", "--algo", "sac", "--steps", "10", "--set", "batchsize=3"], "unknown key 'batchsize'"),
+        (["--env", "toy:bandit", "--algo", "sac", "--steps", "10", "--set", "batchsize=3"], "batchsize: unknown key"),
         (["--env", "toy:bandit", "--algo", "sac", "--steps", "10", "--set", "gamma=2"], "gamma must be in"),
         (["--env", "toy:bandit-discrete", "--algo", "ddpg", "--steps", "10"], "needs continuous actions"),
         (["--env", "toy:bandit", "--algo", "sac"], "--steps N is required"),

@@ -71,7 +71,7 @@ import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, get_type_hints
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -84,6 +84,7 @@ from flightsim.envs.grid_kernels import distance_field_fast, distance_table_fast
 from flightsim.envs.p2d_maps import GridFrame, MapLayout, paper_map_layout, reference_path, scenario_toml
 from flightsim.envs.p2d_worlds import WorldParams, WorldStream, default_world_params
 from flightsim.episode import Outcome, Trajectory
+from flightsim.presets import build, read_toml
 from flightsim.scenario import Scenario, goals, load_scenario, parse_scenario, start_poses
 
 PRESET_PATH = Path(__file__).resolve().parent / "presets" / "p2d.toml"
@@ -180,36 +181,13 @@ class P2DParams:
     def from_toml(cls, path: str | Path | None = None) -> P2DParams:
         """Load a preset file (default :data:`PRESET_PATH`); every field required, unknown keys rejected."""
         p = Path(path) if path is not None else PRESET_PATH
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-        return cls.from_mapping(data, source=str(p))
+        return cls.from_mapping(read_toml(p), source=str(p))
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], source: str = "<params>") -> P2DParams:
-        """Build from a flat mapping of field -> value, checking names and types."""
-        hints = get_type_hints(cls)
-        names = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(set(data) - set(names))
-        missing = [n for n in names if n not in data]
-        if unknown:
-            raise ValueError(f"{source}: unknown P2D parameter(s) {unknown}; expected: {', '.join(names)}")
-        if missing:
-            raise ValueError(f"{source}: missing P2D parameter(s) {missing}")
-        values: dict[str, Any] = {}
-        for n in names:
-            v, t = data[n], hints[n]
-            if t is bool:
-                ok = isinstance(v, bool)
-            elif t is int:
-                ok = isinstance(v, int) and not isinstance(v, bool)
-            else:
-                ok = isinstance(v, int | float) and not isinstance(v, bool)
-                v = float(v)
-            if not ok:
-                raise ValueError(f"{source}: {n}: expected {t.__name__}, got {data[n]!r}")
-            values[n] = v
-        params = cls(**values)
-        params.check()
-        return params
+        """Build from a flat mapping of field -> value (:func:`flightsim.presets.build`: every field
+        required, names, types and :meth:`check` verified); PresetError (a ValueError) otherwise."""
+        return build(cls, data, source, require_all=True)
 
     def replace(self, **overrides: Any) -> P2DParams:
         """A copy with some fields changed (checked like a preset)."""

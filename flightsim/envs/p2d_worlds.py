@@ -38,17 +38,17 @@ import dataclasses
 import functools
 import hashlib
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, get_type_hints
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from flightsim.envs.grid_kernels import descend_path, distance_field_fast
 from flightsim.envs.p2d_maps import GridFrame, MapLayout, _dilate, _smooth_rank, write_scenario
+from flightsim.presets import build, read_toml
 
 PRESET_PATH = Path(__file__).resolve().parent / "presets" / "p2d_worlds.toml"
 """The default world preset."""
@@ -118,39 +118,13 @@ class WorldParams:
     def from_toml(cls, path: str | Path | None = None) -> WorldParams:
         """Load a preset file (default :data:`PRESET_PATH`); every field required, unknown keys rejected."""
         p = Path(path) if path is not None else PRESET_PATH
-        return cls.from_mapping(tomllib.loads(p.read_text(encoding="utf-8")), source=str(p))
+        return cls.from_mapping(read_toml(p), source=str(p))
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], source: str = "<world params>") -> WorldParams:
-        """Build from a flat mapping of field -> value, checking names and types."""
-        hints = get_type_hints(cls)
-        names = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(set(data) - set(names))
-        missing = [n for n in names if n not in data]
-        if unknown:
-            raise ValueError(f"{source}: unknown world parameter(s) {unknown}; expected: {', '.join(names)}")
-        if missing:
-            raise ValueError(f"{source}: missing world parameter(s) {missing}")
-        values: dict[str, Any] = {}
-        for n in names:
-            v, t = data[n], hints[n]
-            if t is int:
-                ok = isinstance(v, int) and not isinstance(v, bool)
-            elif t is float:
-                ok = isinstance(v, int | float) and not isinstance(v, bool)
-                v = float(v)
-            else:  # tuple[int, ...]
-                ok = isinstance(v, list | tuple) and len(v) > 0 and all(
-                    isinstance(x, int) and not isinstance(x, bool) for x in v
-                )
-                v = tuple(v) if ok else v
-            if not ok:
-                kind = getattr(t, "__name__", "a list of integers")
-                raise ValueError(f"{source}: {n}: expected {kind}, got {data[n]!r}")
-            values[n] = v
-        params = cls(**values)
-        params.check(source)
-        return params
+        """Build from a flat mapping of field -> value (:func:`flightsim.presets.build`: every field
+        required, names, types and :meth:`check` verified); PresetError (a ValueError) otherwise."""
+        return build(cls, data, source, require_all=True)
 
     def replace(self, **overrides: Any) -> WorldParams:
         """A copy with some fields changed (checked like a preset)."""
@@ -162,27 +136,27 @@ class WorldParams:
         w = np.array([getattr(self, f"weight_{s}") for s in STYLES], dtype=float)
         return np.asarray(w / w.sum())
 
-    def check(self, source: str = "world params") -> None:
+    def check(self) -> None:
         """Raise ValueError on values outside their meaningful range."""
         if self.size_cells < 16:
-            raise ValueError(f"{source}: size_cells must be at least 16, got {self.size_cells}")
+            raise ValueError(f"size_cells must be at least 16, got {self.size_cells}")
         if not 0.0 <= self.coverage_min <= self.coverage_max < 0.9:
-            raise ValueError(f"{source}: need 0 <= coverage_min <= coverage_max < 0.9, got "
+            raise ValueError(f"need 0 <= coverage_min <= coverage_max < 0.9, got "
                              f"{self.coverage_min}, {self.coverage_max}")  # fmt: skip
         w = self.style_weights if all(getattr(self, f"weight_{s}") >= 0 for s in STYLES) else None
         if w is None or not np.isfinite(w).all():
-            raise ValueError(f"{source}: weight_* must be >= 0 and not all 0")
-        if min(self.swarm_sizes) < 1:
-            raise ValueError(f"{source}: swarm_sizes must be positive, got {list(self.swarm_sizes)}")
+            raise ValueError("weight_* must be >= 0 and not all 0")
+        if not self.swarm_sizes or min(self.swarm_sizes) < 1:
+            raise ValueError(f"swarm_sizes must be positive, got {list(self.swarm_sizes)}")
         if not 0.0 <= self.scattered_fraction <= 1.0:
-            raise ValueError(f"{source}: scattered_fraction must be in [0, 1], got {self.scattered_fraction}")
+            raise ValueError(f"scattered_fraction must be in [0, 1], got {self.scattered_fraction}")
         if self.corridor_cells < 1 or self.corridor_cells % 2 == 0:
-            raise ValueError(f"{source}: corridor_cells must be odd and positive, got {self.corridor_cells}")
+            raise ValueError(f"corridor_cells must be odd and positive, got {self.corridor_cells}")
         for n in ("cell_m", "airspeed_m_s", "control_hz", "episode_limit_s", "goal_radius_m"):
             if getattr(self, n) <= 0.0:
-                raise ValueError(f"{source}: {n} must be positive, got {getattr(self, n)}")
+                raise ValueError(f"{n} must be positive, got {getattr(self, n)}")
         if self.band_cells < 1 or self.max_attempts < 1:
-            raise ValueError(f"{source}: band_cells and max_attempts must be at least 1")
+            raise ValueError("band_cells and max_attempts must be at least 1")
 
 
 @functools.lru_cache(maxsize=4)
