@@ -435,6 +435,18 @@ class Aircraft:
         """
         return self._g_udot, self._g_watch3
 
+    def property_getters(self, props: tuple[str, ...]) -> tuple[Callable[[], float], ...]:
+        """Bound readers of any JSBSim properties (JSBSim units), for a swarm's inner loops
+        (:class:`flightsim.swarm.InnerLoop`); raises AircraftError naming the UAV for a missing one."""
+        pm = self._fdm.get_property_manager()
+        out = []
+        for prop in props:
+            node = pm.get_node(prop)
+            if node is None:
+                raise AircraftError(f"UAV {self.name!r}: model {self.model!r} has no JSBSim property {prop!r}")
+            out.append(node.get_double_value)
+        return tuple(out)
+
     def control_setters(self) -> tuple[Callable[[float], Any], ...]:
         """The four bound command writers behind :meth:`set_controls` (aileron, elevator, rudder,
         throttle), **without** its finite check and clipping: callers must do both (as

@@ -161,7 +161,8 @@ class AttitudeSpeedHold:
         """:meth:`update` from plain floats (Euler angles, body rates, sideslip, true airspeed; SI units).
 
         For inner loops that read only these few values each physics step (see
-        :meth:`flightsim.swarm.Swarm.hold_inputs`) instead of a full :class:`AircraftState`.
+        :class:`flightsim.hold_bank.AttitudeSpeedHolds`, which runs N of them in one compiled call) instead of
+        a full :class:`AircraftState`.
         """
         g = self.gains
         roll, pitch, p, q, r = roll_rad, pitch_rad, p_rad_s, q_rad_s, r_rad_s

@@ -20,9 +20,10 @@ import math
 import operator
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
 
 import jsbsim
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -56,12 +57,48 @@ Controls = FloatArray
 Controller = Callable[["Swarm"], Controls]
 """Called before every physics step with the swarm; returns (N, 4) controls (an inner loop)."""
 
+
+class InnerLoop(Protocol):
+    """An inner loop the swarm runs itself before every physics step: cheaper than a :data:`Controller`.
+
+    The swarm reads :attr:`properties` of every aircraft in the same pass as its poses, right after
+    each aircraft's physics step (and once before the first), and calls :meth:`commands` with them.
+    E.g. :class:`flightsim.hold_bank.AttitudeSpeedHolds`.
+    """
+
+    properties: tuple[str, ...]
+    """JSBSim properties read of each aircraft (JSBSim units)."""
+
+    def commands(self, values: FloatArray, flying: NDArray[np.bool_]) -> Controls:
+        """values (N, K) of :attr:`properties` now; flying (N,) the UAVs about to be stepped (do not
+        keep it: the swarm changes it in place). Returns (N, 4) controls; only flying rows are sent,
+        checked and clipped as :meth:`Swarm.set_controls` would have them."""
+        ...
+
 _HUGE = 1e300  # |sum of a UAV's four commands| below this: all four are finite (the common, fast case)
 _N_MAX_M = 6399593.7  # WGS-84 a^2 / b (6399593.626 m), rounded up: the largest radius of curvature
 _RAD_PER_DEG = math.pi / 180.0
 _BOUND_SLACK_M = 1e-3  # kept from the world bounds' margin: float rounding of the NED conversion is ~1e-8 m
 _FREE_MIN_RUN = 8  # a free margin that lasted fewer physics steps than this makes the next one wait
 _FREE_MAX_WAIT = 64  # the longest wait, physics steps, before another free margin is taken
+
+
+@numba.njit(cache=True, nogil=True)
+def _clip_commands(c: FloatArray, flying: NDArray[np.bool_], out: FloatArray) -> bool:
+    """Swarm._commands' test and clipping of the flying rows of c (N, 4) into out, bit for bit; False
+    (out partly written) if a flying row fails the test (a non-finite or huge command)."""
+    for i in range(c.shape[0]):
+        if not flying[i]:
+            continue
+        a, e, r, t = c[i, 0], c[i, 1], c[i, 2], c[i, 3]
+        s = ((a + e) + r) + t
+        if not -_HUGE < s < _HUGE:
+            return False
+        out[i, 0] = a if -1.0 < a < 1.0 else (1.0 if a >= 1.0 else -1.0)
+        out[i, 1] = e if -1.0 < e < 1.0 else (1.0 if e >= 1.0 else -1.0)
+        out[i, 2] = r if -1.0 < r < 1.0 else (1.0 if r >= 1.0 else -1.0)
+        out[i, 3] = t if 0.0 < t < 1.0 else (1.0 if t >= 1.0 else 0.0)
+    return True
 
 
 def _parked() -> bool:
@@ -252,6 +289,8 @@ class Swarm:
         self._kin_step = -1
         self._items_mask: list[bool] | None = None  # the flying mask _step_items was built for
         self._free_ref = None  # the readers changed: the free-margin reference is void
+        self._loop_props: tuple[str, ...] | None = None  # the InnerLoop properties _loop_readers read
+        self._loop_readers: list[tuple[Callable[[], float], ...]] | None = None
 
     def _read_poses(self) -> None:
         """Read every aircraft's position and attitude; a non-finite pose raises, naming the UAV."""
@@ -288,7 +327,53 @@ class Swarm:
             (*item, ac.kinematics_getters(), *ac.watch_getters(), setters)
             for item, ac, setters in zip(items, self._bound, self._control_setters, strict=True)
         ]
+        # the physics steps of an InnerLoop (but the last): the command writers, then its readers
+        if self._loop_readers is not None:
+            self._loop_items: list[tuple[Any, ...]] = [
+                (*item, *setters, readers)
+                for item, setters, readers in zip(items, self._control_setters, self._loop_readers, strict=True)
+            ]
         self._items_mask = flying
+
+    def _bind_loop(self, props: tuple[str, ...]) -> None:
+        """Bind every aircraft's readers of an InnerLoop's properties (again when they or the aircraft changed)."""
+        if props != self._loop_props or self._loop_readers is None:
+            self._loop_readers = [ac.property_getters(props) for ac in self._bound]
+            self._loop_flat = [g for readers in self._loop_readers for g in readers]
+            self._loop_props = props
+            self._items_mask = None  # the step items are rebuilt with the readers
+
+    def _advance_read_loop(
+        self, flying: list[bool], commands: list[list[float] | None]
+    ) -> tuple[FloatArray, FloatArray]:
+        """:meth:`_advance_and_read` with commands, also reading the InnerLoop's properties (N, K) of
+        every aircraft right after its step; returns (raw poses (N, 6), values (N, K))."""
+        if self._items_mask != flying:
+            self._build_step_items(flying)
+        poses: list[float] = []
+        values: list[float] = []
+        read_pose = poses.extend
+        read_values = values.extend
+        call = operator.call
+        try:
+            for (run, g0, g1, g2, g3, g4, g5, sa, se, sr, st, readers), cmd in zip(
+                self._loop_items, commands, strict=True
+            ):
+                if cmd is not None:
+                    a, e, r, t = cmd
+                    sa(a)
+                    se(e)
+                    sr(r)
+                    st(t)
+                if not run():
+                    self._bound[len(poses) // 6].raise_step_failure(None)
+                read_pose((g0(), g1(), g2(), g3(), g4(), g5()))
+                read_values(map(call, readers))
+        except jsbsim.BaseError as exc:
+            self._bound[len(poses) // 6].raise_step_failure(exc)
+        self._kin = None
+        n = len(self._bound)
+        return np.array(poses).reshape(n, POSE_COLUMNS), np.array(values).reshape(n, -1)
 
     def _advance_and_read(
         self, flying: list[bool], kinematics: bool, commands: list[tuple[float, ...] | None] | None = None
@@ -405,11 +490,13 @@ class Swarm:
             raise ValueError(f"controls must have shape ({self.count}, 4), got {c.shape}")
         self.controls = c.copy()
 
-    def step(self, controls: Controls | Controller | None = None) -> SwarmStep:
+    def step(self, controls: Controls | Controller | InnerLoop | None = None) -> SwarmStep:
         """Advance one control period.
 
         controls: (N, 4) held for the period, or a :data:`Controller` called before every physics
-        step (for inner loops such as attitude holds), or None to keep the last controls.
+        step (for inner loops such as attitude holds), or an :class:`InnerLoop` (the same, with the
+        properties it needs read by the swarm in its own pass: far cheaper per physics step), or
+        None to keep the last controls.
 
         Every physics step is checked for contacts and boundary exits, but the check (and the
         conversion of the poses to NED) is skipped on steps where nothing can have happened: after
@@ -420,12 +507,19 @@ class Swarm:
         on every step.
         """
         controller = controls if callable(controls) else None
-        if controls is not None and controller is None:
+        loop: InnerLoop | None = controls if controller is None and hasattr(controls, "properties") else None  # type: ignore[assignment]
+        if controls is not None and controller is None and loop is None:
             self.set_controls(controls)  # type: ignore[arg-type]
         contacts: list[Contact] = []
         events: list[SwarmEvent] = []
         if self._bound != self.aircraft:
             self._bind()
+        if loop is not None:
+            self._bind_loop(tuple(loop.properties))
+            # the loop's inputs before the first physics step, in one flat pass over bound readers
+            n, k = len(self._bound), len(self._loop_props)  # type: ignore[arg-type]
+            values = np.fromiter(map(operator.call, self._loop_flat), dtype=float, count=n * k).reshape(n, k)
+            clipped = np.zeros((self.count, 4))
         if any(ac.failure is not None for ac in self._bound):
             self._items_mask = None  # an aircraft failed since: its step function is Aircraft.advance again
         # alive may have been changed from outside since the last step (parked / launched aircraft)
@@ -436,12 +530,29 @@ class Swarm:
         if flying_mask != self._free_mask:
             self._free_ref = None  # the margin holds for the UAVs that were alive when it was taken
         for sub in range(self.substeps):
-            if controller is not None:
-                self.set_controls(controller(self))
-            # JSBSim holds a command until it is changed: held controls are sent once per period
-            commands = self._commands(flying_idx) if controller is not None or sub == 0 else None
-            # crashed aircraft are no longer stepped, so they read back where they hit
-            raw = self._advance_and_read(flying_mask, sub == self.substeps - 1, commands)
+            last = sub == self.substeps - 1
+            if loop is not None:
+                wanted = loop.commands(values, self.alive)
+                if wanted.shape != (self.count, 4):
+                    raise ValueError(f"an inner loop's commands must have shape ({self.count}, 4), got {wanted.shape}")
+                if _clip_commands(wanted, self.alive, clipped):
+                    rows = clipped.tolist()
+                    loop_commands: list[Any] = [r if fly else None for r, fly in zip(rows, flying_mask, strict=True)]
+                else:  # a non-finite or huge command: Aircraft.set_controls raises (or clips) as with controls
+                    self.set_controls(wanted)
+                    loop_commands = self._commands(flying_idx)
+                if last:
+                    self.controls = np.array(wanted, dtype=float)  # what set_controls would hold
+                    raw = self._advance_and_read(flying_mask, True, loop_commands)
+                else:
+                    raw, values = self._advance_read_loop(flying_mask, loop_commands)
+            else:
+                if controller is not None:
+                    self.set_controls(controller(self))
+                # JSBSim holds a command until it is changed: held controls are sent once per period
+                commands = self._commands(flying_idx) if controller is not None or sub == 0 else None
+                # crashed aircraft are no longer stepped, so they read back where they hit
+                raw = self._advance_and_read(flying_mask, last, commands)
             self.steps += 1
             self.time_s = self.steps / self.physics_hz
             self._kin_step = self.steps

@@ -50,13 +50,12 @@ import numpy as np
 from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 
-from flightsim import properties as P
-from flightsim.constants import M_PER_FT
-from flightsim.control import AttitudeSpeedGains, AttitudeSpeedHold
+from flightsim.control import AttitudeSpeedGains
 from flightsim.course import CourseProgress
 from flightsim.course_gen import CourseGenParams, generate_course, resolve_params, training_seed
 from flightsim.envs.api import BatchStep, SpaceSpec
 from flightsim.episode import Outcome
+from flightsim.hold_bank import AttitudeSpeedHolds
 from flightsim.policy_io import (
     ACTION_NAMES,
     AttitudeCommander,
@@ -71,7 +70,7 @@ from flightsim.policy_io import (
 from flightsim.presets import COURSE3D_PRESET, PresetError, load_sections
 from flightsim.rays import HIT_NONE
 from flightsim.scenario import Scenario, load_scenario
-from flightsim.swarm import YAW, Controls, Swarm, SwarmStep
+from flightsim.swarm import YAW, Swarm, SwarmStep
 
 FloatArray = NDArray[np.float64]
 ObsSource = Literal["truth", "sensors"]
@@ -184,19 +183,6 @@ def _resolve_preset(preset: str | Path | Course3DPreset | None) -> Course3DPrese
     return load_preset(DEFAULT_PRESET if preset is None else preset)
 
 
-# what AttitudeSpeedHold reads each physics step: roll, pitch, p, q, r, beta (rad, rad/s), vt (ft/s); bound
-# property readers cost ~0.1 us each, a full Swarm.states() ~40 us per UAV
-_HOLD_PROPS = (
-    P.ATT_PHI_RAD,
-    P.ATT_THETA_RAD,
-    P.VEL_P_RAD_S,
-    P.VEL_Q_RAD_S,
-    P.VEL_R_RAD_S,
-    P.AERO_BETA_RAD,
-    P.VEL_VT_FPS,
-)
-
-
 class Course3DCore:
     """One swarm of N agents with arrays: the engine behind both environment classes.
 
@@ -243,7 +229,8 @@ class Course3DCore:
         gains = AttitudeSpeedGains(
             roll_limit_rad=math.radians(cmd.bank_limit_deg), pitch_limit_rad=math.radians(cmd.pitch_limit_deg)
         )
-        self.holds = [AttitudeSpeedHold(gains) for _ in range(self.n)]
+        # one AttitudeSpeedHold per UAV, run by the swarm before every physics step (an InnerLoop)
+        self.holds = AttitudeSpeedHolds(self.n, gains, 1.0 / self.swarm.physics_hz)
         self.dirs_body = self.swarm.rays.layout.dirs_body
         self.n_rays = self.swarm.rays.layout.n_rays
         self.obs_dim = obs_dim(self.n_rays)
@@ -254,10 +241,7 @@ class Course3DCore:
         self.base_seed = self.swarm.seed
         self._rng = np.random.default_rng(self.base_seed)
         self._first_reset = True
-        self._controls = np.zeros((self.n, 4))
-        self._roll_sp: list[float] = [0.0] * self.n
-        self._pitch_sp: list[float] = [0.0] * self.n
-        self._speed_sp: list[float] = [cmd.airspeed_cmd_m_s] * self.n
+        self.holds.set_setpoints(0.0, 0.0, cmd.airspeed_cmd_m_s)
         self.reset(seed)
         self._first_reset = True  # the first reset() without a seed replays this episode's seed
 
@@ -299,12 +283,7 @@ class Course3DCore:
             step = self.swarm.reset(seed=swarm_seed, scenario=self.scenario)
         else:
             step = self.swarm.reset(seed=swarm_seed)
-        self._getters = [
-            tuple(ac.fdm.get_property_manager().get_node(prop).get_double_value for prop in _HOLD_PROPS)
-            for ac in self.swarm.aircraft
-        ]
-        for h in self.holds:
-            h.reset()
+        self.holds.reset()
         self.course.reset(step.truth.time_s)
         self.course.update(step.truth.time_s, step.truth.pos_ned_m)  # the first segment starts at the start
         self.commander.reset(yaw_rad=step.truth.euler_rad[:, YAW])
@@ -333,24 +312,6 @@ class Course3DCore:
         c[self.ended] = 0.0  # agents that ended fly straight and level
         return c[:, 0], c[:, 1]
 
-    def _control(self, swarm: Swarm) -> Controls:
-        """The swarm's Controller: one AttitudeSpeedHold update per flying UAV, every physics step."""
-        out = self._controls
-        dt = self.physics_dt_s
-        getters, holds = self._getters, self.holds
-        roll_sp, pitch_sp, speed_sp = self._roll_sp, self._pitch_sp, self._speed_sp
-        rows = []
-        for i in self._flying:
-            roll, pitch, p, q, r, beta, vt_fps = [read() for read in getters[i]]
-            rows.append(
-                holds[i].update_values(
-                    roll, pitch, p, q, r, beta, vt_fps * M_PER_FT, roll_sp[i], pitch_sp[i], speed_sp[i], dt
-                )
-            )
-        if rows:
-            out[self._flying] = rows  # one assignment for the fleet, not one per UAV
-        return out
-
     def step(
         self, actions: Any
     ) -> tuple[NDArray[np.float32], FloatArray, NDArray[np.bool_], NDArray[np.bool_], NDArray[np.bool_]]:
@@ -364,11 +325,8 @@ class Course3DCore:
         sp = self.commander.update(
             yaw_cmd, pitch_cmd, self.control_dt_s, airspeed_m_s=truth.airspeed_m_s, yaw_rad=truth.euler_rad[:, YAW]
         )
-        self._roll_sp = sp.roll_rad.tolist()
-        self._pitch_sp = sp.pitch_rad.tolist()
-        self._speed_sp = sp.airspeed_cmd_m_s.tolist()
-        self._flying = np.flatnonzero(self.swarm.alive).tolist()
-        step = self.swarm.step(self._control)
+        self.holds.set_setpoints(sp.roll_rad, sp.pitch_rad, sp.airspeed_cmd_m_s)
+        step = self.swarm.step(self.holds)
         self.last_step = step
         rew = self.preset.reward
         active = ~self.ended
