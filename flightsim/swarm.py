@@ -101,6 +101,29 @@ def _clip_commands(c: FloatArray, flying: NDArray[np.bool_], out: FloatArray) ->
     return True
 
 
+@numba.njit(cache=True, nogil=True)
+def _within_margin(raw: FloatArray, ref: FloatArray, h_max_m: float, margin_m: float) -> bool:
+    """Swarm._within_free_margin's test of raw poses (N, 6) against the reference ref (N, 6), in one call:
+    the per-column maxima of |raw - ref| (a NaN anywhere fails), then the bound, bit for bit as
+    ``np.abs(raw - ref).max(axis=0)`` and the float arithmetic of the Python version give it."""
+    d = [0.0] * 6
+    for j in range(6):
+        m = abs(raw[0, j] - ref[0, j])
+        for i in range(1, raw.shape[0]):
+            v = abs(raw[i, j] - ref[i, j])
+            if v > m or v != v:
+                m = v
+            if m != m:
+                return False
+        if m != m:
+            return False
+        d[j] = m
+    dh_m = d[2] * M_PER_FT
+    h = h_max_m + dh_m
+    reach = dh_m + (_N_MAX_M + (h if h > 0.0 else 0.0)) * _RAD_PER_DEG * (d[0] + d[1])
+    return reach < margin_m and -_HUGE < d[3] + d[4] + d[5] < _HUGE
+
+
 def _parked() -> bool:
     """The step function of an aircraft that is not stepped (crashed or parked)."""
     return True
@@ -597,10 +620,7 @@ class Swarm:
         runs and raises, as on every step).
         """
         assert self._free_ref is not None
-        d = np.abs(raw - self._free_ref).max(axis=0).tolist()  # NaN propagates through max
-        dh_m = d[2] * M_PER_FT
-        reach = dh_m + (_N_MAX_M + max(0.0, self._free_h_max_m + dh_m)) * _RAD_PER_DEG * (d[0] + d[1])
-        return reach < self._free_m and -_HUGE < d[3] + d[4] + d[5] < _HUGE
+        return bool(_within_margin(raw, self._free_ref, self._free_h_max_m, self._free_m))
 
     def _refresh_free_margin(self, raw_ft: FloatArray) -> None:
         """Take the current poses (just checked; raw_ft (N, 6) as read) as the free-margin reference.

@@ -388,3 +388,31 @@ def test_a_failing_jsbsim_step_raises_naming_the_uav() -> None:
     with pytest.raises(AircraftError, match="uav0.*JSBSim raised during a step: boom"):
         sw.step()
     assert ac.failure is not None and "boom" in ac.failure
+
+
+def test_within_margin_kernel_is_the_numpy_test() -> None:
+    """swarm._within_margin (compiled) decides as the numpy version of Swarm._within_free_margin did."""
+    import math
+
+    from flightsim.swarm import _HUGE, _N_MAX_M, _RAD_PER_DEG, M_PER_FT, _within_margin
+
+    def numpy_test(raw: np.ndarray, ref: np.ndarray, h_max_m: float, free_m: float) -> bool:
+        d = np.abs(raw - ref).max(axis=0).tolist()
+        dh_m = d[2] * M_PER_FT
+        reach = dh_m + (_N_MAX_M + max(0.0, h_max_m + dh_m)) * _RAD_PER_DEG * (d[0] + d[1])
+        return bool(reach < free_m and -_HUGE < d[3] + d[4] + d[5] < _HUGE)
+
+    rng = np.random.default_rng(5)
+    seen = set()
+    for k in range(5000):
+        n = 1 + k % 7
+        ref = np.column_stack([47.0 + rng.normal(0, 1e-3, n), 8.0 + rng.normal(0, 1e-3, n),
+                               rng.uniform(-50.0, 2000.0, n), rng.uniform(-3, 3, (n, 3))])  # fmt: skip
+        raw = ref + rng.normal(0.0, [1e-6, 1e-6, 1.0, 0.1, 0.1, 0.1], (n, 6)) * rng.choice([0.1, 1.0, 10.0])
+        if k % 13 == 0:
+            raw[rng.integers(n), rng.integers(6)] = (math.nan, math.inf, -math.inf)[k % 3]
+        h_max, free_m = float(ref[:, 2].max()) * M_PER_FT, float(rng.uniform(0.0, 3.0))
+        want = numpy_test(raw, ref, h_max, free_m)
+        assert _within_margin(raw, ref, h_max, free_m) == want, k
+        seen.add(want)
+    assert seen == {True, False}

@@ -54,6 +54,7 @@ from flightsim.control import AttitudeSpeedGains
 from flightsim.course import CourseProgress
 from flightsim.course_gen import CourseGenParams, generate_course, resolve_params, training_seed
 from flightsim.envs.api import BatchStep, SpaceSpec
+from flightsim.envs.course3d_kernels import commander_post, commander_pre, observe_kernel
 from flightsim.episode import Outcome
 from flightsim.hold_bank import AttitudeSpeedHolds
 from flightsim.policy_io import (
@@ -61,11 +62,9 @@ from flightsim.policy_io import (
     AttitudeCommander,
     CommandConfig,
     ObservationConfig,
-    build_observations,
     discrete_to_command,
     obs_dim,
     observation_names,
-    ray_hits_body_m,
 )
 from flightsim.presets import COURSE3D_PRESET, PresetError, load_sections
 from flightsim.rays import HIT_NONE
@@ -225,6 +224,17 @@ class Course3DCore:
         self.n = self.swarm.count
         self.course = CourseProgress(self.scenario, self.n)
         self.commander = AttitudeCommander(self.preset.command, self.n)
+        c = self.preset.command
+        # AttitudeCommander.update's constants, for the compiled version of it (course3d_kernels)
+        self._cmd_consts = (
+            math.tan(math.radians(c.bank_limit_deg)),
+            math.radians(c.max_rate_deg_s),
+            math.radians(c.bank_limit_deg),
+            math.radians(min(c.pitch_rate_deg_s, c.max_rate_deg_s)),
+            math.radians(c.pitch_limit_deg),
+            math.radians(c.yaw_lead_limit_deg),
+        )
+        self._scratch = np.empty((4, self.n))
         cmd = self.preset.command
         gains = AttitudeSpeedGains(
             roll_limit_rad=math.radians(cmd.bank_limit_deg), pitch_limit_rad=math.radians(cmd.pitch_limit_deg)
@@ -322,10 +332,7 @@ class Course3DCore:
         """
         yaw_cmd, pitch_cmd = self._commands(actions)
         truth = self.last_step.truth
-        sp = self.commander.update(
-            yaw_cmd, pitch_cmd, self.control_dt_s, airspeed_m_s=truth.airspeed_m_s, yaw_rad=truth.euler_rad[:, YAW]
-        )
-        self.holds.set_setpoints(sp.roll_rad, sp.pitch_rad, sp.airspeed_cmd_m_s)
+        self._set_setpoints(yaw_cmd, pitch_cmd, truth.airspeed_m_s, truth.euler_rad[:, YAW])
         step = self.swarm.step(self.holds)
         self.last_step = step
         rew = self.preset.reward
@@ -380,6 +387,18 @@ class Course3DCore:
         self.episode_length += active
         return obs.copy(), r, terminated, truncated, active
 
+    def _set_setpoints(self, yaw_cmd: FloatArray, pitch_cmd: FloatArray, airspeed: FloatArray, yaw: FloatArray) -> None:
+        """AttitudeCommander.update(yaw_cmd, pitch_cmd, control_dt_s, airspeed, yaw) into the holds'
+        setpoints, in two compiled calls around numpy's arctan (bit for bit: tests/test_course3d_kernels.py)."""
+        cmd, com = self.preset.command, self.commander
+        tan_bank, max_rate, bank_lim, pitch_rate, pitch_lim, lead = self._cmd_consts
+        v, yaw_rate, x, roll = self._scratch
+        commander_pre(yaw_cmd, airspeed, cmd.min_airspeed_m_s, cmd.g_m_s2, tan_bank, max_rate, v, yaw_rate, x)
+        bank = np.arctan(x)
+        commander_post(bank, pitch_cmd, yaw_rate, yaw, self.control_dt_s, bank_lim, pitch_rate, pitch_lim, lead,
+                       com.pitch_target_rad, com.yaw_target_rad, roll)  # fmt: skip
+        self.holds.set_setpoints(roll, com.pitch_target_rad, cmd.airspeed_cmd_m_s)
+
     def _target_distance(self, pos_ned_m: FloatArray) -> FloatArray:
         """(N,) distance from each UAV to its next checkpoint, m."""
         target, _ = self.course.target()
@@ -397,8 +416,12 @@ class Course3DCore:
         if self.obs_source == "sensors" and gps is not None:
             pos, vel = gps.pos_ned_m, gps.vel_ned_m_s
         target, _ = self.course.target()
-        hits = ray_hits_body_m(step.rays.distance_m, self.dirs_body)
-        return build_observations(vel, pos, t.euler_rad, target, hits, self.preset.observation, np.float32)
+        cfg = self.preset.observation
+        out = np.empty((self.n, self.obs_dim), dtype=np.float32)
+        # build_observations(vel, pos, euler, target, ray_hits_body_m(distances, dirs_body), cfg), compiled
+        observe_kernel(vel, pos, t.euler_rad, target, step.rays.distance_m, self.dirs_body, cfg.frame == "body",
+                       cfg.velocity_scale_m_s, cfg.rel_pos_scale_m, cfg.ray_range_m, cfg.clip, out)  # fmt: skip
+        return out
 
 
 def _spaces(core: Course3DCore) -> tuple[gymnasium.spaces.Box, gymnasium.spaces.Space[Any]]:
