@@ -50,28 +50,26 @@ import numpy as np
 from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 
-from flightsim import properties as P
-from flightsim.constants import M_PER_FT
-from flightsim.control import AttitudeSpeedGains, AttitudeSpeedHold
+from flightsim.control import AttitudeSpeedGains
 from flightsim.course import CourseProgress
 from flightsim.course_gen import CourseGenParams, generate_course, resolve_params, training_seed
 from flightsim.envs.api import BatchStep, SpaceSpec
+from flightsim.envs.course3d_kernels import commander_post, commander_pre, observe_kernel
 from flightsim.episode import Outcome
+from flightsim.hold_bank import AttitudeSpeedHolds
 from flightsim.policy_io import (
     ACTION_NAMES,
     AttitudeCommander,
     CommandConfig,
     ObservationConfig,
-    build_observations,
     discrete_to_command,
     obs_dim,
     observation_names,
-    ray_hits_body_m,
 )
 from flightsim.presets import COURSE3D_PRESET, PresetError, load_sections
 from flightsim.rays import HIT_NONE
 from flightsim.scenario import Scenario, load_scenario
-from flightsim.swarm import YAW, Controls, Swarm, SwarmStep
+from flightsim.swarm import YAW, Swarm, SwarmStep
 
 FloatArray = NDArray[np.float64]
 ObsSource = Literal["truth", "sensors"]
@@ -184,19 +182,6 @@ def _resolve_preset(preset: str | Path | Course3DPreset | None) -> Course3DPrese
     return load_preset(DEFAULT_PRESET if preset is None else preset)
 
 
-# what AttitudeSpeedHold reads each physics step: roll, pitch, p, q, r, beta (rad, rad/s), vt (ft/s); bound
-# property readers cost ~0.1 us each, a full Swarm.states() ~40 us per UAV
-_HOLD_PROPS = (
-    P.ATT_PHI_RAD,
-    P.ATT_THETA_RAD,
-    P.VEL_P_RAD_S,
-    P.VEL_Q_RAD_S,
-    P.VEL_R_RAD_S,
-    P.AERO_BETA_RAD,
-    P.VEL_VT_FPS,
-)
-
-
 class Course3DCore:
     """One swarm of N agents with arrays: the engine behind both environment classes.
 
@@ -239,11 +224,23 @@ class Course3DCore:
         self.n = self.swarm.count
         self.course = CourseProgress(self.scenario, self.n)
         self.commander = AttitudeCommander(self.preset.command, self.n)
+        c = self.preset.command
+        # AttitudeCommander.update's constants, for the compiled version of it (course3d_kernels)
+        self._cmd_consts = (
+            math.tan(math.radians(c.bank_limit_deg)),
+            math.radians(c.max_rate_deg_s),
+            math.radians(c.bank_limit_deg),
+            math.radians(min(c.pitch_rate_deg_s, c.max_rate_deg_s)),
+            math.radians(c.pitch_limit_deg),
+            math.radians(c.yaw_lead_limit_deg),
+        )
+        self._scratch = np.empty((4, self.n))
         cmd = self.preset.command
         gains = AttitudeSpeedGains(
             roll_limit_rad=math.radians(cmd.bank_limit_deg), pitch_limit_rad=math.radians(cmd.pitch_limit_deg)
         )
-        self.holds = [AttitudeSpeedHold(gains) for _ in range(self.n)]
+        # one AttitudeSpeedHold per UAV, run by the swarm before every physics step (an InnerLoop)
+        self.holds = AttitudeSpeedHolds(self.n, gains, 1.0 / self.swarm.physics_hz)
         self.dirs_body = self.swarm.rays.layout.dirs_body
         self.n_rays = self.swarm.rays.layout.n_rays
         self.obs_dim = obs_dim(self.n_rays)
@@ -254,10 +251,7 @@ class Course3DCore:
         self.base_seed = self.swarm.seed
         self._rng = np.random.default_rng(self.base_seed)
         self._first_reset = True
-        self._controls = np.zeros((self.n, 4))
-        self._roll_sp: list[float] = [0.0] * self.n
-        self._pitch_sp: list[float] = [0.0] * self.n
-        self._speed_sp: list[float] = [cmd.airspeed_cmd_m_s] * self.n
+        self.holds.set_setpoints(0.0, 0.0, cmd.airspeed_cmd_m_s)
         self.reset(seed)
         self._first_reset = True  # the first reset() without a seed replays this episode's seed
 
@@ -299,12 +293,7 @@ class Course3DCore:
             step = self.swarm.reset(seed=swarm_seed, scenario=self.scenario)
         else:
             step = self.swarm.reset(seed=swarm_seed)
-        self._getters = [
-            tuple(ac.fdm.get_property_manager().get_node(prop).get_double_value for prop in _HOLD_PROPS)
-            for ac in self.swarm.aircraft
-        ]
-        for h in self.holds:
-            h.reset()
+        self.holds.reset()
         self.course.reset(step.truth.time_s)
         self.course.update(step.truth.time_s, step.truth.pos_ned_m)  # the first segment starts at the start
         self.commander.reset(yaw_rad=step.truth.euler_rad[:, YAW])
@@ -333,24 +322,6 @@ class Course3DCore:
         c[self.ended] = 0.0  # agents that ended fly straight and level
         return c[:, 0], c[:, 1]
 
-    def _control(self, swarm: Swarm) -> Controls:
-        """The swarm's Controller: one AttitudeSpeedHold update per flying UAV, every physics step."""
-        out = self._controls
-        dt = self.physics_dt_s
-        getters, holds = self._getters, self.holds
-        roll_sp, pitch_sp, speed_sp = self._roll_sp, self._pitch_sp, self._speed_sp
-        rows = []
-        for i in self._flying:
-            roll, pitch, p, q, r, beta, vt_fps = [read() for read in getters[i]]
-            rows.append(
-                holds[i].update_values(
-                    roll, pitch, p, q, r, beta, vt_fps * M_PER_FT, roll_sp[i], pitch_sp[i], speed_sp[i], dt
-                )
-            )
-        if rows:
-            out[self._flying] = rows  # one assignment for the fleet, not one per UAV
-        return out
-
     def step(
         self, actions: Any
     ) -> tuple[NDArray[np.float32], FloatArray, NDArray[np.bool_], NDArray[np.bool_], NDArray[np.bool_]]:
@@ -361,14 +332,8 @@ class Course3DCore:
         """
         yaw_cmd, pitch_cmd = self._commands(actions)
         truth = self.last_step.truth
-        sp = self.commander.update(
-            yaw_cmd, pitch_cmd, self.control_dt_s, airspeed_m_s=truth.airspeed_m_s, yaw_rad=truth.euler_rad[:, YAW]
-        )
-        self._roll_sp = sp.roll_rad.tolist()
-        self._pitch_sp = sp.pitch_rad.tolist()
-        self._speed_sp = sp.airspeed_cmd_m_s.tolist()
-        self._flying = np.flatnonzero(self.swarm.alive).tolist()
-        step = self.swarm.step(self._control)
+        self._set_setpoints(yaw_cmd, pitch_cmd, truth.airspeed_m_s, truth.euler_rad[:, YAW])
+        step = self.swarm.step(self.holds)
         self.last_step = step
         rew = self.preset.reward
         active = ~self.ended
@@ -422,6 +387,18 @@ class Course3DCore:
         self.episode_length += active
         return obs.copy(), r, terminated, truncated, active
 
+    def _set_setpoints(self, yaw_cmd: FloatArray, pitch_cmd: FloatArray, airspeed: FloatArray, yaw: FloatArray) -> None:
+        """AttitudeCommander.update(yaw_cmd, pitch_cmd, control_dt_s, airspeed, yaw) into the holds'
+        setpoints, in two compiled calls around numpy's arctan (bit for bit: tests/test_course3d_kernels.py)."""
+        cmd, com = self.preset.command, self.commander
+        tan_bank, max_rate, bank_lim, pitch_rate, pitch_lim, lead = self._cmd_consts
+        v, yaw_rate, x, roll = self._scratch
+        commander_pre(yaw_cmd, airspeed, cmd.min_airspeed_m_s, cmd.g_m_s2, tan_bank, max_rate, v, yaw_rate, x)
+        bank = np.arctan(x)
+        commander_post(bank, pitch_cmd, yaw_rate, yaw, self.control_dt_s, bank_lim, pitch_rate, pitch_lim, lead,
+                       com.pitch_target_rad, com.yaw_target_rad, roll)  # fmt: skip
+        self.holds.set_setpoints(roll, com.pitch_target_rad, cmd.airspeed_cmd_m_s)
+
     def _target_distance(self, pos_ned_m: FloatArray) -> FloatArray:
         """(N,) distance from each UAV to its next checkpoint, m."""
         target, _ = self.course.target()
@@ -439,8 +416,12 @@ class Course3DCore:
         if self.obs_source == "sensors" and gps is not None:
             pos, vel = gps.pos_ned_m, gps.vel_ned_m_s
         target, _ = self.course.target()
-        hits = ray_hits_body_m(step.rays.distance_m, self.dirs_body)
-        return build_observations(vel, pos, t.euler_rad, target, hits, self.preset.observation, np.float32)
+        cfg = self.preset.observation
+        out = np.empty((self.n, self.obs_dim), dtype=np.float32)
+        # build_observations(vel, pos, euler, target, ray_hits_body_m(distances, dirs_body), cfg), compiled
+        observe_kernel(vel, pos, t.euler_rad, target, step.rays.distance_m, self.dirs_body, cfg.frame == "body",
+                       cfg.velocity_scale_m_s, cfg.rel_pos_scale_m, cfg.ray_range_m, cfg.clip, out)  # fmt: skip
+        return out
 
 
 def _spaces(core: Course3DCore) -> tuple[gymnasium.spaces.Box, gymnasium.spaces.Space[Any]]:
