@@ -93,8 +93,15 @@ def course_figure(
 
 # --- the comparison study's figures (the paper's Figs 6-9) ------------------------------------------
 
-ALGO_COLORS = {"ddpg": "tab:blue", "sac": "tab:orange", "ppo": "tab:green", "trpo": "tab:red", "maddpg": "tab:purple"}
-"""One colour per algorithm in every study figure."""
+ALGO_COLORS = {
+    "ddpg": "tab:blue",
+    "sac": "tab:orange",
+    "ppo": "tab:green",
+    "trpo": "tab:red",
+    "maddpg": "tab:purple",
+    "scripted": "0.35",
+}
+"""One colour per algorithm (and the scripted baseline, grey) in every study figure."""
 
 
 def _algo_color(algo: str, k: int) -> str:
@@ -209,14 +216,17 @@ def course3d_comparison(
     out_top: Path,
     out_side: Path,
     title: str = "",
+    labels: dict[str, str] | None = None,
 ) -> tuple[Path, Path]:
-    """Figs 8 and 9: every algorithm's UAV paths (T_i, 3) NED m, one colour per algorithm.
+    """Figs 8 and 9: every algorithm's UAV paths (T_i, 3) NED m, one colour per algorithm
+    (legend names from ``labels``, default the upper-cased key).
 
     Top view (east, north) with obstacles, numbered checkpoints and the reference polyline through
     them; side view (horizontal distance flown, altitude) with the checkpoints at their distance
     along the reference.
     """
     ref = _reference_polyline(scn)
+    names = {a: (labels or {}).get(a, a.upper()) for a in per_algo}
     fig, top = plt.subplots(figsize=(8, 9))
     for ob in resolve_obstacles(scn):
         top.add_patch(Polygon(_footprint(ob), closed=True, color="0.6", alpha=0.7, lw=0))
@@ -231,7 +241,7 @@ def course3d_comparison(
     for k, (algo, paths) in enumerate(per_algo.items()):
         col = _algo_color(algo, k)
         for j, p in enumerate(paths):
-            top.plot(p[:, 1], p[:, 0], color=col, lw=0.9, alpha=0.8, label=algo.upper() if j == 0 else None)
+            top.plot(p[:, 1], p[:, 0], color=col, lw=0.9, alpha=0.8, label=names[algo] if j == 0 else None)
     w = scn.world
     top.set_xlim(w.east_m[0], w.east_m[1])
     top.set_ylim(w.north_m[0], w.north_m[1])
@@ -251,7 +261,7 @@ def course3d_comparison(
         col = _algo_color(algo, k)
         for j, p in enumerate(paths):
             along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1))])
-            side.plot(along, -p[:, 2], color=col, lw=0.9, alpha=0.8, label=algo.upper() if j == 0 else None)
+            side.plot(along, -p[:, 2], color=col, lw=0.9, alpha=0.8, label=names[algo] if j == 0 else None)
     side.set_xlabel("horizontal distance (m)")
     side.set_ylabel("altitude above origin (m)")
     side.grid(alpha=0.3)
@@ -268,8 +278,10 @@ def map_bars(
     out_path: Path,
     paper: list[dict[int, dict[str, float | None]]] | None = None,
     title: str = "",
+    labels: dict[str, str] | None = None,
 ) -> Path:
-    """Fig 7: per-map grouped bars, one panel per metric (name, {map: {algo: (mean, std)}}).
+    """Fig 7: per-map grouped bars, one panel per metric (name, {map: {algo: (mean, std)}}); legend
+    names from ``labels`` (default the upper-cased key).
 
     Error bars are the std over seeds; ``paper`` (same layout, values only) adds the paper's value
     as a black tick on each bar.
@@ -286,7 +298,8 @@ def map_bars(
             e = np.array([0.0 if v is None else v for v in stds], dtype=float)
             off = x - 0.4 + width * (k + 0.5)
             spread = e if np.any(e > 0) else None  # no error bars with one seed
-            ax.bar(off, h, width, yerr=spread, color=_algo_color(algo, k), label=algo.upper(), capsize=2)
+            name_k = (labels or {}).get(algo, algo.upper())
+            ax.bar(off, h, width, yerr=spread, color=_algo_color(algo, k), label=name_k, capsize=2)
             if paper is not None:
                 pv = [paper[p_i].get(m, {}).get(algo) for m in maps]
                 ph = np.array([np.nan if v is None else v for v in pv], dtype=float)

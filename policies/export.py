@@ -70,6 +70,7 @@ def export_run(run_dir: Path, out: Path, checkpoint: str = "last") -> dict[str, 
         "env": meta["env"],
         "algo": meta["algo"],
         "scenario": meta.get("scenario"),
+        "env_options": meta.get("env_options", {}),  # e.g. worlds: procedural (where the policy trained)
         "run_dir": str(Path(run_dir).resolve()),
         "seed": meta["seed"],
         "num_agents": meta["num_agents"],

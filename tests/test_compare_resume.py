@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -48,23 +49,39 @@ class FakeRunner:
 
 def test_shipped_presets_expand_into_the_study() -> None:
     tiny = plan(load_preset("tiny"))
-    assert len(tiny) == 12 and sum(u.kind == "train" for u in tiny) == 4
+    # 2 algorithms x (3 P2D cells + 1 Course3D cell) + their 4 trainings + the scripted baseline's 4 cells
+    assert len(tiny) == 16 and sum(u.kind == "train" for u in tiny) == 4
+    assert sum(u.algo == "scripted" for u in tiny) == 4
     paper = load_preset("paper")
     assert paper.seeds == 6 and paper.algos == ("ddpg", "sac", "ppo", "trpo", "maddpg")
+    assert paper.baselines == ("scripted",) and paper.p2d is not None and paper.p2d.train_worlds == "procedural"
     units = plan(paper)
-    evals = [u for u in units if u.kind == "eval"]
+    evals = [u for u in units if u.kind == "eval" and u.algo != "scripted"]
+    scripted = [u for u in units if u.algo == "scripted"]
     trains = {u.key: u for u in units if u.kind == "train"}
     # P2D: maps 1-10 with 6 UAVs plus map 1 with 10 and 20 = 12 (map, size) pairs; Course3D one cell
-    assert len(evals) == (12 + 1) * 5 * 6 and len(trains) == (3 + 1) * 5 * 6
+    assert len(evals) == (12 + 1) * 5 * 6 and len(scripted) == (12 + 1) * 6
+    # procedural worlds: one P2D training per algorithm, MADDPG one per flown size (6, 10, 20)
+    assert len(trains) == (4 + 3 + 5) * 6
     assert len({u.key for u in units}) == len(units)
     assert all(u.depends in trains for u in evals)
+    assert all(u.kind == "eval" and not u.depends and not u.policy_file for u in scripted)
+    assert {(u.env, u.map, u.size, u.seed) for u in scripted} == {(u.env, u.map, u.size, u.seed) for u in evals}
     assert {(u.map, u.size) for u in evals if u.env == "p2d"} == {(m, 6) for m in range(1, 11)} | {(1, 10), (1, 20)}
-    # policies train on map 1, one per swarm size; every eval records the training behind its policy
-    assert {(u.map, u.size) for u in trains.values() if u.env == "p2d"} == {(1, 6), (1, 10), (1, 20)}
+    # P2D policies train on procedural worlds (no scenario); every eval records the training behind its policy
+    p2d_trains = [u for u in trains.values() if u.env == "p2d"]
+    assert all(u.scenario == "" and u.options["env"]["worlds"] == "procedural" for u in p2d_trains)
+    sizes = sorted(u.options["env"].get("swarm_sizes", [0])[0] for u in p2d_trains if u.seed == 0)
+    assert sizes == [0, 0, 0, 0, 6, 10, 20]
+    keys = {u.key for u in p2d_trains if u.seed == 0}
+    assert {"train/p2d/ddpg/procedural/seed0", "train/p2d/maddpg/procedural_n20/seed0"} <= keys
     assert len({u.options["policy"] for u in evals}) == len(trains)
     quick = load_preset("quick")
-    assert quick.p2d is not None and quick.p2d.train_size == 6 and quick.seeds == 2
+    assert quick.p2d is not None and quick.p2d.train_worlds == "procedural" and quick.seeds == 2
     assert len(plan(quick.with_seeds(1))) == len(plan(quick)) // 2
+    # the tiny preset keeps training on map 1 (fast); train_worlds = "scenario" is the default
+    t = load_preset("tiny")
+    assert t.p2d is not None and t.p2d.train_worlds == "scenario"
 
 
 def test_a_rerun_skips_finished_units(tmp_path: Path) -> None:
@@ -144,7 +161,9 @@ def test_reuse_needs_shipped_policies(tmp_path: Path, capsys: pytest.CaptureFixt
         (ship / env).mkdir(exist_ok=True)
         (ship / env / f"{algo}.onnx").write_bytes(b"x")
     units = plan(load_preset("tiny"), reuse=ship)
-    assert all(u.kind == "eval" and not u.depends and Path(u.policy_file).is_file() for u in units)
+    assert all(u.kind == "eval" and not u.depends for u in units)
+    assert all(Path(u.policy_file).is_file() for u in units if u.algo != "scripted")
+    assert sum(u.algo == "scripted" for u in units) == 4
     (ship / "p2d" / "ppo_n20.onnx").write_bytes(b"y")  # a size-specific policy wins
     n20 = [u for u in plan(load_preset("tiny"), reuse=ship) if u.algo == "ppo" and u.size == 20]
     assert n20[0].policy_file.endswith("ppo_n20.onnx")
@@ -164,8 +183,48 @@ def test_bad_presets_and_arguments(tmp_path: Path, capsys: pytest.CaptureFixture
     bad.write_text('algos = ["ddpg"]\n[p2d]\nmaps = [12]\n[p2d.train_steps]\ndefault = 10\n')
     with pytest.raises(StudyError, match=r"p2d.maps: the paper's maps are 1..10"):
         load_preset(str(bad))
+    for text, key in (
+        ('baselines = ["bar"]\n', r"baselines: expected a list of: scripted"),
+        ('baselines = "scripted"\n', r"baselines: expected a list of: scripted"),
+        (
+            '[p2d]\nmaps = [1]\ntrain_worlds = "foo"\n[p2d.train_steps]\ndefault = 10\n',
+            r"p2d.train_worlds: expected one of",
+        ),
+    ):
+        bad.write_text('algos = ["ddpg"]\n' + text)
+        with pytest.raises(StudyError, match=rf"^{re.escape(str(bad))}: {key}") as info:
+            load_preset(str(bad))
+        assert "\n" not in str(info.value)
+        err = _one_line_exit_2(["compare", "--preset", str(bad), "--out", str(tmp_path / "s")], capsys)
+        assert str(bad) in err and key.split(":")[0] in err
     out = ["--out", str(tmp_path / "study")]
     assert "no such preset file" in _one_line_exit_2(["compare", "--preset", "nope", *out], capsys)
     assert "--seeds: expected a positive integer" in _one_line_exit_2(["compare", "--seeds", "0", *out], capsys)
     assert "--workers" in _one_line_exit_2(["compare", "--workers", "-1", *out], capsys)
     assert "invalid int value" in _one_line_exit_2(["compare", "--seeds", "two", *out], capsys)
+
+
+def test_resume_does_not_fly_finished_scripted_cells_again(tmp_path: Path) -> None:
+    units = plan(load_preset("tiny"))
+    scripted = [u for u in units if u.algo == "scripted"]
+    assert {u.key for u in scripted} == {f"cells/p2d/map01/n{n}/scripted/seed0" for n in (6, 10, 20)} | {
+        "cells/course3d/course/n2/scripted/seed0"
+    }
+    r1 = FakeRunner()
+    run_study(units, tmp_path, runner=r1, progress=False)
+    assert all(r1.inputs[u.key] == {} for u in scripted)  # no policy to send: flown by name
+    r2 = FakeRunner()
+    assert run_study(units, tmp_path, runner=r2, progress=False).ran == 0 and r2.ran == []
+    # a lost scripted result reruns that cell alone; retraining an algorithm leaves the baseline alone
+    (tmp_path / scripted[0].key / RESULT).unlink()
+    r3 = FakeRunner()
+    run_study(units, tmp_path, runner=r3, progress=False)
+    assert r3.ran == [scripted[0].key]
+    preset = load_preset("tiny")
+    assert preset.p2d is not None
+    more = dataclasses.replace(preset, p2d=dataclasses.replace(preset.p2d, train_steps={"ddpg": 999, "ppo": 999}))
+    r4 = FakeRunner()
+    run_study(plan(more), tmp_path, runner=r4, progress=False)
+    assert r4.ran and not any("scripted" in k for k in r4.ran)
+    # baselines = [] leaves them out
+    assert not any(u.algo == "scripted" for u in plan(dataclasses.replace(preset, baselines=())))

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments.report.figures import figures
-from experiments.report.loading import StudyData
+from experiments.report.loading import StudyData, column_label
 from experiments.report.raw import write_raw
 from experiments.report.tables import (
     P2D_MAP_TABLES,
@@ -38,8 +38,9 @@ def build_report(
     figs = figures(data, fig_dir)
     tables: dict[str, list[dict[str, Any]]] = {}
     n_eval = sum(u.kind == "eval" for u in units)
+    base_txt = f" and the {', '.join(preset.baselines)} baseline" if preset.baselines else ""
     lines = [
-        f"# Comparison study `{preset.name}`: {', '.join(a.upper() for a in preset.algos)} in "
+        f"# Comparison study `{preset.name}`: {', '.join(a.upper() for a in preset.algos)}{base_txt} in "
         + " and ".join(e for e, part in (("P2D", preset.p2d), ("Course3D", preset.course3d)) if part is not None),
         "",
         f"{preset.description}" if preset.description else "",
@@ -66,10 +67,18 @@ def build_report(
         "~23 m/s); the paper's are its own (\"units\"); OHP is ours in 1/m (mean inverse ray distance, the paper's "
         "definition) against the paper's percentages, so only rankings compare. 'X' crashed, '∞' stuck or out of time.",
         "",
+        *_baseline_text(data),
+        *_training_text(data),
         "## Summary",
         "",
         "Generated from the tables below: which algorithm leads on each metric, and whether the paper's ranking holds "
-        "(Kendall tau between our order and the paper's over the algorithms run; holds: same leader and tau >= 0.6).",
+        "(Kendall tau between our order and the paper's over the algorithms run; holds: same leader and tau >= 0.6)."
+        + (
+            " The baselines are not ranked and are left out of Kendall tau (the paper has no such column): each "
+            "line says where they would place among the trained algorithms."
+            if data.baselines
+            else ""
+        ),
         "",
     ]
     lines += [r.line() for r in rankings(data)]
@@ -160,7 +169,8 @@ def build_report(
         "From each run's log (metrics.csv): steps to converge = the first evaluation reaching 90% of the rise from the "
         "first evaluation to the best; convergence episodes = those steps over the mean evaluation episode length; "
         "reward / 10k steps = final evaluation return over the steps to converge in units of 10,000 (how the paper's "
-        "numbers relate to its Table 5); reward std = std over seeds of the final evaluation return.",
+        "numbers relate to its Table 5); reward std = std over seeds of the final evaluation return. The baselines "
+        "need no training and have no row.",
         "",
         *md,
         "",
@@ -172,11 +182,12 @@ def build_report(
         "## Statistics over seeds",
         "",
         "Mean, sample std and the 95% confidence interval of the mean (t distribution, seeds - 1 degrees of "
-        "freedom); every metric and cell is in raw/summary.csv.",
+        "freedom); every metric and cell is in raw/summary.csv. The baselines are summarised like one more "
+        "algorithm (their spread over seeds is the episodes' start jitter alone: they have no training).",
         "",
     ]
     lines += stats_section(data)
-    raw_paths = write_raw(data, out / "raw", tables)
+    raw_paths = write_raw(data, out / "raw", tables, {"trained_on": data.training_origins()})
     lines += ["## Raw data", ""] + [f"- [{p_.relative_to(out)}]({p_.relative_to(out)})" for p_ in raw_paths.values()]
     lines += [
         "- per cell: `cells/<env>/<map>/n<N>/<algo>/seed<s>/result.json` and `trajectories.npz`; "
@@ -188,3 +199,49 @@ def build_report(
     report = out / "report.md"
     report.write_text("\n".join(lines))
     return report
+
+
+def _baseline_text(data: StudyData) -> list[str]:
+    """The paragraph on the baselines' columns (none without baselines)."""
+    if not data.baselines:
+        return []
+    envs = [e for e, part in (("p2d", data.preset.p2d), ("course3d", data.preset.course3d)) if part is not None]
+    names = ", ".join(f"**{column_label(b, e)}**" for b in data.baselines for e in envs)
+    return [
+        f"Baseline columns ({names}): the non-learned pilot, flown in every evaluation cell the algorithms fly (same "
+        "maps, swarm sizes, episodes and seeds) by `experiments.evaluation.evaluate(..., \"scripted\")`: in P2D the "
+        "A* path with reactive avoidance of the other UAVs (flightsim/envs/p2d_pilot.py), in Course3D checkpoint "
+        "guidance with avoidance from the rays (flightsim/avoidance.py). The paper has no such column (its value "
+        "reads '–'); the baselines are excluded from the rankings and from Kendall tau against the paper, and have no "
+        "training (Table 7).",
+        "",
+    ]
+
+
+def _training_text(data: StudyData) -> list[str]:
+    """Where the policies were trained, from each training's run.json or the shipped sidecars."""
+    origins = data.training_origins()
+    if not origins:
+        return []
+    lines = ["Where the policies were trained (from the run metadata and sidecars of the policies flown):", ""]
+    for env, title in (("p2d", "P2D"), ("course3d", "Course3D")):
+        per = origins.get(env)
+        if not per:
+            continue
+        groups: dict[tuple[str, ...], list[str]] = {}
+        for algo in data.algos:
+            if algo in per:
+                groups.setdefault(tuple(per[algo]), []).append(algo.upper())
+        parts = [f"{', '.join(a)} on {'; '.join(w)}" for w, a in groups.items()]
+        flown = ""
+        if env == "p2d" and data.preset.p2d is not None:
+            p = data.preset.p2d
+            cells = p.cells()
+            flown = (
+                f"; every policy flies maps {', '.join(str(m) for m in sorted({m for m, _ in cells}))} at "
+                f"{', '.join(str(n) for n in sorted({n for _, n in cells}))} UAVs"
+            )
+            if any("procedural" in w for ws in per.values() for w in ws):
+                flown += " (procedural worlds never draw the paper's ten maps: every map flown is unseen in training)"
+        lines.append(f"- {title}: {'; '.join(parts)}{flown}.")
+    return [*lines, ""]

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from experiments.paper_data import load_table
-from experiments.report.loading import Cell, StudyData
+from experiments.report.loading import Cell, StudyData, column_label
 from experiments.report.tables import P2D_MAP_TABLES, table7_trains
 
 # --- figures ------------------------------------------------------------------------------------------
@@ -31,13 +31,14 @@ def figures(data: StudyData, fig_dir: Path) -> dict[str, Path | None]:
         panels: list[tuple[str, list[np.ndarray], list[str]]] = []
         refs: list[np.ndarray] = []
         scn = None
-        for a in data.algos:
+        for a in data.columns:
             cells = sorted(data.select("p2d", p.table_map, size, a), key=lambda x: x.unit.seed)
             if not cells:
                 continue
             arr = _npz(cells[0])
             paths, outcomes = episode_paths(arr, 0)
-            panels.append((f"({chr(ord('a') + len(panels))}) {a.upper()}", [x[:, :2] for x in paths], outcomes))
+            title = f"({chr(ord('a') + len(panels))}) {column_label(a, 'p2d')}"
+            panels.append((title, [x[:, :2] for x in paths], outcomes))
             refs = references(arr)
             scn = scn or load_scenario(cells[0].unit.scenario_path())
         if panels and scn is not None:
@@ -54,7 +55,7 @@ def figures(data: StudyData, fig_dir: Path) -> dict[str, Path | None]:
                     {
                         m: {
                             a: (s.mean, s.std)
-                            for a in data.algos
+                            for a in data.columns
                             for s in [data.over_seeds(key, "p2d", m, p.map_sizes[0], a)]
                         }
                         for m in ms
@@ -64,11 +65,16 @@ def figures(data: StudyData, fig_dir: Path) -> dict[str, Path | None]:
             paper_bars.append({m: {a: pt.number(a, map=m) for a in data.algos} for m in ms})
         if data.select("p2d"):
             figs["fig7"] = map_bars(
-                bars, data.algos, fig_dir / "fig7_p2d_maps.png", paper_bars, f"P2D, {p.map_sizes[0]} UAVs"
+                bars,
+                data.columns,
+                fig_dir / "fig7_p2d_maps.png",
+                paper_bars,
+                f"P2D, {p.map_sizes[0]} UAVs",
+                labels={a: column_label(a, "p2d") for a in data.columns},
             )
     if c is not None:
         per_algo = {}
-        for a in data.algos:
+        for a in data.columns:
             cells = sorted(data.select("course3d", algo=a), key=lambda x: x.unit.seed)
             if cells:
                 per_algo[a] = episode_paths(_npz(cells[0]), 0)[0]
@@ -79,6 +85,7 @@ def figures(data: StudyData, fig_dir: Path) -> dict[str, Path | None]:
                 fig_dir / "fig8_course3d_top.png",
                 fig_dir / "fig9_course3d_side.png",
                 "Course3D",
+                labels={a: column_label(a, "course3d") for a in per_algo},
             )
             figs["fig8"], figs["fig9"] = top, side
     panels_t = []
@@ -93,7 +100,11 @@ def figures(data: StudyData, fig_dir: Path) -> dict[str, Path | None]:
                         (np.array([s for s, _ in ret]), np.array([v for _, v in ret]))
                     )
             if curves:
-                panels_t.append((f"{env} ({trains[0].unit.size} UAVs)", curves))
+                n = trains[0].unit.size
+                where = "procedural worlds" if trains[0].unit.procedural else f"{n} UAVs"
+                if trains[0].unit.procedural and n:
+                    where += f", MADDPG {n} UAVs"
+                panels_t.append((f"{env} ({where})", curves))
     if panels_t:
         figs["training"] = training_curves(panels_t, fig_dir / "training_curves.png")
     return figs

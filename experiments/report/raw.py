@@ -27,9 +27,14 @@ STAT_KEYS = (
 )
 
 
-def write_raw(data: StudyData, raw_dir: Path, tables: dict[str, list[dict[str, Any]]]) -> dict[str, Path]:
+def write_raw(
+    data: StudyData,
+    raw_dir: Path,
+    tables: dict[str, list[dict[str, Any]]],
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Path]:
     """raw/cells.csv (cell x episode x UAV), raw/summary.csv (over seeds, with CIs), raw/training.csv,
-    raw/results.json (everything, plus each table's numbers)."""
+    raw/results.json (everything, plus each table's numbers and ``extra``)."""
     raw_dir.mkdir(parents=True, exist_ok=True)
     paths = {
         "cells": raw_dir / "cells.csv",
@@ -139,6 +144,7 @@ def write_raw(data: StudyData, raw_dir: Path, tables: dict[str, list[dict[str, A
         ],
         "over_seeds": summary_rows,
         "tables": tables,
+        **(extra or {}),
     }
     paths["json"].write_text(json.dumps(doc, indent=1, default=float) + "\n")
     return paths

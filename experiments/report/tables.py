@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from experiments.paper_data import PaperTable, load_table
-from experiments.report.loading import Cell, StudyData, Train
+from experiments.report.loading import Cell, StudyData, Train, column_label
 from experiments.stats import Summary, kendall_tau, mean, ranks, summarize
 from flightsim.formatting import fmt
 
@@ -75,7 +75,7 @@ def p2d_uav_table(data: StudyData, size: int, paper_name: str) -> tuple[list[str
     paper = load_table(paper_name)
     ohp = load_table("p2d_ohp")
     tag = {"table4": "4", "tableA3": "A3", "tableA4": "A4"}[paper_name]
-    algos = data.algos
+    algos = data.columns  # the baselines too (the paper has no column for them: '–')
     rows: list[list[str]] = []
     raw: list[dict[str, Any]] = []
     by_algo = {a: data.select("p2d", p.table_map, size, a) for a in algos}
@@ -118,7 +118,7 @@ def p2d_uav_table(data: StudyData, size: int, paper_name: str) -> tuple[list[str
             }
         )
     rows.append(row)
-    return _table(["UAV", "", *[a.upper() for a in algos]], rows), raw
+    return _table(["UAV", "", *[column_label(a, "p2d") for a in algos]], rows), raw
 
 
 P2D_MAP_TABLES = (
@@ -139,13 +139,13 @@ def p2d_map_table(data: StudyData, paper_name: str, key: str, spec: str) -> tupl
     for m in sorted(set(p.maps)):
         cov = paper.number("coverage_pct", map=m)
         row = [f"Map {m}", fmt(cov, "g") + "%"]
-        for a in data.algos:
+        for a in data.columns:
             s = data.over_seeds(key, "p2d", m, size, a)
             pv = paper.number(a, map=m)
             row.append(_cell(s.fmt(spec), _paper(pv, None, spec)))
             raw.append({"table": paper_name, "map": m, "algo": a, "ours_mean": s.mean, "ours_std": s.std, "paper": pv})
         rows.append(row)
-    return _table(["map", "coverage", *[a.upper() for a in data.algos]], rows), raw
+    return _table(["map", "coverage", *[column_label(a, "p2d") for a in data.columns]], rows), raw
 
 
 # --- Course3D tables ---------------------------------------------------------------------------------
@@ -155,8 +155,8 @@ def c3d_table5(data: StudyData) -> tuple[list[str], list[dict[str, Any]]]:
     """Table 5: time to complete (UAVs that completed), OHP, average reward per UAV."""
     paper = load_table("table5")
     rows, raw = [], []
-    for a in data.algos:
-        row = [a.upper()]
+    for a in data.columns:
+        row = [column_label(a, "course3d")]
         for key, col, sdcol, spec in (
             ("completion_time_s", "act_s", "act_sd", ".1f"),
             ("ohp", "ohp_pct", "ohp_sd", ".4f"),
@@ -185,8 +185,8 @@ def c3d_table6(data: StudyData) -> tuple[list[str], list[dict[str, Any]]]:
     """Table 6: total distance covered, distance to goal, average velocity."""
     paper = load_table("table6")
     rows, raw = [], []
-    for a in data.algos:
-        row = [a.upper()]
+    for a in data.columns:
+        row = [column_label(a, "course3d")]
         for key, col, spec in (("tdc_m", "tdc", ".1f"), ("dtg_m", "dtg", ".1f"), ("av_m_s", "av", ".2f")):
             s = data.over_seeds(key, "course3d", None, None, a)
             pv, psd = paper.number(col, algo=a), paper.number(col + "_sd", algo=a)
@@ -216,7 +216,7 @@ def c3d_checkpoint_table(
     paper = load_table(paper_name)
     names = _checkpoint_names(data)
     per: dict[str, list[Summary]] = {}
-    for a in data.algos:
+    for a in data.columns:
         cells = data.select("course3d", algo=a)
         per[a] = []
         for j in range(len(names)):
@@ -228,7 +228,7 @@ def c3d_checkpoint_table(
     rows, raw = [], []
     for j, name in enumerate(names):
         row = [name]
-        for a in data.algos:
+        for a in data.columns:
             pv = paper.number(a, checkpoint=name)
             row.append(_cell(per[a][j].fmt(spec), _paper(pv)))
             raw.append(
@@ -243,12 +243,12 @@ def c3d_checkpoint_table(
             )
         rows.append(row)
     row = ["Total"]
-    for a in data.algos:
+    for a in data.columns:
         ms = [s.mean for s in per[a]]
         tot = None if not ms or any(m is None for m in ms) else float(sum(m for m in ms if m is not None))
         row.append(_cell(fmt(tot, spec), _paper(paper.number(a, checkpoint="Total"))))
     rows.append(row)
-    return _table(["checkpoint", *[a.upper() for a in data.algos]], rows), raw
+    return _table(["checkpoint", *[column_label(a, "course3d") for a in data.columns]], rows), raw
 
 
 # --- training (Table 7) ------------------------------------------------------------------------------
@@ -299,11 +299,14 @@ def training_stats(t: Train) -> dict[str, float | None]:
 
 
 def table7_trains(data: StudyData, env: str) -> list[Train]:
+    """The training runs of Table 7: P2D's at train_size (or the first map size), one per algorithm
+    and seed; with procedural worlds the one of every algorithm (size 0: drawn) and MADDPG's at the
+    first map size."""
     p = data.preset.p2d
-    size = None
+    sizes: tuple[int, ...] | None = None
     if env == "p2d" and p is not None:
-        size = p.train_size or p.map_sizes[0]
-    return [t for t in data.trains if t.unit.env == env and (size is None or t.unit.size == size)]
+        sizes = (0, p.map_sizes[0]) if p.train_worlds == "procedural" else (p.train_size or p.map_sizes[0],)
+    return [t for t in data.trains if t.unit.env == env and (sizes is None or t.unit.size in sizes)]
 
 
 def table7(data: StudyData) -> tuple[list[str], list[dict[str, Any]]]:
@@ -358,9 +361,27 @@ class Ranking:
     what: str
     lower_is_better: bool
     ours: dict[str, float | None]
+    """The trained algorithms' values: ranked, and compared with the paper's order (Kendall tau)."""
     paper: dict[str, float | None]
+    baselines: dict[str, float | None] = field(default_factory=dict)
+    """Baseline label -> value: placed among ours for reference, never ranked (the paper has none)."""
+
+    def baseline_text(self) -> str:
+        """' Baseline, not ranked: scripted (A*) 12.3, would place 2nd of 3.' ('' without baselines)."""
+        parts = []
+        for name, v in self.baselines.items():
+            if v is None or not math.isfinite(v):
+                parts.append(f"{name} –")
+                continue
+            vals = [float(x) for x in self.ours.values() if x is not None and math.isfinite(x)]
+            better = sum((x < v) if self.lower_is_better else (x > v) for x in vals)
+            parts.append(f"{name} {v:.4g}, would place {better + 1} of {len(vals) + 1}")
+        return f" Baseline (not ranked): {'; '.join(parts)}." if parts else ""
 
     def line(self) -> str:
+        return self._line() + self.baseline_text()
+
+    def _line(self) -> str:
         mine = ranks(self.ours, self.lower_is_better)
         theirs = ranks(self.paper, self.lower_is_better)
         if not mine:
@@ -391,39 +412,60 @@ class Ranking:
 
 
 def rankings(data: StudyData) -> list[Ranking]:
+    """One ranking per headline metric over the trained algorithms, against the paper's order. The
+    baselines are excluded from the ranking and from Kendall tau (the paper has no such column);
+    each line places them among ours for reference."""
     out: list[Ranking] = []
     p, c = data.preset.p2d, data.preset.course3d
     algos = data.algos
+
+    def base(env: str, value: Any) -> dict[str, float | None]:
+        return {column_label(b, env): value(b) for b in data.baselines}
+
     if p is not None:
         t4 = load_table("table4")
         oh = load_table("p2d_ohp")
         size = p.swarm_sizes[0]
+
+        def ohp(a: str) -> float | None:
+            return data.over_seeds("ohp", "p2d", p.table_map, size, a).mean
+
+        def ttg(a: str) -> float | None:
+            return data.over_seeds("completion_time_s", "p2d", p.table_map, size, a).mean
+
         out.append(
             Ranking(
                 f"P2D OHP, {size} UAVs (Table 4)",
                 True,
-                {a: data.over_seeds("ohp", "p2d", p.table_map, size, a).mean for a in algos},
+                {a: ohp(a) for a in algos},
                 {a: _pnum(oh, "ohp_pct", table="4", algo=a) for a in algos} if size == 6 else {},
+                base("p2d", ohp),
             )
         )
         out.append(
             Ranking(
                 f"P2D time to goal, {size} UAVs (Table 4, mean over UAVs that arrived)",
                 True,
-                {a: data.over_seeds("completion_time_s", "p2d", p.table_map, size, a).mean for a in algos},
+                {a: ttg(a) for a in algos},
                 {a: mean([float(r["time_s"]) for r in t4.where(algo=a)]) for a in algos} if size == 6 else {},
+                base("p2d", ttg),
             )
         )
         for name, key, label, _, low in P2D_MAP_TABLES:
             pt = load_table(name)
             ms = sorted(set(p.maps))
             where = f"map {ms[0]}" if len(ms) == 1 else f"mean over maps {', '.join(map(str, ms))}"
+
+            def over_maps(a: str, key: str = key, ms: list[int] = ms) -> float | None:
+                return mean([data.over_seeds(key, "p2d", m, p.map_sizes[0], a).mean for m in ms])
+
             out.append(
                 Ranking(
                     f"P2D {label}, {where} ({name.replace('table', 'Table ')})",
                     low,
-                    {a: mean([data.over_seeds(key, "p2d", m, p.map_sizes[0], a).mean for m in ms]) for a in algos},
+                    {a: over_maps(a) for a in algos},
                     {a: mean([pt.number(a, map=m) for m in ms]) for a in algos},
+                    base("p2d", over_maps),
                 )
             )
     if c is not None:
@@ -436,12 +478,17 @@ def rankings(data: StudyData) -> list[Ranking]:
             ("Course3D distance to goal (Table 6)", "dtg_m", t6, "dtg", True),
             ("Course3D average velocity (Table 6)", "av_m_s", t6, "av", False),
         ):
+
+            def c3d(a: str, key: str = key) -> float | None:
+                return data.over_seeds(key, "course3d", None, None, a).mean
+
             out.append(
                 Ranking(
                     what,
                     low,
-                    {a: data.over_seeds(key, "course3d", None, None, a).mean for a in algos},
+                    {a: c3d(a) for a in algos},
                     {a: tab.number(col, algo=a) for a in algos},
+                    base("course3d", c3d),
                 )
             )
     return out
@@ -459,11 +506,11 @@ def stats_section(data: StudyData) -> list[str]:
     keys = ("completion_time_s", "ohp", "dtg_m", "tdc_m", "av_m_s", "completed", "return")
     for env, m, n, title in blocks:
         rows = []
-        for a in data.algos:
+        for a in data.columns:  # the baselines as one more algorithm
             for key in keys:
                 s = data.over_seeds(key, env, m, n, a)
                 ci = "–" if s.ci_low is None else f"[{s.ci_low:.4g}, {s.ci_high:.4g}]"
-                rows.append([a.upper(), key, str(s.n), fmt(s.mean, ".4g"), fmt(s.std, ".4g"), ci])
+                rows.append([column_label(a, env), key, str(s.n), fmt(s.mean, ".4g"), fmt(s.std, ".4g"), ci])
         lines += (
             [f"### {title}", ""] + _table(["algorithm", "metric", "seeds", "mean", "std", "95% CI (t)"], rows) + [""]
         )

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments.study.planning import EVAL_SEED_BASE, RESULT, Unit, is_done
-from experiments.study.schema import SOURCE_ROOT, StudyError
+from experiments.study.schema import BASELINES, SOURCE_ROOT, StudyError
 
 # --- running one unit (in a worker) ----------------------------------------------------------------
 
@@ -29,9 +29,9 @@ def run_unit(unit_dict: dict[str, Any], inputs: dict[str, bytes]) -> dict[str, b
     """Do one unit in a scratch folder; returns its output files {name: bytes}, result.json among them.
 
     Train: train + export; files policy.onnx, policy.onnx.json, metrics.csv (the training log),
-    run.json, result.json. Eval: inputs hold policy.onnx and policy.onnx.json; files
-    trajectories.npz and result.json (the metrics of every episode, see
-    :func:`experiments.evaluation.metrics_document`).
+    run.json, result.json. Eval: inputs hold policy.onnx and policy.onnx.json (none for a baseline,
+    flown by name: ``evaluate(..., "scripted", ...)``); files trajectories.npz and result.json (the
+    metrics of every episode, see :func:`experiments.evaluation.metrics_document`).
     """
     unit = Unit.from_dict(unit_dict)
     t0 = time.perf_counter()
@@ -60,7 +60,7 @@ def _run_train(unit: Unit, work: Path) -> tuple[dict[str, bytes], dict[str, Any]
             steps=unit.steps,
             out=run_dir,
             seed=unit.seed,
-            scenario=str(unit.scenario_path()),
+            scenario=str(unit.scenario_path()) if unit.scenario else None,  # procedural worlds: none
             overrides=dict(o.get("overrides", {})),
             env_options=dict(o.get("env", {})),
             eval_every=max(unit.steps // evals, 1),
@@ -69,7 +69,8 @@ def _run_train(unit: Unit, work: Path) -> tuple[dict[str, bytes], dict[str, Any]
             log_every=max(unit.steps // 50, 1),
             tensorboard=False,
             progress=False,
-            # the study's train units still fly the paper's protocol (train on map 1): it is a test map
+            # with train_worlds = "scenario" the study's train units fly the paper's protocol (train on
+            # map 1), a test map; "procedural" trains on drawn worlds (no scenario)
             allow_test_map=True,
         )
     )
@@ -94,9 +95,14 @@ def _run_eval(unit: Unit, work: Path, inputs: dict[str, bytes]) -> tuple[dict[st
     from deploy.onnx_policy import load_policy
     from experiments.evaluation import evaluate, metrics_document, trajectory_arrays
 
-    (work / "policy.onnx").write_bytes(inputs["policy.onnx"])
-    (work / "policy.onnx.json").write_bytes(inputs["policy.onnx.json"])
-    policy = load_policy(work / "policy.onnx")
+    policy: Any
+    if unit.algo in BASELINES:
+        policy, sidecar = unit.algo, {"baseline": unit.algo}
+    else:
+        (work / "policy.onnx").write_bytes(inputs["policy.onnx"])
+        (work / "policy.onnx.json").write_bytes(inputs["policy.onnx.json"])
+        policy = load_policy(work / "policy.onnx")
+        sidecar = {k: policy.meta.get(k) for k in ("algo", "env", "run_dir", "seed", "scenario", "env_options")}
     env_opts = dict(unit.options.get("env", {}))
     ev = evaluate(
         unit.env,
@@ -111,7 +117,7 @@ def _run_eval(unit: Unit, work: Path, inputs: dict[str, bytes]) -> tuple[dict[st
     )
     buf = io.BytesIO()
     np.savez_compressed(buf, **trajectory_arrays(ev, rays=False))  # type: ignore[arg-type]
-    doc = metrics_document(ev, {"policy_sidecar": {k: policy.meta.get(k) for k in ("algo", "env", "run_dir", "seed")}})
+    doc = metrics_document(ev, {"policy_sidecar": sidecar})
     return {"trajectories.npz": buf.getvalue()}, {"kind": "eval", "metrics": doc}
 
 
@@ -222,7 +228,7 @@ def _write_atomic(path: Path, data: bytes) -> None:
 
 
 def _inputs(out: Path, unit: Unit) -> dict[str, bytes]:
-    if unit.kind == "train":
+    if unit.kind == "train" or not (unit.policy_file or unit.depends):  # a baseline flies no policy file
         return {}
     src = Path(unit.policy_file) if unit.policy_file else out / unit.depends / "policy.onnx"
     side = src.with_name(src.name + ".json")

@@ -1,10 +1,11 @@
 """The comparison study's planning: a preset expands into *units*, each writing its own folder.
 
 * ``train/<env>/<algo>/<map>n<N>/seed<s>/``: one training run (``policies.train.train``) and its
-  exported policy (policy.onnx + sidecar) and training log (metrics.csv);
+  exported policy (policy.onnx + sidecar) and training log (metrics.csv)
+  (``train/p2d/<algo>/procedural[_n<N>]/seed<s>/`` with ``train_worlds = "procedural"``);
 * ``cells/<env>/<map>/n<N>/<algo>/seed<s>/``: one *cell* = env x map x swarm size x algo x seed,
   the trained policy flown for the preset's episodes: result.json (the metrics) and
-  trajectories.npz.
+  trajectories.npz; ``<algo>`` is also a baseline (``scripted``), flown in the same cells.
 
 A unit is done when its ``result.json`` exists and records the same unit (same steps, episodes,
 ...): :func:`is_done`.
@@ -18,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from experiments.study.schema import SOURCE_ROOT, StudyError, StudyPreset
+from experiments.study.schema import SOURCE_ROOT, Course3DPart, P2DPart, StudyError, StudyPreset
 
 RESULT = "result.json"
 """The file that marks a unit done (written last, atomically)."""
@@ -36,12 +37,14 @@ class Unit:
     kind: Literal["train", "eval"]
     env: str
     algo: str
+    """An algorithm of :data:`~experiments.study.schema.ALGOS`, or (eval units) a baseline of
+    :data:`~experiments.study.schema.BASELINES`, flown by name without a policy file."""
     seed: int
     """Seed index 0..K-1 (the training seed; evaluation seeds derive from it)."""
     size: int
-    """UAVs flown."""
+    """UAVs flown (0: a training on procedural worlds, which draw the swarm size every episode)."""
     map: int
-    """P2D map number; 0 for Course3D."""
+    """P2D map number; 0 for Course3D and procedural trainings."""
     scenario: str
     steps: int = 0
     """Training env steps (train units)."""
@@ -57,15 +60,23 @@ class Unit:
 
     def scenario_path(self) -> Path:
         """The scenario file (stored relative to the source tree when inside it, so a moved checkout
-        or a Ray worker elsewhere still finds it)."""
+        or a Ray worker elsewhere still finds it); a training on procedural P2D worlds has none ('')."""
         p = Path(self.scenario)
         return p if p.is_absolute() else SOURCE_ROOT / p
+
+    @property
+    def procedural(self) -> bool:
+        """A training on procedural worlds (``swarm train --worlds procedural``)."""
+        return self.kind == "train" and self.options.get("env", {}).get("worlds") == "procedural"
 
     @property
     def key(self) -> str:
         """The unit's folder, relative to the study's output folder."""
         where = f"map{self.map:02d}" if self.env == "p2d" else "course"
         if self.kind == "train":
+            if self.procedural:  # size 0: drawn every episode
+                where = "procedural" + (f"_n{self.size}" if self.size else "")
+                return f"train/{self.env}/{self.algo}/{where}/seed{self.seed}"
             return f"train/{self.env}/{self.algo}/{where}_n{self.size}/seed{self.seed}"
         return f"cells/{self.env}/{where}/n{self.size}/{self.algo}/seed{self.seed}"
 
@@ -114,7 +125,9 @@ def plan(preset: StudyPreset, reuse: Path | None = None) -> list[Unit]:
     """Every unit of the study, training units first (an eval unit follows the training it needs).
 
     reuse: fly the shipped policies in this folder instead of training (no train units);
-    StudyError in one line when none (or not all) of the needed policies are there.
+    StudyError in one line when none (or not all) of the needed policies are there. The preset's
+    baselines (the scripted pilot) are eval units of their own in every cell the algorithms fly,
+    with the same episodes and seeds, needing no policy.
     """
     units: list[Unit] = []
     evals: list[Unit] = []
@@ -132,29 +145,18 @@ def plan(preset: StudyPreset, reuse: Path | None = None) -> list[Unit]:
                 env_opts = {} if p.max_steps is None else {"max_steps": p.max_steps}
                 trained: dict[int, Unit] = {}
                 for m, n in p.cells():
-                    tn = p.train_size or n
                     dep, pol, made_by = "", "", ""
                     if reuse is not None:
                         f = find_shipped(reuse, "p2d", algo, n)
                         if f is None:
                             missing.append(f"p2d/{algo}")
                         pol, made_by = str(f or ""), _file_fingerprint(f)
-                    elif tn not in trained:
-                        t = Unit(
-                            "train",
-                            "p2d",
-                            algo,
-                            s,
-                            tn,
-                            p.train_map,
-                            _rel(p.scenario(p.train_map, tn)),
-                            steps=p.train_steps[algo],
-                            options={"env": env_opts, "overrides": _merge(p.overrides, algo), **train_opts},
-                        )
-                        units.append(t)
-                        trained[tn] = t
-                    if tn in trained:
-                        dep, made_by = trained[tn].key, _fingerprint(trained[tn].as_dict())
+                    else:
+                        t = _p2d_train(p, algo, s, n, env_opts, train_opts, trained)
+                        if t is not None:
+                            units.append(t)
+                        t = trained[_p2d_train_size(p, algo, n)]
+                        dep, made_by = t.key, _fingerprint(t.as_dict())
                     evals.append(
                         Unit(
                             "eval",
@@ -196,9 +198,6 @@ def plan(preset: StudyPreset, reuse: Path | None = None) -> list[Unit]:
                     )
                     units.append(t)
                     dep, made_by = t.key, _fingerprint(t.as_dict())
-                e_env: dict[str, Any] = {"count": n}
-                if c.episode_limit_s is not None:
-                    e_env["episode_limit_s"] = c.episode_limit_s
                 evals.append(
                     Unit(
                         "eval",
@@ -209,20 +208,99 @@ def plan(preset: StudyPreset, reuse: Path | None = None) -> list[Unit]:
                         0,
                         _rel(c.scenario),
                         episodes=c.episodes,
-                        options={"env": e_env, "policy": made_by},
+                        options={"env": _c3d_eval_env(c, n), "policy": made_by},
                         depends=dep,
                         policy_file=pol,
                     )
                 )
+        # the baselines: the same cells, episodes and seeds; no training, no policy file
+        for b in preset.baselines:
+            if preset.p2d is not None:
+                p = preset.p2d
+                env_opts = {} if p.max_steps is None else {"max_steps": p.max_steps}
+                for m, n in p.cells():
+                    evals.append(
+                        Unit(
+                            "eval",
+                            "p2d",
+                            b,
+                            s,
+                            n,
+                            m,
+                            _rel(p.scenario(m, n)),
+                            episodes=p.episodes,
+                            options={"env": env_opts, "policy": b},
+                        )
+                    )
+            if preset.course3d is not None:
+                c = preset.course3d
+                evals.append(
+                    Unit(
+                        "eval",
+                        "course3d",
+                        b,
+                        s,
+                        c3d_size,
+                        0,
+                        _rel(c.scenario),
+                        episodes=c.episodes,
+                        options={"env": _c3d_eval_env(c, c3d_size), "policy": b},
+                    )
+                )
     if reuse is not None and missing:
         need = sorted(set(missing))
-        if len(need) == len({(u.env, u.algo) for u in evals}):
+        if len(need) == len({(u.env, u.algo) for u in evals if u.algo in preset.algos}):
             raise StudyError(
                 f"--reuse: no shipped policies in {reuse} (expected <env>/<algo>.onnx with its .onnx.json, "
                 f"e.g. {reuse / 'p2d' / 'ddpg.onnx'})"
             )
         raise StudyError(f"--reuse: {len(need)} shipped policies missing in {reuse}: {', '.join(need)}")
     return units + evals
+
+
+def _c3d_eval_env(c: Course3DPart, n: int) -> dict[str, Any]:
+    e_env: dict[str, Any] = {"count": n}
+    if c.episode_limit_s is not None:
+        e_env["episode_limit_s"] = c.episode_limit_s
+    return e_env
+
+
+def _p2d_train_size(p: P2DPart, algo: str, n: int) -> int:
+    """The swarm size of the training whose policy flies n UAVs; 0: sizes drawn (procedural worlds)."""
+    if p.train_worlds == "procedural":
+        # MADDPG's centralised critic sees a fixed swarm: one policy per flown size
+        return n if algo == "maddpg" else 0
+    return p.train_size or n
+
+
+def _p2d_train(
+    p: P2DPart,
+    algo: str,
+    seed: int,
+    n: int,
+    env_opts: dict[str, Any],
+    train_opts: dict[str, Any],
+    trained: dict[int, Unit],
+) -> Unit | None:
+    """The P2D train unit whose policy flies n UAVs, recorded in ``trained`` by its size; None when
+    an earlier cell already planned it."""
+    tn = _p2d_train_size(p, algo, n)
+    if tn in trained:
+        return None
+    overrides = _merge(p.overrides, algo)
+    if p.train_worlds == "procedural":
+        # swarm train --worlds procedural: no scenario; a new world (and swarm size) every episode
+        t_env: dict[str, Any] = {"worlds": "procedural", **env_opts}
+        if tn:
+            t_env["swarm_sizes"] = [tn]
+        opts: dict[str, Any] = {"env": t_env, "overrides": overrides, **train_opts}
+        t = Unit("train", "p2d", algo, seed, tn, 0, "", steps=p.train_steps[algo], options=opts)
+    else:
+        opts = {"env": env_opts, "overrides": overrides, **train_opts}
+        scn = _rel(p.scenario(p.train_map, tn))
+        t = Unit("train", "p2d", algo, seed, tn, p.train_map, scn, steps=p.train_steps[algo], options=opts)
+    trained[tn] = t
+    return t
 
 
 def is_done(out: Path, unit: Unit) -> bool:

@@ -16,6 +16,12 @@ from pathlib import Path
 from typing import Any
 
 ALGOS = ("ddpg", "sac", "ppo", "trpo", "maddpg")
+BASELINES = ("scripted",)
+"""Pseudo-algorithms that need no training: flown by :func:`experiments.evaluation.evaluate` by name
+('scripted': P2D's A* pilot with reactive avoidance, Course3D's checkpoint guidance with ray avoidance)."""
+TRAIN_WORLDS = ("scenario", "procedural")
+"""Where P2D policies train: on ``train_map`` (the paper's protocol), or on a new procedural world every
+episode (``swarm train --worlds procedural``; the paper's ten maps are never drawn)."""
 PRESETS_DIR = Path(__file__).resolve().parents[1] / "presets"
 """The shipped presets: compare_<name>.toml."""
 SOURCE_ROOT = Path(__file__).resolve().parents[2]
@@ -57,6 +63,9 @@ class P2DPart:
     """Config overrides per algorithm (as ``swarm train --set``)."""
     scenario_dir: Path
     """Folder of map<MM>_n<N>.toml scenario files."""
+    train_worlds: str = "scenario"
+    """'scenario': train on train_map; 'procedural': a new world every episode (swarm sizes drawn), one
+    policy per algorithm flown at every size, MADDPG one per flown size (its critic needs a fixed N)."""
 
     def scenario(self, map_no: int, n: int) -> Path:
         return self.scenario_dir / f"map{map_no:02d}_n{n}.toml"
@@ -99,6 +108,8 @@ class StudyPreset:
     p2d: P2DPart | None
     course3d: Course3DPart | None
     description: str = ""
+    baselines: tuple[str, ...] = BASELINES
+    """Pseudo-algorithms flown in every evaluation cell beside the trained ones (see :data:`BASELINES`)."""
 
     def with_seeds(self, seeds: int) -> StudyPreset:
         return dataclasses.replace(self, seeds=seeds)
@@ -107,7 +118,7 @@ class StudyPreset:
         return json.loads(json.dumps(dataclasses.asdict(self), default=str))
 
 
-_TOP = {"name", "description", "algos", "seeds", "train_evals", "train_eval_episodes", "p2d", "course3d"}
+_TOP = {"name", "description", "algos", "baselines", "seeds", "train_evals", "train_eval_episodes", "p2d", "course3d"}
 _P2D = {
     "maps",
     "swarm_sizes",
@@ -120,6 +131,7 @@ _P2D = {
     "train_steps",
     "overrides",
     "scenario_dir",
+    "train_worlds",
 }
 _C3D = {"scenario", "count", "episodes", "episode_limit_s", "train_episode_limit_s", "train_steps", "overrides"}
 
@@ -237,6 +249,10 @@ def load_preset(name_or_path: str) -> StudyPreset:
     if not isinstance(algos_raw, list) or not algos_raw or any(a not in ALGOS for a in algos_raw):
         raise top.error("algos", f"expected a non-empty list of: {', '.join(ALGOS)}; got {algos_raw!r}")
     algos = tuple(dict.fromkeys(algos_raw))
+    base_raw = data.get("baselines", list(BASELINES))
+    if not isinstance(base_raw, list) or any(not isinstance(b, str) or b not in BASELINES for b in base_raw):
+        raise top.error("baselines", f"expected a list of: {', '.join(BASELINES)} (or []); got {base_raw!r}")
+    baselines = tuple(dict.fromkeys(base_raw))
     p2d = None
     if "p2d" in data:
         r = _Reader(top.get_table("p2d"), f, "p2d.", _P2D)
@@ -246,6 +262,9 @@ def load_preset(name_or_path: str) -> StudyPreset:
         swarm_sizes = r.get_ints("swarm_sizes", (6, 10, 20))
         table_map = r.get_int("table_map", maps[0])
         train_size = r.get_int("train_size", optional=True)
+        train_worlds = r.get_str("train_worlds", "scenario")
+        if train_worlds not in TRAIN_WORLDS:
+            raise r.error("train_worlds", f"expected one of: {', '.join(TRAIN_WORLDS)}; got {train_worlds!r}")
         p2d = P2DPart(
             maps=maps,
             swarm_sizes=swarm_sizes,
@@ -258,10 +277,12 @@ def load_preset(name_or_path: str) -> StudyPreset:
             train_steps=_steps(r, algos),
             overrides=_overrides(r),
             scenario_dir=_resolve(r.get_str("scenario_dir", "scenarios/p2d"), path.parent),
+            train_worlds=train_worlds,
         )
         needed = {p2d.scenario(m, n) for m, n in p2d.cells()}
         sizes = {p2d.train_size} if p2d.train_size else {n for _, n in p2d.cells()}
-        needed |= {p2d.scenario(p2d.train_map, n) for n in sizes}
+        if train_worlds == "scenario":
+            needed |= {p2d.scenario(p2d.train_map, n) for n in sizes}
         missing = sorted(str(p) for p in needed if not p.is_file())
         if missing:
             raise r.error("maps", f"{len(missing)} scenario file(s) missing, e.g. {missing[0]}")
@@ -292,4 +313,5 @@ def load_preset(name_or_path: str) -> StudyPreset:
         p2d=p2d,
         course3d=c3d,
         description=top.get_str("description", ""),
+        baselines=baselines,
     )
