@@ -20,8 +20,9 @@ def add_parser(sub: Any) -> None:
         "compare",
         help="run the paper's comparison study (5 algorithms, P2D and Course3D) and write its report",
         description="Train (or, with --reuse, take shipped policies) and evaluate DDPG, SAC, PPO, TRPO and MADDPG on "
-        "P2D maps and swarm sizes and on Course3D over K seeds, as the preset says, then write DIR/report.md with "
-        "the paper's tables beside ours, the figures, statistics over seeds and the raw data. Resumable: each "
+        "P2D maps and swarm sizes and on Course3D over K seeds, as the preset says (beside them the scripted "
+        "baseline, which needs no training), then write DIR/report.md with the paper's tables beside ours, the "
+        "figures, statistics over seeds and the raw data. Resumable: each "
         "cell writes its own result and a rerun skips finished cells. Presets: experiments/presets/"
         "compare_<name>.toml (tiny: a minute; quick: under an hour; paper: the full study, hundreds of core-hours).",
     )

@@ -8,7 +8,8 @@
   trajectories.npz; ``<algo>`` is also a baseline (``scripted``), flown in the same cells.
 
 A unit is done when its ``result.json`` exists and records the same unit (same steps, episodes,
-...): :func:`is_done`.
+...): :func:`is_done`. A baseline's cell records the baseline's name as its policy, so a changed
+pilot (flightsim's code) is not detected: delete its cells to fly it again.
 """
 
 from __future__ import annotations
