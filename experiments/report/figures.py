@@ -100,10 +100,11 @@ def figures(data: StudyData, fig_dir: Path) -> dict[str, Path | None]:
                         (np.array([s for s, _ in ret]), np.array([v for _, v in ret]))
                     )
             if curves:
-                n = trains[0].unit.size
-                where = "procedural worlds" if trains[0].unit.procedural else f"{n} UAVs"
-                if trains[0].unit.procedural and n:
-                    where += f", MADDPG {n} UAVs"
+                if any(t.unit.procedural for t in trains):
+                    fixed = sorted({t.unit.size for t in trains if t.unit.size})
+                    where = "procedural worlds" + (f"; MADDPG {', '.join(map(str, fixed))} UAVs" if fixed else "")
+                else:
+                    where = f"{trains[0].unit.size} UAVs"
                 panels_t.append((f"{env} ({where})", curves))
     if panels_t:
         figs["training"] = training_curves(panels_t, fig_dir / "training_curves.png")
