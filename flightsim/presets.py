@@ -34,7 +34,7 @@ class PresetError(ValueError):
 def coerce(name: str, tp: Any, value: Any) -> Any:
     """Check one TOML value against a field's annotated type and convert it (int -> float, list ->
     tuple); ``name`` leads the error message. Types: bool, int, float, str, Literal[...], unions
-    (``X | None``), tuple[T, ...]."""
+    (``X | None``), tuple[T, ...], dict (a TOML table, checked by the caller)."""
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
         args = typing.get_args(tp)
@@ -52,8 +52,12 @@ def coerce(name: str, tp: Any, value: Any) -> Any:
     if origin is typing.Literal:
         if value not in typing.get_args(tp):
             allowed = ", ".join(repr(a) for a in typing.get_args(tp))
-            raise PresetError(f"{name}: {value!r} is not one of {allowed}")
+            raise PresetError(f"{name}: expected one of: {allowed}; got {value!r}")
         return value
+    if origin is dict or tp is dict:
+        if not isinstance(value, dict):
+            raise PresetError(f"{name}: expected a table, got {value!r}")
+        return dict(value)
     if origin is tuple:
         if not isinstance(value, list | tuple):
             raise PresetError(f"{name}: expected a list, got {value!r}")

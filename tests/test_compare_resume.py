@@ -185,7 +185,7 @@ def test_bad_presets_and_arguments(tmp_path: Path, capsys: pytest.CaptureFixture
         load_preset(str(bad))
     for text, key in (
         ('baselines = ["bar"]\n', r"baselines: expected a list of: scripted"),
-        ('baselines = "scripted"\n', r"baselines: expected a list of: scripted"),
+        ('baselines = "scripted"\n', r"baselines: expected a list, got 'scripted'"),
         (
             '[p2d]\nmaps = [1]\ntrain_worlds = "foo"\n[p2d.train_steps]\ndefault = 10\n',
             r"p2d.train_worlds: expected one of",

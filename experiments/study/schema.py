@@ -11,15 +11,19 @@ from __future__ import annotations
 import dataclasses
 import json
 import tomllib
+import typing
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
+
+from flightsim.presets import PresetError, build
 
 ALGOS = ("ddpg", "sac", "ppo", "trpo", "maddpg")
 BASELINES = ("scripted",)
 """Pseudo-algorithms that need no training: flown by :func:`experiments.evaluation.evaluate` by name
 ('scripted': P2D's A* pilot with reactive avoidance, Course3D's checkpoint guidance with ray avoidance)."""
-TRAIN_WORLDS = ("scenario", "procedural")
+TrainWorlds = Literal["scenario", "procedural"]
+TRAIN_WORLDS: tuple[str, ...] = typing.get_args(TrainWorlds)
 """Where P2D policies train: on ``train_map`` (the paper's protocol), or on a new procedural world every
 episode (``swarm train --worlds procedural``; the paper's ten maps are never drawn)."""
 PRESETS_DIR = Path(__file__).resolve().parents[1] / "presets"
@@ -118,22 +122,92 @@ class StudyPreset:
         return json.loads(json.dumps(dataclasses.asdict(self), default=str))
 
 
-_TOP = {"name", "description", "algos", "baselines", "seeds", "train_evals", "train_eval_episodes", "p2d", "course3d"}
-_P2D = {
-    "maps",
-    "swarm_sizes",
-    "map_sizes",
-    "table_map",
-    "train_map",
-    "train_size",
-    "episodes",
-    "max_steps",
-    "train_steps",
-    "overrides",
-    "scenario_dir",
-    "train_worlds",
-}
-_C3D = {"scenario", "count", "episodes", "episode_limit_s", "train_episode_limit_s", "train_steps", "overrides"}
+# --- the preset file's tables as written (the one loader, flightsim.presets.build, checks them) ----
+
+
+@dataclass(frozen=True)
+class _P2DTable:
+    """``[p2d]`` as written; every key documented in compare_quick.toml (None: derived from others)."""
+
+    maps: tuple[int, ...]
+    swarm_sizes: tuple[int, ...] = (6, 10, 20)
+    map_sizes: tuple[int, ...] | None = None
+    table_map: int | None = None
+    train_map: int | None = None
+    train_size: int | None = None
+    episodes: int = 1
+    max_steps: int | None = None
+    train_steps: dict[str, Any] = dataclasses.field(default_factory=dict)
+    overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
+    scenario_dir: str = "scenarios/p2d"
+    train_worlds: TrainWorlds = "scenario"
+
+    def check(self) -> None:
+        for key in ("maps", "swarm_sizes", "map_sizes"):
+            v = getattr(self, key)
+            if v is not None and (not v or min(v) < 1):
+                raise ValueError(f"p2d.{key}: expected a non-empty list of integers >= 1, got {list(v)}")
+        if max(self.maps) > 10:
+            raise ValueError(f"p2d.maps: the paper's maps are 1..10, got {list(self.maps)}")
+        for key in ("table_map", "train_map", "train_size", "episodes", "max_steps"):
+            v = getattr(self, key)
+            if v is not None and v < 1:
+                raise ValueError(f"p2d.{key}: expected an integer >= 1, got {v!r}")
+
+
+@dataclass(frozen=True)
+class _Course3DTable:
+    """``[course3d]`` as written."""
+
+    scenario: str = "scenarios/course3d.toml"
+    count: int | None = None
+    episodes: int = 1
+    episode_limit_s: float | None = None
+    train_episode_limit_s: float | None = None
+    train_steps: dict[str, Any] = dataclasses.field(default_factory=dict)
+    overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def check(self) -> None:
+        for key in ("count", "episodes"):
+            v = getattr(self, key)
+            if v is not None and v < 1:
+                raise ValueError(f"course3d.{key}: expected an integer >= 1, got {v!r}")
+        for key in ("episode_limit_s", "train_episode_limit_s"):
+            v = getattr(self, key)
+            if v is not None and v <= 0:
+                raise ValueError(f"course3d.{key}: expected a positive number, got {v!r}")
+
+
+@dataclass(frozen=True)
+class _TopTable:
+    """The preset's top level as written."""
+
+    name: str | None = None
+    description: str = ""
+    algos: tuple[str, ...] = ALGOS
+    baselines: tuple[str, ...] = BASELINES
+    seeds: int = 1
+    train_evals: int = 10
+    train_eval_episodes: int = 2
+    p2d: dict[str, Any] | None = None
+    course3d: dict[str, Any] | None = None
+
+    def check(self) -> None:
+        if not self.algos or any(a not in ALGOS for a in self.algos):
+            raise ValueError(f"algos: expected a non-empty list of: {', '.join(ALGOS)}; got {list(self.algos)!r}")
+        if any(b not in BASELINES for b in self.baselines):
+            got = list(self.baselines)
+            raise ValueError(f"baselines: expected a list of: {', '.join(BASELINES)} (or []); got {got!r}")
+        for key in ("seeds", "train_evals", "train_eval_episodes"):
+            if getattr(self, key) < 1:
+                raise ValueError(f"{key}: expected an integer >= 1, got {getattr(self, key)!r}")
+
+
+def _table(cls: type[Any], data: Any, file: str, prefix: str) -> Any:
+    try:
+        return build(cls, data, file, prefix=prefix)
+    except PresetError as exc:
+        raise StudyError(str(exc)) from None
 
 
 def preset_path(name_or_path: str) -> Path:
@@ -148,80 +222,25 @@ def shipped_presets() -> list[str]:
     return sorted(p.stem.removeprefix("compare_") for p in PRESETS_DIR.glob("compare_*.toml"))
 
 
-class _Reader:
-    """Typed access to one TOML table with ``FILE: key.path: problem`` errors."""
-
-    def __init__(self, data: dict[str, Any], file: str, prefix: str, allowed: set[str]) -> None:
-        self.data, self.file, self.prefix = data, file, prefix
-        for k in data:
-            if k not in allowed:
-                raise self.error(k, f"unknown key; expected one of: {', '.join(sorted(allowed))}")
-
-    def error(self, key: str, what: str) -> StudyError:
-        return StudyError(f"{self.file}: {self.prefix}{key}: {what}")
-
-    def get_int(self, key: str, default: int | None = None, low: int = 1, optional: bool = False) -> Any:
-        if key not in self.data:
-            if default is None and not optional:
-                raise self.error(key, "missing")
-            return default
-        v = self.data[key]
-        if isinstance(v, bool) or not isinstance(v, int) or v < low:
-            raise self.error(key, f"expected an integer >= {low}, got {v!r}")
-        return v
-
-    def get_float(self, key: str) -> float | None:
-        if key not in self.data:
-            return None
-        v = self.data[key]
-        if isinstance(v, bool) or not isinstance(v, int | float) or v <= 0:
-            raise self.error(key, f"expected a positive number, got {v!r}")
-        return float(v)
-
-    def get_ints(self, key: str, default: tuple[int, ...] | None = None, low: int = 1) -> tuple[int, ...]:
-        if key not in self.data:
-            if default is None:
-                raise self.error(key, "missing")
-            return default
-        v = self.data[key]
-        if not isinstance(v, list) or not v or any(isinstance(x, bool) or not isinstance(x, int) or x < low for x in v):
-            raise self.error(key, f"expected a non-empty list of integers >= {low}, got {v!r}")
-        return tuple(v)
-
-    def get_str(self, key: str, default: str | None = None) -> str:
-        v = self.data.get(key, default)
-        if not isinstance(v, str):
-            raise self.error(key, f"expected a string, got {v!r}")
-        return v
-
-    def get_table(self, key: str) -> dict[str, Any]:
-        v = self.data.get(key, {})
-        if not isinstance(v, dict):
-            raise self.error(key, f"expected a table, got {v!r}")
-        return v
-
-
-def _steps(r: _Reader, algos: tuple[str, ...]) -> dict[str, int]:
-    t = r.get_table("train_steps")
+def _steps(t: dict[str, Any], algos: tuple[str, ...], where: str) -> dict[str, int]:
     out = {}
     for a in algos:
         v = t.get(a, t.get("default"))
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise r.error(f"train_steps.{a}", f"expected a positive integer (or train_steps.default), got {v!r}")
+            raise StudyError(f"{where}train_steps.{a}: expected a positive integer (or train_steps.default), got {v!r}")
         out[a] = v
     for k in t:
         if k not in ALGOS and k != "default":
-            raise r.error(f"train_steps.{k}", f"unknown algorithm; expected one of: {', '.join(ALGOS)}, default")
+            raise StudyError(f"{where}train_steps.{k}: unknown algorithm; expected one of: {', '.join(ALGOS)}, default")
     return out
 
 
-def _overrides(r: _Reader) -> dict[str, dict[str, Any]]:
-    t = r.get_table("overrides")
+def _overrides(t: dict[str, Any], where: str) -> dict[str, dict[str, Any]]:
     for k, v in t.items():
         if k not in ALGOS and k != "default":
-            raise r.error(f"overrides.{k}", f"unknown algorithm; expected one of: {', '.join(ALGOS)}, default")
+            raise StudyError(f"{where}overrides.{k}: unknown algorithm; expected one of: {', '.join(ALGOS)}, default")
         if not isinstance(v, dict):
-            raise r.error(f"overrides.{k}", f"expected a table of config fields, got {v!r}")
+            raise StudyError(f"{where}overrides.{k}: expected a table of config fields, got {v!r}")
     return {k: dict(v) for k, v in t.items()}
 
 
@@ -244,74 +263,60 @@ def load_preset(name_or_path: str) -> StudyPreset:
     except tomllib.TOMLDecodeError as exc:
         raise StudyError(f"{path}: not valid TOML: {exc}") from None
     f = str(path)
-    top = _Reader(data, f, "", _TOP)
-    algos_raw = data.get("algos", list(ALGOS))
-    if not isinstance(algos_raw, list) or not algos_raw or any(a not in ALGOS for a in algos_raw):
-        raise top.error("algos", f"expected a non-empty list of: {', '.join(ALGOS)}; got {algos_raw!r}")
-    algos = tuple(dict.fromkeys(algos_raw))
-    base_raw = data.get("baselines", list(BASELINES))
-    if not isinstance(base_raw, list) or any(not isinstance(b, str) or b not in BASELINES for b in base_raw):
-        raise top.error("baselines", f"expected a list of: {', '.join(BASELINES)} (or []); got {base_raw!r}")
-    baselines = tuple(dict.fromkeys(base_raw))
+    top = _table(_TopTable, data, f, "")
+    algos = tuple(dict.fromkeys(top.algos))
+    baselines = tuple(dict.fromkeys(top.baselines))
     p2d = None
-    if "p2d" in data:
-        r = _Reader(top.get_table("p2d"), f, "p2d.", _P2D)
-        maps = r.get_ints("maps")
-        if any(m > 10 for m in maps):
-            raise r.error("maps", f"the paper's maps are 1..10, got {list(maps)}")
-        swarm_sizes = r.get_ints("swarm_sizes", (6, 10, 20))
-        table_map = r.get_int("table_map", maps[0])
-        train_size = r.get_int("train_size", optional=True)
-        train_worlds = r.get_str("train_worlds", "scenario")
-        if train_worlds not in TRAIN_WORLDS:
-            raise r.error("train_worlds", f"expected one of: {', '.join(TRAIN_WORLDS)}; got {train_worlds!r}")
+    if top.p2d is not None:
+        t = _table(_P2DTable, top.p2d, f, "p2d.")
+        table_map = t.table_map if t.table_map is not None else t.maps[0]
         p2d = P2DPart(
-            maps=maps,
-            swarm_sizes=swarm_sizes,
-            map_sizes=r.get_ints("map_sizes", (swarm_sizes[0],)),
+            maps=t.maps,
+            swarm_sizes=t.swarm_sizes,
+            map_sizes=t.map_sizes if t.map_sizes is not None else (t.swarm_sizes[0],),
             table_map=table_map,
-            train_map=r.get_int("train_map", table_map),
-            train_size=train_size,
-            episodes=r.get_int("episodes", 1),
-            max_steps=r.get_int("max_steps", optional=True),
-            train_steps=_steps(r, algos),
-            overrides=_overrides(r),
-            scenario_dir=_resolve(r.get_str("scenario_dir", "scenarios/p2d"), path.parent),
-            train_worlds=train_worlds,
+            train_map=t.train_map if t.train_map is not None else table_map,
+            train_size=t.train_size,
+            episodes=t.episodes,
+            max_steps=t.max_steps,
+            train_steps=_steps(t.train_steps, algos, f"{f}: p2d."),
+            overrides=_overrides(t.overrides, f"{f}: p2d."),
+            scenario_dir=_resolve(t.scenario_dir, path.parent),
+            train_worlds=t.train_worlds,
         )
         needed = {p2d.scenario(m, n) for m, n in p2d.cells()}
         sizes = {p2d.train_size} if p2d.train_size else {n for _, n in p2d.cells()}
-        if train_worlds == "scenario":
+        if p2d.train_worlds == "scenario":
             needed |= {p2d.scenario(p2d.train_map, n) for n in sizes}
         missing = sorted(str(p) for p in needed if not p.is_file())
         if missing:
-            raise r.error("maps", f"{len(missing)} scenario file(s) missing, e.g. {missing[0]}")
+            raise StudyError(f"{f}: p2d.maps: {len(missing)} scenario file(s) missing, e.g. {missing[0]}")
     c3d = None
-    if "course3d" in data:
-        r = _Reader(top.get_table("course3d"), f, "course3d.", _C3D)
-        scn = _resolve(r.get_str("scenario", "scenarios/course3d.toml"), path.parent)
+    if top.course3d is not None:
+        t3 = _table(_Course3DTable, top.course3d, f, "course3d.")
+        scn = _resolve(t3.scenario, path.parent)
         if not scn.is_file():
-            raise r.error("scenario", f"scenario file not found: {scn}")
+            raise StudyError(f"{f}: course3d.scenario: scenario file not found: {scn}")
         c3d = Course3DPart(
             scenario=scn,
-            count=r.get_int("count", optional=True),
-            episodes=r.get_int("episodes", 1),
-            episode_limit_s=r.get_float("episode_limit_s"),
-            train_episode_limit_s=r.get_float("train_episode_limit_s"),
-            train_steps=_steps(r, algos),
-            overrides=_overrides(r),
+            count=t3.count,
+            episodes=t3.episodes,
+            episode_limit_s=t3.episode_limit_s,
+            train_episode_limit_s=t3.train_episode_limit_s,
+            train_steps=_steps(t3.train_steps, algos, f"{f}: course3d."),
+            overrides=_overrides(t3.overrides, f"{f}: course3d."),
         )
     if p2d is None and c3d is None:
-        raise top.error("p2d", "a study needs a [p2d] or a [course3d] table (or both)")
+        raise StudyError(f"{f}: p2d: a study needs a [p2d] or a [course3d] table (or both)")
     return StudyPreset(
-        name=top.get_str("name", path.stem.removeprefix("compare_")),
+        name=top.name if top.name is not None else path.stem.removeprefix("compare_"),
         source=f,
         algos=algos,
-        seeds=top.get_int("seeds", 1),
-        train_evals=top.get_int("train_evals", 10),
-        train_eval_episodes=top.get_int("train_eval_episodes", 2),
+        seeds=top.seeds,
+        train_evals=top.train_evals,
+        train_eval_episodes=top.train_eval_episodes,
         p2d=p2d,
         course3d=c3d,
-        description=top.get_str("description", ""),
+        description=top.description,
         baselines=baselines,
     )
