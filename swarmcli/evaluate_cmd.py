@@ -15,16 +15,11 @@ episode (at most 3) and report.md.
 from __future__ import annotations
 
 import argparse
-import csv
-import json
-import shutil
 from pathlib import Path
 from typing import Any
 
 from swarmcli.errors import RunFailed, UserError
 from swarmcli.runs import new_run_dir
-
-MAX_FIGURES = 3
 
 
 def add_parser(sub: Any) -> None:
@@ -105,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
 
 def run_table(args: argparse.Namespace, policies: list[str], scenarios: list[str]) -> int:
     """Every policy on every scenario: one sub-folder per cell, then table.md and table.json."""
+    from experiments.evaluation_report import write_evaluation
     from experiments.table import Table, cell_of
 
     out = args.out if args.out is not None else new_run_dir("table", "eval", args.seed)
@@ -117,7 +113,7 @@ def run_table(args: argparse.Namespace, policies: list[str], scenarios: list[str
             if pol not in labels:  # the algorithm, or the file's stem when two files share one
                 labels[pol] = ev.policy_name if ev.policy_name not in labels.values() else Path(pol).stem
             cell_args.out = out / f"{labels[pol]}__{Path(scn_path).stem}"
-            write_outputs(ev, cell_args.out, cell_args, sidecar)
+            write_evaluation(ev, cell_args.out, scn_path, pol, args.seed, sidecar)
             c = cell_of(labels[pol], ev)
             table.cells.append(c)
             print(f"{labels[pol]} on {ev.scenario.name}: {100 * c.at_target:.0f} % at target, "
@@ -128,10 +124,12 @@ def run_table(args: argparse.Namespace, policies: list[str], scenarios: list[str
 
 
 def run_one(args: argparse.Namespace) -> int:
+    from experiments.evaluation_report import write_evaluation
+
     ev, sidecar = _evaluate_one(args)
     algo = ev.policy_name
     out = args.out if args.out is not None else new_run_dir(ev.scenario.name, f"eval-{algo}", args.seed)
-    report = write_outputs(ev, out, args, sidecar)
+    report = write_evaluation(ev, out, args.scenario, args.policy, args.seed, sidecar)
     s = ev.summary()
     done = s["completed"].mean or 0.0
     print(
@@ -188,85 +186,3 @@ def _evaluate_one(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     except ValueError as exc:  # the flight model or environment refused the input
         raise RunFailed(f"{args.scenario}: {exc}") from None
     return ev, sidecar
-
-
-def write_outputs(ev: Any, out: Path, args: argparse.Namespace, sidecar: dict[str, Any]) -> Path:
-    """metrics.json, metrics.csv, trajectories.npz, figures and report.md in ``out``; returns the report."""
-    import numpy as np
-
-    from experiments.evaluation import CSV_COLUMNS, csv_rows, episode_paths, metrics_document, trajectory_arrays
-    from experiments.plots import course_figure, p2d_figure
-
-    out.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(args.scenario, out / "scenario.toml")
-    policy_info = {k: sidecar.get(k) for k in ("algo", "env", "scenario", "run_dir", "seed", "checkpoint_step")}
-    doc = metrics_document(ev, {"policy_file": str(args.policy), "policy_meta": policy_info, "seed": args.seed})
-    (out / "metrics.json").write_text(json.dumps(doc, indent=2, default=float) + "\n")
-    with open(out / "metrics.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(CSV_COLUMNS)
-        w.writerows(csv_rows(ev))
-    arrays = trajectory_arrays(ev)
-    np.savez_compressed(out / "trajectories.npz", **arrays)  # type: ignore[arg-type]
-    figs = []
-    for k in range(min(len(ev.episodes), MAX_FIGURES)):
-        paths, outcomes = episode_paths(arrays, k)
-        title = f"{ev.scenario.name}: {ev.policy_name}, episode {k} (seed {ev.episodes[k].seed})"
-        if ev.env == "p2d":
-            figs.append(p2d_figure(ev.scenario, paths, out / f"episode{k}.png", outcomes, ev.references, title))
-        else:
-            n = max(len(p) for p in paths)
-            pos = np.stack([np.concatenate([p, np.repeat(p[-1:], n - len(p), axis=0)]) for p in paths])
-            crashed = np.array([o == "crashed" for o in outcomes])
-            figs.append(course_figure(ev.scenario, pos, out / f"episode{k}.png", title=title, crashed=crashed))
-    report = out / "report.md"
-    report.write_text(_report_md(ev, [f.name for f in figs], args))
-    return report
-
-
-def _report_md(ev: Any, figs: list[str], args: argparse.Namespace) -> str:
-    s = ev.summary()
-    lines = [
-        f"# {ev.scenario.name}: {ev.policy_name} ({ev.env})",
-        "",
-        f"Policy `{args.policy}`; {len(ev.episodes)} episode(s), "
-        f"seeds {args.seed}..{args.seed + len(ev.episodes) - 1}; "
-        f"{ev.n_uavs} UAVs; {ev.wall_s:.1f} s of wall time.",
-        "",
-        "Over episodes (swarm means per episode; ± the sample std; 95% interval from the t distribution):",
-        "",
-        "| metric | mean ± std | 95% CI |",
-        "|---|---|---|",
-    ]
-    names = {
-        "completion_time_s": "completion time (s, UAVs that completed)",
-        "ohp": "OHP (1/m)",
-        "dtg_m": "distance to goal (m)",
-        "tdc_m": "total distance covered (m)",
-        "av_m_s": "average velocity (m/s)",
-        "path_over_reference": "path over A* reference",
-        "steps": "steps",
-        "completed": "UAVs completed",
-        "crashed": "UAVs crashed",
-        "return": "return per UAV",
-    }
-    for k, label in names.items():
-        v = s[k]
-        ci = "–" if v.ci_low is None else f"[{v.ci_low:.3f}, {v.ci_high:.3f}]"
-        lines.append(f"| {label} | {v.fmt('.3f')} | {ci} |")
-    lines += ["", "## UAVs of episode 0", ""]
-    m = ev.episodes[0].metrics
-    lines += [
-        "| UAV | outcome | time (s) | steps | DTG (m) | TDC (m) | AV (m/s) | OHP (1/m) |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for i, u in enumerate(m.uavs):
-        o = "–" if u.ohp is None else f"{u.ohp:.4f}"
-        lines.append(
-            f"| {i + 1} | {u.outcome} | {u.completion_mark} | {u.steps} | {u.dtg_m:.2f} | {u.tdc_m:.2f} | "
-            f"{u.av_m_s:.3f} | {o} |"
-        )
-    lines += ["", "'X' crashed, '∞' stuck or out of time, as in the paper.", ""]
-    for f in figs:
-        lines += [f"![{f}]({f})", ""]
-    return "\n".join(lines)
