@@ -77,11 +77,15 @@ class EpisodeRecorder:
         self.collisions = np.zeros(n_uavs, dtype=np.int64)
         """(N,) collisions counted so far (:meth:`count_collisions`)."""
 
-    def record(self, time_s: float, pos_m: FloatArray, ray_dist_m: FloatArray, segment: NDArray[np.int64]) -> None:
-        """One sample: pos_m (N, D) metres, ray_dist_m (N, R) metres, segment (N,) target indices (copied)."""
+    def record(
+        self, time_s: float, pos_m: FloatArray, ray_dist_m: FloatArray | None, segment: NDArray[np.int64]
+    ) -> None:
+        """One sample: pos_m (N, D) metres, ray_dist_m (N, R) metres (None: rays not recorded, in every
+        sample), segment (N,) target indices (copied)."""
         self.times_s.append(time_s)
         self._pos.append(pos_m)
-        self._rays.append(ray_dist_m)
+        if ray_dist_m is not None:
+            self._rays.append(ray_dist_m)
         self._seg.append(np.array(segment, copy=True))
 
     def count_collisions(self, events: Iterable[Any], active: NDArray[np.bool_]) -> None:
@@ -101,17 +105,20 @@ class EpisodeRecorder:
         outcomes: list[Outcome],
         reached_s: list[list[float]],
         goals_m: FloatArray,
+        reference_lengths_m: list[float] | None = None,
     ) -> list[Trajectory]:
-        """One :class:`Trajectory` per UAV; a UAV that never ended keeps every sample.
+        """One :class:`Trajectory` per UAV of ``outcomes`` (the first len(outcomes) of the samples' N);
+        a UAV that never ended keeps every sample.
 
-        outcomes, reached_s (times each target was reached, s) and goals_m (N, D): per UAV.
+        outcomes, reached_s (times each target was reached, s), goals_m (N, D) and
+        reference_lengths_m (the A* reference per UAV, when there is one): per UAV.
         """
         t = np.asarray(self.times_s)
         p = np.stack(self._pos)
-        r = np.stack(self._rays)
+        r = np.stack(self._rays) if self._rays else None
         sg = np.stack(self._seg)
         out = []
-        for i in range(p.shape[1]):
+        for i in range(len(outcomes)):
             e = int(self.end[i]) + 1 if self.end[i] >= 0 else len(t)
             out.append(
                 Trajectory(
@@ -120,9 +127,10 @@ class EpisodeRecorder:
                     goal_m=goals_m[i].copy(),
                     segment=sg[:e, i].copy(),
                     outcome=outcomes[i],
-                    ray_dist_m=r[:e, i].copy(),
+                    ray_dist_m=None if r is None else r[:e, i].copy(),
                     reached_time_s=tuple(reached_s[i]),
                     collisions=int(self.collisions[i]),
+                    reference_length_m=None if reference_lengths_m is None else reference_lengths_m[i],
                 )
             )
         return out

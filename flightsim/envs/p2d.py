@@ -83,7 +83,7 @@ from flightsim.envs.astar import distance_field
 from flightsim.envs.grid_kernels import distance_field_fast, distance_table_fast, geodesic_potential, route_next
 from flightsim.envs.p2d_maps import GridFrame, MapLayout, paper_map_layout, reference_path, scenario_toml
 from flightsim.envs.p2d_worlds import WorldParams, WorldStream, default_world_params
-from flightsim.episode import Outcome, Trajectory
+from flightsim.episode import EpisodeRecorder, Outcome, Trajectory
 from flightsim.presets import build, read_toml
 from flightsim.scenario import Scenario, goals, load_scenario, parse_scenario, start_poses
 
@@ -1129,9 +1129,7 @@ class P2DParallelEnv(ParallelEnv):  # type: ignore[misc]
         self.spec: SpaceSpec = _spec(self._engine, discrete, n_choices)
         """What a policy needs to know: observation layout and action kind."""
         self.record = record
-        self._hist_pos: list[F64] = []
-        self._hist_rays: list[F64] = []
-        self._end_step = np.zeros(self._engine.N, dtype=np.int64)
+        self._rec = EpisodeRecorder(self._engine.N)
 
     @property
     def map(self) -> P2DMap:
@@ -1153,9 +1151,9 @@ class P2DParallelEnv(ParallelEnv):  # type: ignore[misc]
         self._engine.reset_copies(np.array([0]))
         present = self._engine.present[0]
         self.agents = [a for i, a in enumerate(self.possible_agents) if present[i]]
-        self._hist_pos = [self._engine.pos[0].copy()]
-        self._hist_rays = [self._engine.rays_m(0)] if self.record else []
-        self._end_step[:] = -1
+        e = self._engine
+        self._rec = EpisodeRecorder(e.N)
+        self._rec.record(0.0, e.pos[0].copy(), e.rays_m(0) if self.record else None, np.zeros(e.N, np.int64))
         obs = self._engine.obs[0]
         return {a: obs[self._index[a]].copy() for a in self.agents}, {a: {"outcome": "running"} for a in self.agents}
 
@@ -1185,11 +1183,11 @@ class P2DParallelEnv(ParallelEnv):  # type: ignore[misc]
         live = list(self.agents)
         reward64, term, trunc, _ = e.step(turn, dv if k == 2 else None)
         reward = reward64.astype(np.float32)  # as P2DBatched returns them
-        self._hist_pos.append(e.pos[0].copy())
-        if self.record:
-            self._hist_rays.append(e.rays_m(0))
-        ended = (term[0] | trunc[0]) & (self._end_step < 0)
-        self._end_step[ended] = len(self._hist_pos) - 1
+        t_s = len(self._rec.times_s) * self.map.dt_s
+        self._rec.record(t_s, e.pos[0].copy(), e.rays_m(0) if self.record else None, np.zeros(e.N, np.int64))
+        crashed = term[0] & (e.outcome[0] == CRASHED)
+        self._rec.collisions[crashed & (self._rec.end < 0)] += 1  # a P2D crash is its one collision
+        self._rec.end_where(term[0] | trunc[0])
         obs = {a: e.obs[0, self._index[a]].copy() for a in live}
         rew = {a: float(reward[0, self._index[a]]) for a in live}
         terminated = {a: bool(term[0, self._index[a]]) for a in live}
@@ -1229,27 +1227,12 @@ class P2DParallelEnv(ParallelEnv):  # type: ignore[misc]
         flies). segment is all zeros (P2D has no intermediate checkpoints); ray_dist_m holds the
         recorded rays when ``record`` is on; reference_length_m is the A* reference length.
         """
-        pos = np.stack(self._hist_pos)  # (T, N, 2)
-        rays = np.stack(self._hist_rays) if self.record and self._hist_rays else None
-        out = []
-        for i in range(self.map.n_agents):
-            end = int(self._end_step[i]) if self._end_step[i] >= 0 else len(pos) - 1
-            t = np.arange(end + 1, dtype=np.float64) * self.map.dt_s
-            outcome = OUTCOME_NAMES[int(self._engine.outcome[0, i])]
-            out.append(
-                Trajectory(
-                    time_s=t,
-                    pos_m=pos[: end + 1, i].copy(),
-                    goal_m=self.map.goals_m[i].copy(),
-                    segment=np.zeros(end + 1, dtype=np.int64),
-                    outcome=outcome,
-                    ray_dist_m=None if rays is None else rays[: end + 1, i].copy(),
-                    reached_time_s=(float(t[-1]),) if outcome == "done" else (),
-                    collisions=int(outcome == "crashed"),
-                    reference_length_m=self.map.reference_path(i)[1],
-                )
-            )
-        return out
+        m = self.map
+        k = m.n_agents
+        outcomes = [OUTCOME_NAMES[int(self._engine.outcome[0, i])] for i in range(k)]
+        ends = [int(self._rec.end[i]) if self._rec.end[i] >= 0 else len(self._rec.times_s) - 1 for i in range(k)]
+        reached = [[self._rec.times_s[ends[i]]] if outcomes[i] == "done" else [] for i in range(k)]
+        return self._rec.trajectories(outcomes, reached, m.goals_m, [m.reference_path(i)[1] for i in range(k)])
 
 
 def rollout(
