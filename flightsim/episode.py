@@ -136,4 +136,51 @@ class EpisodeRecorder:
         return out
 
 
-__all__ = ["OUTCOMES", "EpisodeRecorder", "Outcome", "Trajectory", "course_outcome"]
+class TrajectoryRecorder:
+    """One UAV's samples at its own times -> its :class:`Trajectory` (a MAVLink ground station hears
+    each UAV on that UAV's clock, so it keeps one of these per UAV; :class:`EpisodeRecorder` samples
+    a whole swarm at once)."""
+
+    def __init__(self) -> None:
+        self.time_s: list[float] = []
+        self.pos_m: list[FloatArray] = []
+        self.segment: list[int] = []
+        self.ray_dist_m: list[FloatArray] = []
+
+    def __len__(self) -> int:
+        return len(self.time_s)
+
+    def record(self, time_s: float, pos_m: FloatArray, segment: int, ray_dist_m: FloatArray) -> bool:
+        """One sample (copied); a sample not later than the last is dropped (returns False)."""
+        if self.time_s and time_s <= self.time_s[-1]:
+            return False
+        self.time_s.append(float(time_s))
+        self.pos_m.append(np.array(pos_m, dtype=float))
+        self.segment.append(int(segment))
+        self.ray_dist_m.append(np.array(ray_dist_m, dtype=float))
+        return True
+
+    def trajectory(
+        self,
+        goal_m: FloatArray,
+        outcome: Outcome,
+        reached_s: Iterable[float],
+        collisions: int,
+        *,
+        last_time_s: float,
+        last_pos_m: FloatArray,
+        ray_range_m: float,
+        n_rays: int,
+    ) -> Trajectory:
+        """The trajectory; without samples (a UAV that never started) its last position at last_time_s."""
+        if self.time_s:
+            t, pos = np.asarray(self.time_s), np.stack(self.pos_m)
+            seg, rays = np.asarray(self.segment, dtype=np.int64), np.stack(self.ray_dist_m)
+        else:
+            t, pos = np.array([last_time_s]), np.asarray(last_pos_m, dtype=float)[None].copy()
+            seg, rays = np.zeros(1, dtype=np.int64), np.full((1, n_rays), ray_range_m)
+        return Trajectory(time_s=t, pos_m=pos, goal_m=np.array(goal_m, dtype=float), segment=seg, outcome=outcome,
+                          ray_dist_m=rays, reached_time_s=tuple(reached_s), collisions=collisions)  # fmt: skip
+
+
+__all__ = ["OUTCOMES", "EpisodeRecorder", "Outcome", "Trajectory", "TrajectoryRecorder", "course_outcome"]
