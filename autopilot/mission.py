@@ -7,6 +7,17 @@ line; an aborted upload keeps the previous plan. The plans a vehicle keeps are :
 mission_type (MISSION here; FENCE and RALLY items are validated by autopilot.fence); a type without
 a plan downloads as empty and its uploads are refused with MAV_MISSION_UNSUPPORTED. One upload at a
 time, as PX4. Protocol timeouts are in wall-clock time (they concern the link, not the flight).
+
+Lossy links, as PX4's MavlinkMissionManager: during an upload the request for the expected item is
+sent again whenever nothing was sent for RETRY_S (PX4's MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT, 250 ms),
+and the upload is given up (MISSION_ACK OPERATION_CANCELLED, "timeout") when nothing came from the
+client for PROTOCOL_TIMEOUT_S (PX4's MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT, 5 s). A duplicated item
+is ignored; so is a stale one, an answer to one of our requests that crossed a re-sent request or
+MISSION_COUNT (any seq up to the highest we requested in this upload); an item we never asked for is
+a protocol error (INVALID_SEQUENCE). A repeated MISSION_COUNT restarts the transfer from item 0 (the
+client's retry when our request was lost, or a new upload). After an upload completed, the last item
+again is ACKed again (the client lost our ACK) and an earlier item of it is a stale duplicate, ignored
+(PX4 answers that with MAV_MISSION_ERROR, which fails a client whose re-sent request crossed ours).
 """
 
 from __future__ import annotations
@@ -51,8 +62,10 @@ GLOBAL_FRAMES = {
 }
 RELATIVE_FRAMES = {M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
 MAX_ITEMS = 500
-RETRY_S = 1.0
-MAX_RETRIES = 5
+RETRY_S = 0.25
+"""Upload: the request for the expected item is sent again after this long without sending (wall s)."""
+PROTOCOL_TIMEOUT_S = 5.0
+"""Upload: given up after this long without a message from the client (wall s)."""
 
 
 @dataclass(frozen=True)
@@ -210,9 +223,12 @@ class MissionProtocol:
         self._upload_send: Callable[[Any], None] | None = None
         self._upload_legacy = False
         self._last_request_s = 0.0
-        self._retries = 0
+        self._last_recv_s = 0.0
+        self._max_requested = -1
+        """The highest seq requested in this upload (across restarts by a repeated MISSION_COUNT)."""
         self._last_upload: tuple[tuple[int, int], int, int] | None = None
-        """(peer, last seq, mission type) of the upload completed last: a re-sent last item is ACKed again."""
+        """(peer, last seq, mission type) of the upload completed last: a re-sent last item is ACKed again,
+        an earlier one is ignored."""
 
     def _ack(self, send: Callable[[Any], None], peer: tuple[int, int], result: int, mission_type: int = 0) -> None:
         send(M.MAVLink_mission_ack_message(peer[0], peer[1], result, mission_type))
@@ -226,6 +242,7 @@ class MissionProtocol:
         else:
             self._upload_send(M.MAVLink_mission_request_int_message(peer[0], peer[1], seq, mtype))
         self._last_request_s = time.monotonic()
+        self._max_requested = max(self._max_requested, seq)
 
     def _abort(self, result: int, why: str) -> None:
         log.warning("plan upload (type %d) aborted: %s", self._upload_type, why)
@@ -237,14 +254,14 @@ class MissionProtocol:
         self._upload = None
 
     def tick(self) -> None:
-        """Re-request a missing item after RETRY_S, give up after MAX_RETRIES (wall time)."""
+        """Re-request the expected item RETRY_S after the last request; give up PROTOCOL_TIMEOUT_S after the
+        client's last message (wall time)."""
         if self._upload is None:
             return
-        if time.monotonic() - self._last_request_s > RETRY_S:
-            self._retries += 1
-            if self._retries > MAX_RETRIES:
-                self._abort(int(M.MAV_MISSION_OPERATION_CANCELLED), "timeout")
-                return
+        now = time.monotonic()
+        if now - self._last_recv_s > PROTOCOL_TIMEOUT_S:
+            self._abort(int(M.MAV_MISSION_OPERATION_CANCELLED), "timeout")
+        elif now - self._last_request_s > RETRY_S:
             self._request()
 
     def _store(self, mtype: int, items: list[MissionItem]) -> None:
@@ -271,9 +288,13 @@ class MissionProtocol:
                 log.warning("MISSION_COUNT %d > %d", msg.count, MAX_ITEMS)
                 self._ack(send, peer, int(M.MAV_MISSION_NO_SPACE), mtype)
                 return True
+            same = self._upload is not None and (self._upload_peer, self._upload_type) == (peer, mtype)
+            if not same:
+                self._max_requested = -1  # a new upload (a repeated count restarts this one: stale items ignored)
             self._last_upload = None
             self._upload, self._upload_count, self._upload_peer = [], int(msg.count), peer
-            self._upload_send, self._upload_legacy, self._retries, self._upload_type = send, False, 0, mtype
+            self._upload_send, self._upload_legacy, self._upload_type = send, False, mtype
+            self._last_recv_s = time.monotonic()
             self._request()
             return True
         if t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
@@ -286,12 +307,17 @@ class MissionProtocol:
                     # the last item again: our ACK was lost, the client re-sent it (lossy links) -> ACK again
                     self._ack(send, peer, int(M.MAV_MISSION_ACCEPTED), mtype)
                     return True
+                stale = done is not None and (done[0], done[2]) == (peer, mtype) and 0 <= msg.seq < done[1]
+                if self._upload is None and stale:
+                    return True  # an earlier item of that upload: a stale duplicate (module docstring)
                 log.warning("%s seq %d (type %d) outside an upload", t, msg.seq, mtype)
                 self._ack(send, peer, int(M.MAV_MISSION_DENIED), mtype)
                 return True
             expected = len(self._upload)
-            if msg.seq < expected:
-                return True  # a duplicate of an item we have (our request crossed it, or a link duplicated it)
+            if peer == self._upload_peer:
+                self._last_recv_s = time.monotonic()
+            if msg.seq != expected and 0 <= msg.seq <= self._max_requested:
+                return True  # a duplicate, or an answer to a request that crossed a re-sent one (module docstring)
             if msg.seq != expected:
                 self._abort(int(M.MAV_MISSION_INVALID_SEQUENCE), f"item {msg.seq}, expected {expected}")
                 return True
@@ -302,7 +328,6 @@ class MissionProtocol:
                 return True
             self._upload.append(item)
             self._upload_legacy = t == "MISSION_ITEM"
-            self._retries = 0
             if len(self._upload) == self._upload_count:
                 items = self._upload
                 result, why = plan.check(items)

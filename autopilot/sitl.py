@@ -334,7 +334,7 @@ class Sitl:
                 node.poll()
                 node.publish(self.swarm.time_s)  # what the input changed leaves now (module docstring)
         now = time.monotonic()
-        if now - self._last_tick_s > 0.1:  # mission-protocol retry timers (wall clock, 1 s resolution)
+        if now - self._last_tick_s > 0.1:  # mission-protocol retry timers (wall clock, 0.1 s resolution)
             self._last_tick_s = now
             for n in self.nodes:
                 n.mission.tick()

@@ -1,17 +1,21 @@
-"""Lossy links: pymavlink through a seeded impairment proxy (autopilot.testing.LossyProxy) with 20 % loss,
-duplicates, reordering and delay in both directions: N of N mission uploads succeed (each read back
-item by item), and the whole parameter list downloads. The client retries as PX4's / MAVSDK's mission
-and parameter clients do (a request unanswered for RETRY_S is sent again); the vehicle re-requests
-missing items every second (autopilot.mission) and ACKs a re-sent last item again.
+"""Lossy links: pymavlink and MAVSDK through a seeded impairment proxy (autopilot.testing.LossyProxy)
+with 20 % loss (bursts), 10 % duplicates, 10 % reordering and 5-25 ms delay in both directions.
 
-``SWARM_LOSS`` (a fraction) overrides the loss for a sweep (docs/sitl.md lists where each breaks).
+* pymavlink: N of N mission uploads succeed (each read back item by item), then the whole parameter
+  list downloads (autopilot.testing's lossy_* clients retry as MAVSDK / QGC do);
+* MAVSDK (the native ``mavsdk`` binding, its own retries): N of N mission uploads, each read back.
+
+N is 10 here and 100 in the slow tier (``SWARM_SLOW=1``); ``SWARM_LOSSY_UPLOADS`` sets it,
+``SWARM_LOSS`` (a fraction) the loss. Every deadline is in the vehicle's simulated time. The vehicle
+side (autopilot.mission) behaves as PX4's mission manager on a lossy link; docs/sitl.md (Security and
+failures) has the loss level at which each client breaks (scripts/lossy_sweep.py).
 """
 
 from __future__ import annotations
 
+import asyncio
+import math
 import os
-import time
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -20,134 +24,139 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
-from autopilot.testing import LossyProxy, open_scenario, start_sitl, stop_sitl  # noqa: E402
+from autopilot.testing import (  # noqa: E402
+    LossyProxy,
+    SimClockLink,
+    lossy_mission_download,
+    lossy_mission_upload,
+    lossy_param_download,
+    open_scenario,
+    start_sitl,
+    stop_sitl,
+    waypoints,
+)
 
 pytestmark = pytest.mark.slow
 OFFSET = 2300  # API local 16880 -> remote 16840 (the proxy's upstream), client port 16890
+SLOW = os.environ.get("SWARM_SLOW") == "1"
 LOSS = float(os.environ.get("SWARM_LOSS", "0.2"))
-UPLOADS = int(os.environ.get("SWARM_LOSSY_UPLOADS", "10"))
-RETRY_S = 0.5
-"""Client retry timeout, wall s (MAVSDK's mission transfer: 250 ms to 1.5 s per try)."""
+UPLOADS = int(os.environ.get("SWARM_LOSSY_UPLOADS", "100" if SLOW else "10"))
+IMPAIR = {"burst": 0.3, "duplicate": 0.1, "reorder": 0.1, "delay_s": 0.005, "jitter_s": 0.02}
 
 
-def _recv(conn: Any, kinds: Any, timeout_s: float, cond: Any = None) -> Any:
-    end = time.monotonic() + timeout_s
-    while (left := end - time.monotonic()) > 0:
-        m = conn.recv_match(type=kinds, blocking=True, timeout=min(left, 0.1))
-        if m is not None and (cond is None or cond(m)):
-            return m
-    return None
-
-
-def _upload(conn: Any, items: list[Any], deadline_s: float = 60.0) -> bool:
-    """The mission upload handshake with retries; True on MISSION_ACK ACCEPTED."""
-    end = time.monotonic() + deadline_s
-    conn.mav.mission_count_send(1, 1, len(items), 0)
-    last: Any = None  # the last item sent (None: the count)
-    while time.monotonic() < end:
-        m = _recv(conn, ["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], RETRY_S)
-        if m is None:
-            if last is None:
-                conn.mav.mission_count_send(1, 1, len(items), 0)
-            else:
-                conn.mav.send(last)
-            continue
-        if m.get_type() == "MISSION_ACK":
-            if m.type == M.MAV_MISSION_ACCEPTED and last is not None and last.seq == len(items) - 1:
-                return True
-            if m.type != M.MAV_MISSION_ACCEPTED:
-                return False
-            continue
-        if 0 <= m.seq < len(items):
-            last = items[m.seq]
-            conn.mav.send(last)
-    return False
-
-
-def _download(conn: Any, deadline_s: float = 60.0) -> list[Any] | None:
-    end = time.monotonic() + deadline_s
-    cnt = None
-    while cnt is None and time.monotonic() < end:
-        conn.mav.mission_request_list_send(1, 1, 0)
-        cnt = _recv(conn, "MISSION_COUNT", RETRY_S)
-    if cnt is None:
-        return None
-    got: dict[int, Any] = {}
-    while len(got) < cnt.count and time.monotonic() < end:
-        seq = min(set(range(cnt.count)) - set(got))
-        conn.mav.mission_request_int_send(1, 1, seq, 0)
-        m = _recv(conn, "MISSION_ITEM_INT", RETRY_S, lambda m, s=seq: m.seq == s)
-        if m is not None:
-            got[seq] = m
-    conn.mav.mission_ack_send(1, 1, M.MAV_MISSION_ACCEPTED, 0)
-    return [got[k] for k in range(cnt.count)] if len(got) == cnt.count else None
-
-
-def _items(lat0: float, lon0: float, n: int, k: int) -> list[Any]:
-    return [M.MAVLink_mission_item_int_message(
-        1, 1, s, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 20.0, 0, 0,
-        int((lat0 + (s + 1) * 100 * 9e-6) * 1e7), int((lon0 + k * 50 * 1.3e-5) * 1e7), 50.0 + k, 0)  # fmt: skip
-        for s in range(n)]  # fmt: skip
-
-
-@pytest.mark.skipif(
-    os.environ.get("SWARM_LOSSY_TESTS") != "1",
-    reason="not yet reliable: 8 of 10 uploads at 20 % loss in one loaded run (10/10 in others); issue 19 keeps it "
-    "open until the upload is robust; run with SWARM_LOSSY_TESTS=1",
-)
-def test_mission_and_params_over_a_lossy_link(tmp_path: Path) -> None:
-    scn = open_scenario(tmp_path / "open.toml")
+@pytest.fixture(scope="module")
+def sitl(tmp_path_factory: pytest.TempPathFactory) -> Any:
+    scn = open_scenario(tmp_path_factory.mktemp("lossy") / "open.toml")
     proc = start_sitl(scn, 1, OFFSET, "--speedup", "2")
-    proxy = LossyProxy(14590 + OFFSET, ("127.0.0.1", 14580 + OFFSET), 14540 + OFFSET, loss=LOSS, burst=0.3,
-                       duplicate=0.1, reorder=0.1, delay_s=0.005, jitter_s=0.02, seed=11)  # fmt: skip
-    conn = None
+    yield proc
+    stop_sitl(proc)
+
+
+def _proxy(seed: int, client: tuple[str, int] | None = None, loss: float = LOSS) -> LossyProxy:
+    return LossyProxy(14590 + OFFSET, ("127.0.0.1", 14580 + OFFSET), 14540 + OFFSET, loss=loss, seed=seed,
+                      client=client, **IMPAIR)  # type: ignore[arg-type]  # fmt: skip
+
+
+def pymavlink_run(uploads: int, seed: int, loss: float = LOSS) -> tuple[int, list[str], int, int | None, Any]:
+    """(missions uploaded and read back, failures, parameters received, param_count, proxy stats)."""
+    proxy = _proxy(seed, loss=loss)
+    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{14590 + OFFSET}", source_system=245)
+    link = SimClockLink(conn)
     try:
-        conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{14590 + OFFSET}", source_system=245)
         hb = None
-        for _ in range(60):
+        while hb is None:  # a dead SITL raises (no simulated time)
             conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-            if (hb := _recv(conn, "HEARTBEAT", 1.0, lambda m: m.get_srcSystem() == 1)) is not None:
+            hb = link.recv("HEARTBEAT", 1.0)
+        pos = link.recv("GLOBAL_POSITION_INT", 60.0)
+        assert pos is not None
+        ok, failures = 0, []
+        for k in range(uploads):
+            items = waypoints(pos.lat * 1e-7, pos.lon * 1e-7, 8, k)
+            res = lossy_mission_upload(link, items)
+            if res != "ok":
+                failures.append(f"upload {k}: {res}")
+                continue
+            back = lossy_mission_download(link)
+            if back is None:
+                failures.append(f"download {k}: deadline")
+            elif [(m.x, m.y, round(m.z, 3)) for m in back] != [(m.x, m.y, round(m.z, 3)) for m in items]:
+                failures.append(f"download {k}: other items")
+            else:
+                ok += 1
+        got, total = lossy_param_download(link)
+        return ok, failures, got, total, dict(proxy.stats)
+    finally:
+        conn.close()
+        proxy.close()
+
+
+async def _mavsdk_uploads(uploads: int, port: int, failures: list[str]) -> int:
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        system = None
+        for _ in range(600):  # the first heartbeat through the proxy (60 s wall: a hang guard)
+            systems = [s for s in await mavsdk.get_systems() if await s.has_autopilot()]
+            if systems:
+                system = systems[0]
                 break
-        assert hb is not None, "no heartbeat through the proxy"
-        pos = _recv(conn, "GLOBAL_POSITION_INT", 30, lambda m: m.get_srcSystem() == 1)
+            await asyncio.sleep(0.1)
+        assert system is not None, "MAVSDK saw no vehicle through the proxy"
+        mission, telemetry = MissionAsync(system), TelemetryAsync(system)
+        pos = None
+        async for p in telemetry.subscribe_position():
+            if math.isfinite(p.latitude_deg):
+                pos = p
+                break
         assert pos is not None
         ok = 0
-        for k in range(UPLOADS):
-            items = _items(pos.lat * 1e-7, pos.lon * 1e-7, 8, k)
-            if not _upload(conn, items):
+        for k in range(uploads):
+            want = [(pos.latitude_deg + (s + 1) * 100 * 9e-6, pos.longitude_deg + k * 50 * 1.3e-5) for s in range(6)]
+            items = [MissionItem(latitude_deg=la, longitude_deg=lo, relative_altitude_m=50.0 + k, is_fly_through=True,
+                                 acceptance_radius_m=20.0) for la, lo in want]  # fmt: skip
+            try:
+                await mission.upload_mission(MissionPlan(items))
+                back = await mission.download_mission()
+            except Exception as exc:  # noqa: BLE001 - MissionError: counted, reported below
+                failures.append(f"upload {k}: {exc}")
                 continue
-            back = _download(conn)
-            if back is not None and [(m.x, m.y, round(m.z, 3)) for m in back] == [
-                (m.x, m.y, round(m.z, 3)) for m in items
-            ]:
+            got = [(round(i.latitude_deg, 6), round(i.longitude_deg, 6)) for i in back.mission_items]
+            if got != [(round(la, 6), round(lo, 6)) for la, lo in want]:
+                failures.append(f"download {k}: other items {got[:2]}")
+            else:
                 ok += 1
-        # the whole parameter list: PARAM_REQUEST_LIST, then the missing indices one by one
-        conn.mav.param_request_list_send(1, 1)
-        params: dict[int, Any] = {}
-        total = None
-        end = time.monotonic() + 60
-        quiet_since = time.monotonic()
-        while time.monotonic() < end:
-            m = _recv(conn, "PARAM_VALUE", 0.2)
-            if m is not None:
-                total = m.param_count
-                if 0 <= m.param_index < total:
-                    params[m.param_index] = m
-                quiet_since = time.monotonic()
-            elif total is not None and len(params) >= total:
-                break
-            elif total is not None and time.monotonic() - quiet_since > RETRY_S:
-                for i in sorted(set(range(total)) - set(params))[:10]:
-                    conn.mav.param_request_read_send(1, 1, b"", i)
-                quiet_since = time.monotonic()
-            elif total is None and time.monotonic() - quiet_since > 2.0:
-                conn.mav.param_request_list_send(1, 1)
-                quiet_since = time.monotonic()
-        print(f"loss {LOSS:.0%}: {ok}/{UPLOADS} uploads, {len(params)}/{total} parameters; proxy {proxy.stats}")
-        assert ok == UPLOADS, f"{ok} of {UPLOADS} mission uploads succeeded at {LOSS:.0%} loss"
-        assert total is not None and len(params) == total, f"{len(params)} of {total} parameters"
+        return ok
     finally:
-        if conn is not None:
-            conn.close()
+        mavsdk.destroy()
+
+
+def mavsdk_run(uploads: int, seed: int, loss: float = LOSS) -> tuple[int, list[str], Any]:
+    """(MAVSDK missions uploaded and read back, failures, proxy stats): MAVSDK listens (udpin) on the
+    proxy's client side; the proxy sends the vehicle's datagrams there from the first one."""
+    client_port = 14595 + OFFSET
+    proxy = _proxy(seed, client=("127.0.0.1", client_port), loss=loss)
+    failures: list[str] = []
+    try:
+        ok = asyncio.run(_mavsdk_uploads(uploads, client_port, failures))
+        return ok, failures, dict(proxy.stats)
+    finally:
         proxy.close()
-        stop_sitl(proc)
+
+
+def test_pymavlink_missions_and_params_over_a_lossy_link(sitl: Any) -> None:
+    ok, failures, got, total, stats = pymavlink_run(UPLOADS, seed=11)
+    print(f"loss {LOSS:.0%}: {ok}/{UPLOADS} uploads, {got}/{total} parameters; proxy {stats}")
+    assert stats["dropped"] > 0 and stats["duplicated"] > 0 and stats["reordered"] > 0
+    assert ok == UPLOADS, f"{ok} of {UPLOADS} mission uploads at {LOSS:.0%} loss: {failures}"
+    assert total is not None and got == total, f"{got} of {total} parameters"
+
+
+def test_mavsdk_missions_over_a_lossy_link(sitl: Any) -> None:
+    ok, failures, stats = mavsdk_run(UPLOADS, seed=12)
+    print(f"loss {LOSS:.0%}: MAVSDK {ok}/{UPLOADS} uploads; proxy {stats}")
+    assert stats["dropped"] > 0
+    assert ok == UPLOADS, f"{ok} of {UPLOADS} MAVSDK mission uploads at {LOSS:.0%} loss: {failures}"
