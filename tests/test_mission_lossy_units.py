@@ -1,0 +1,121 @@
+"""The mission upload on a lossy link, message by message (autopilot.mission, no sockets, a fake
+wall clock): what a duplicated or reordered MISSION_COUNT, a stale item, a lost ACK and silence do.
+These are the sequences that failed mission uploads through LossyProxy at 20 % loss (issue 19)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+from pymavlink.dialects.v20 import common as M
+
+import autopilot.mission as mission
+from autopilot.mission import MissionItem, MissionProtocol, Plan
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 1000.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+@pytest.fixture
+def clock(monkeypatch: pytest.MonkeyPatch) -> Clock:
+    c = Clock()
+    monkeypatch.setattr(mission.time, "monotonic", c)
+    return c
+
+
+def _proto() -> tuple[MissionProtocol, list[MissionItem]]:
+    store: list[MissionItem] = []
+
+    def set_items(items: list[MissionItem]) -> None:
+        store[:] = items
+
+    return MissionProtocol({0: Plan(lambda: list(store), set_items)}, lambda _s: True, lambda _t, _s: None), store
+
+
+def _from(msg: Any) -> Any:
+    msg._header = M.MAVLink_header(msg.id, srcSystem=245, srcComponent=190)
+    return msg
+
+
+def _item(seq: int, k: int = 0) -> Any:
+    return _from(M.MAVLink_mission_item_int_message(1, 1, seq, M.MAV_FRAME_GLOBAL_INT, M.MAV_CMD_NAV_WAYPOINT, 0, 1,
+                                                    0, 20, 0, 0, 473977420 + 1000 * seq, 85455940 + k, 500.0, 0))  # fmt: skip
+
+
+def _count(n: int) -> Any:
+    return _from(M.MAVLink_mission_count_message(1, 1, n, 0))
+
+
+def _kinds(sent: list[Any]) -> list[str]:
+    out = []
+    for m in sent:
+        t = m.get_type()
+        out.append(f"REQ{m.seq}" if t == "MISSION_REQUEST_INT" else f"ACK{m.type}" if t == "MISSION_ACK" else t)
+    return out
+
+
+def test_a_repeated_count_overtaking_an_item_restarts_without_an_error(clock: Clock) -> None:
+    # the client re-sent MISSION_COUNT (our request was late); the link held it back behind item 0
+    proto, store = _proto()
+    sent: list[Any] = []
+    proto.handle(_count(3), sent.append)
+    proto.handle(_item(0), sent.append)  # -> REQ1
+    proto.handle(_count(3), sent.append)  # the repeated count: restart -> REQ0
+    proto.handle(_item(1), sent.append)  # the answer to REQ1: stale now, ignored (it was an abort)
+    proto.handle(_item(0), sent.append)
+    proto.handle(_item(1), sent.append)
+    proto.handle(_item(2), sent.append)
+    assert _kinds(sent) == ["REQ0", "REQ1", "REQ0", "REQ1", "REQ2", f"ACK{M.MAV_MISSION_ACCEPTED}"]
+    assert [i.seq for i in store] == [0, 1, 2]
+
+
+def test_after_the_upload_the_last_item_is_acked_again_and_an_earlier_one_ignored(clock: Clock) -> None:
+    proto, _ = _proto()
+    sent: list[Any] = []
+    proto.handle(_count(3), sent.append)
+    for s in range(3):
+        proto.handle(_item(s), sent.append)
+    assert _kinds(sent)[-1] == f"ACK{M.MAV_MISSION_ACCEPTED}"
+    del sent[:]
+    proto.handle(_item(2), sent.append)  # our ACK was lost: the client sends the last item again
+    proto.handle(_item(1), sent.append)  # a stale answer to a re-sent request that crossed item 1 (was DENIED)
+    assert _kinds(sent) == [f"ACK{M.MAV_MISSION_ACCEPTED}"]
+
+
+def test_an_item_never_asked_for_is_still_an_invalid_sequence(clock: Clock) -> None:
+    proto, store = _proto()
+    sent: list[Any] = []
+    proto.handle(_count(3), sent.append)
+    proto.handle(_item(2), sent.append)
+    assert _kinds(sent) == ["REQ0", f"ACK{M.MAV_MISSION_INVALID_SEQUENCE}"]
+    assert store == []
+
+
+def test_requests_are_resent_after_250_ms_and_the_upload_times_out_after_5_s_of_silence(clock: Clock) -> None:
+    proto, store = _proto()
+    sent: list[Any] = []
+    proto.handle(_count(2), sent.append)
+    clock.t += 0.2
+    proto.tick()
+    assert _kinds(sent) == ["REQ0"]
+    clock.t += 0.1
+    proto.tick()  # 0.3 s after the request: again
+    assert _kinds(sent) == ["REQ0", "REQ0"]
+    proto.handle(_item(0), sent.append)
+    for _ in range(18):  # 4.5 s: re-requested every 0.25 s; duplicates of item 0 keep the transfer alive
+        clock.t += 0.25
+        proto.tick()
+        proto.handle(_item(0), sent.append)
+    assert set(_kinds(sent)[2:]) == {"REQ1"}
+    clock.t += 4.9
+    proto.tick()
+    assert _kinds(sent)[-1] == "REQ1"
+    clock.t += 0.2  # 5.1 s without a message from the client
+    proto.tick()
+    assert _kinds(sent)[-1] == f"ACK{M.MAV_MISSION_OPERATION_CANCELLED}"
+    assert store == []
