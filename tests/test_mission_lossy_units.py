@@ -43,8 +43,9 @@ def _from(msg: Any) -> Any:
 
 
 def _item(seq: int, k: int = 0) -> Any:
+    lat, lon = 473977420 + 1000 * seq, 85455940 + k
     return _from(M.MAVLink_mission_item_int_message(1, 1, seq, M.MAV_FRAME_GLOBAL_INT, M.MAV_CMD_NAV_WAYPOINT, 0, 1,
-                                                    0, 20, 0, 0, 473977420 + 1000 * seq, 85455940 + k, 500.0, 0))  # fmt: skip
+                                                    0, 20, 0, 0, lat, lon, 500.0, 0))  # fmt: skip
 
 
 def _count(n: int) -> Any:
