@@ -3,8 +3,9 @@
 Every vehicle's GCS link sends to this port from its own address (18570 + i + K), so the socket
 keeps one parser per peer address (frames of several vehicles never mix in one parser) and sends
 to a vehicle at the address its messages came from (a vehicle link "answers whoever last sent to
-it"). Every frame received or sent goes to the tlog, when one is attached, stamped with the
-simulated time heard from the vehicles (:attr:`GcsLink.sim_time_s`; ground_station.tlog). Identity: sysid 255,
+it"; through a relay each vehicle must come from an address of its own). Every frame received or
+sent goes to the tlog, when one is attached, stamped with the simulated time heard from the vehicles
+(:attr:`GcsLink.sim_time_s`; ground_station.tlog). Identity: sysid 255,
 compid MAV_COMP_ID_MISSIONPLANNER (190), heartbeats of type GCS (the vehicles' GCS-loss failsafe
 counts them).
 
@@ -45,11 +46,14 @@ class GcsLink:
 
     def __init__(
         self, port_offset: int = 0, host: str = "127.0.0.1", tlog: TlogWriter | None = None,
-        signing_keys: list[bytes] | None = None,
+        signing_keys: list[bytes] | None = None, port: int | None = None,
     ) -> None:  # fmt: skip
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)  # a swarm's bursts at a speed-up
-        self.sock.bind((host, GCS_BASE_PORT + port_offset))
+        self.port = GCS_BASE_PORT + port_offset if port is None else port
+        """The UDP port bound: 14550 + K, or ``port`` (the vehicles still send to 14550 + K: a relay or
+        impairment proxy there forwards to it, e.g. autopilot.testing.LossyProxy; swarm fly --gcs-port)."""
+        self.sock.bind((host, self.port))
         self.sock.setblocking(False)
         self.tlog = tlog
         self._parsers: dict[tuple[str, int], Any] = {}

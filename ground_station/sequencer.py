@@ -26,6 +26,14 @@
    samples; ray distances at the latest DISTANCE_SENSOR readings, asked at ``ray_hz``; readings of
    the sample's own time, which follow its position in the SITL's datagram, replace the older ones).
 
+Lossy links: what the ground station needs is re-sent until the vehicle's answer shows it arrived.
+The upload's MISSION_COUNT, or the item asked for last, goes again after 2 s without the ACK (the
+vehicle also re-requests a missing item every 250 ms and ACKs a repeated last item again); the
+stream requests (SET_MESSAGE_INTERVAL) go again after 1 s until a COMMAND_ACK for each came; arm
+and takeoff go again every second until the heartbeat / landed state shows the vehicle flying; a
+MISSION_SET_CURRENT until MISSION_CURRENT shows it; the hold (AUTO.LOITER) of a UAV that ended until
+its heartbeat shows LOITER. On a clean link each is sent once, as before.
+
 Times are the vehicles' simulated time (time_boot_ms), so a speed-up changes nothing but the pace.
 The retry and heartbeat timers use the clock passed to :meth:`GroundStation.poll` (wall time by
 default; swarm fly's lockstep loop passes the simulated time, with speedup 1 in the config).
@@ -49,6 +57,10 @@ from ground_station.metrics import Outcome, Trajectory
 FloatArray = NDArray[np.float64]
 
 MAIN_AUTO, SUB_LOITER, MAIN_OFFBOARD = 4, 3, 6
+COMMAND_RETRY_S = 1.0
+"""Simulated s without a COMMAND_ACK before unacknowledged commands go again (lossy links)."""
+HOLD_RETRY_S = 1.0
+"""Simulated s before the hold of a UAV that ended goes again when its heartbeat does not show LOITER."""
 _MODE_NAMES = {(1, 0): "MANUAL", (7, 0): "STABILIZED", (3, 0): "POSCTL", (4, 2): "TAKEOFF", (4, 4): "MISSION",
                (4, 3): "LOITER", (4, 5): "RTL", (4, 6): "LAND", (6, 0): "OFFBOARD"}  # fmt: skip
 
@@ -103,6 +115,16 @@ class UavState:
     samples_rays: list[FloatArray] = field(default_factory=list)
     texts: list[str] = field(default_factory=list)
     set_current_wall_s: float = -math.inf
+    upload_asked: int | None = None
+    """The item the vehicle asked for last in the upload (None: none yet; a retry re-sends the count)."""
+    commands: list[tuple[int, tuple[float, ...]]] = field(default_factory=list)
+    """Commands sent and not yet acknowledged (COMMAND_ACK); re-sent together after COMMAND_RETRY_S."""
+    command_acks: dict[int, int] = field(default_factory=dict)
+    """COMMAND_ACKs per command id since :attr:`commands` went out: a command id is confirmed once it
+    has as many as were sent (the ACK does not say which SET_MESSAGE_INTERVAL it answers)."""
+    command_wall_s: float = -math.inf
+    hold_wall_s: float = -math.inf
+    """When the hold (AUTO.LOITER) of a UAV that ended was sent last."""
 
 
 @dataclass
@@ -140,6 +162,8 @@ class GroundStation:
         self.events: list[str] = []
         """Readable events (reaches, ends), for the live view and the report."""
         self.set_current_sent: dict[int, int] = {}
+        self.hold_clock_s = -math.inf
+        """The clock of the latest :meth:`update` (when a hold was sent, for its retry)."""
         """UAV index -> the item of a MISSION_SET_CURRENT sent by the last :meth:`update` (swarm fly's
         lockstep loop waits for the vehicle's MISSION_CURRENT before its pilots decide)."""
 
@@ -205,6 +229,7 @@ class GroundStation:
     def update(self, wall_s: float | None = None) -> None:
         """Heartbeat, upload / launch / resend when due, and sequence the checkpoints on what was received."""
         now = time.monotonic() if wall_s is None else wall_s
+        self.hold_clock_s = now
         self.set_current_sent = {}
         if now - self._hb_wall_s > self._wall(1.0):
             self.link.heartbeat()
@@ -221,9 +246,10 @@ class GroundStation:
         if t == "HEARTBEAT":
             if not u.heard:
                 u.heard = True
-                self.link.set_interval(sysid, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self.cfg.position_hz)
-                self.link.set_interval(sysid, M.MAVLINK_MSG_ID_DISTANCE_SENSOR, self.cfg.ray_hz)
-                self.link.set_interval(sysid, M.MAVLINK_MSG_ID_MISSION_CURRENT, 2.0)
+                for mid, hz in ((M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self.cfg.position_hz),
+                                (M.MAVLINK_MSG_ID_DISTANCE_SENSOR, self.cfg.ray_hz),
+                                (M.MAVLINK_MSG_ID_MISSION_CURRENT, 2.0)):  # fmt: skip
+                    self._command(u, M.MAV_CMD_SET_MESSAGE_INTERVAL, (float(mid), 1e6 / hz), now)
             was_armed = u.armed
             u.mode = mode_name(int(msg.custom_mode))
             u.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
@@ -253,12 +279,18 @@ class GroundStation:
         elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
             if 0 <= msg.seq < len(u.items):
                 self.link.send(sysid, u.items[msg.seq])
+                u.upload_asked = int(msg.seq)
         elif t == "MISSION_ACK":
             if msg.type == M.MAV_MISSION_ACCEPTED and not u.uploaded:
                 u.uploaded = True
                 self.events.append(f"UAV {u.index + 1}: mission of {len(u.items)} items accepted")
         elif t == "COMMAND_ACK":
-            pass
+            cmd = int(msg.command)
+            if any(c == cmd for c, _ in u.commands):
+                u.command_acks[cmd] = u.command_acks.get(cmd, 0) + 1
+                if u.command_acks[cmd] >= sum(c == cmd for c, _ in u.commands):
+                    u.commands = [(c, p) for c, p in u.commands if c != cmd]
+                    u.command_acks.pop(cmd)
         elif t == "STATUSTEXT":
             text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("ascii", "replace")
             text = text.rstrip("\x00")
@@ -272,13 +304,26 @@ class GroundStation:
 
     def _drive(self, u: UavState, now: float) -> None:
         """Upload and launch, retried on a simulated-second timer until acknowledged by the state seen."""
-        if not u.heard or u.ended:
+        if not u.heard:
             return
         sysid = u.index + 1
+        if u.commands and now - u.command_wall_s > self._wall(COMMAND_RETRY_S):
+            for cmd, params in u.commands:  # no ACK for some: send those again (lossy links)
+                self.link.command(sysid, cmd, *params)
+            u.command_acks = {}
+            u.command_wall_s = now
+        if u.ended:
+            if not u.crashed and u.mode != "LOITER" and now - u.hold_wall_s > self._wall(HOLD_RETRY_S):
+                self.link.set_mode(sysid, MAIN_AUTO, SUB_LOITER)  # the hold was lost: again
+                u.hold_wall_s = now
+            return
         if not u.uploaded:
             if now - u.upload_wall_s > self._wall(2.0):
-                count = M.MAVLink_mission_count_message(sysid, 1, len(u.items), M.MAV_MISSION_TYPE_MISSION)
-                self.link.send(sysid, count)
+                if u.upload_asked is None:
+                    count = M.MAVLink_mission_count_message(sysid, 1, len(u.items), M.MAV_MISSION_TYPE_MISSION)
+                    self.link.send(sysid, count)
+                else:  # the item asked for last (the vehicle ACKs a repeated last item again)
+                    self.link.send(sysid, u.items[u.upload_asked])
                 u.upload_wall_s = now
             return
         known = u.landed_state is not None or u.pos_ned_m is not None
@@ -303,6 +348,13 @@ class GroundStation:
                 self.link.send(sysid, M.MAVLink_mission_set_current_message(sysid, 1, want))
                 u.set_current_wall_s = now
                 self.set_current_sent[u.index] = want
+
+    def _command(self, u: UavState, cmd: int, params: tuple[float, ...], now: float) -> None:
+        """Send a command now and keep it until its COMMAND_ACK (re-sent by :meth:`_drive`)."""
+        self.link.command(u.index + 1, cmd, *params)
+        if not u.commands:
+            u.command_wall_s = now
+        u.commands.append((cmd, params))
 
     def _start(self, u: UavState) -> None:
         u.start_s = u.time_s
@@ -359,6 +411,7 @@ class GroundStation:
             u.crashed = True
         else:
             self.link.set_mode(u.index + 1, MAIN_AUTO, SUB_LOITER)  # hold: also releases its offboard pilot
+            u.hold_wall_s = self.hold_clock_s
         self.events.append(f"UAV {u.index + 1}: {outcome}")
 
     def end_all(self, outcome: Outcome = "timeout") -> None:

@@ -97,6 +97,11 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--seed", metavar="S", type=int, default=None, help="seed (default: the scenario's)")
     p.add_argument("--port-offset", metavar="K", type=int, default=0, help="added to every UDP port (default 0)")
     p.add_argument(
+        "--gcs-port", metavar="P", type=int, default=None,
+        help="bind the ground station to udp P instead of 14550+K; the vehicles still send to 14550+K, where a "
+        "relay forwards to P (a radio bridge, or an impairment proxy: docs/fly.md, lossy links)",
+    )  # fmt: skip
+    p.add_argument(
         "--signing-key", metavar="FILE", type=Path, default=None,
         help="MAVLink 2 signing of the GCS link (the SITL started with the same key file; see swarm sitl --help)",
     )  # fmt: skip
@@ -187,6 +192,8 @@ def _validate(args: argparse.Namespace) -> tuple[Any, int, Any, str, bool]:
         raise UserError(f"--max-time: expected a positive number of seconds, got {args.max_time}")
     if not 0 <= args.port_offset <= 20000:
         raise UserError(f"--port-offset: expected 0..20000, got {args.port_offset}")
+    if args.gcs_port is not None and not 1 <= args.gcs_port <= 65535:
+        raise UserError(f"--gcs-port: expected 1..65535, got {args.gcs_port}")
     try:
         scn = load_scenario(args.scenario)
     except ScenarioError as exc:
@@ -232,6 +239,8 @@ class _Flight:
         self.t0 = time.monotonic()
         self.wall_limit_s = wall_limit_s
         self.shown_events = 0
+        self.gcs_relayed = False
+        """The ground station is behind a relay (--gcs-port): its telemetry may be late or lost, not waited for."""
 
     def fds(self) -> list[int]:
         return [self.gs.link.fileno()] + [p.conn.port.fileno() for p in self.live]
@@ -289,7 +298,7 @@ def _has_telemetry(f: _Flight, sim_s: float) -> bool:
     for p in f.live:
         if p.streaming and min(p.tel.t_pos_s, p.tel.t_att_s) < sim_s - tol_s:
             return False
-    return all(u.time_s >= sim_s - tol_s for u in f.gs.uavs if u.start_s is not None and not u.ended)
+    return f.gcs_relayed or all(u.time_s >= sim_s - tol_s for u in f.gs.uavs if u.start_s is not None and not u.ended)
 
 
 def _preflight(f: _Flight, sim_s: float) -> str:
@@ -490,6 +499,7 @@ def fly(
     air_start: bool = False,
     ray_hz: float | None = None,
     signing_key: Path | None = None,
+    gcs_port: int | None = None,
 ) -> tuple[Any, dict[str, Any]]:
     """Fly one episode over MAVLink; returns (GroundStation, run info). Writes out/flight.tlog.
 
@@ -497,7 +507,9 @@ def fly(
     the SITL free-runs at speedup. kill: (UAV index, episode s): close that pilot then (fault test).
     air_start: the SITL starts the UAVs in the air at their start poses (module docstring; with
     connect, the running SITL must have been started with --air-start). ray_hz: the rate the ground
-    station asks the rays at for its OHP samples (default GroundStationConfig's 2 Hz).
+    station asks the rays at for its OHP samples (default GroundStationConfig's 2 Hz). gcs_port: the
+    ground station's own port (default 14550 + port_offset, where the vehicles send; with another, a relay
+    forwards between them, and the loop does not wait for the ground station's telemetry of each period).
     """
     from autopilot.policy_pilot import make_pilots
     from autopilot.sitl import LOCKSTEP_BASE_PORT, LockstepClient
@@ -524,7 +536,7 @@ def fly(
                 from autopilot.signing import load_keys
 
                 keys = load_keys(signing_key)  # checked by _validate
-            link = GcsLink(port_offset, tlog=tlog, signing_keys=keys)
+            link = GcsLink(port_offset, tlog=tlog, signing_keys=keys, port=gcs_port)
             n_rays = len(scn.sensors.rays.planes_deg) * scn.sensors.rays.per_plane
             pilots = make_pilots(
                 policy, count, port_offset, clock_speedup, origin, scn.sensors.rays.range_m, n_rays, discrete,
@@ -547,6 +559,9 @@ def fly(
         info["gcs_ray_hz"] = gs_cfg.ray_hz
         gs = GroundStation(scn, count, link, gs_cfg)
         f = _Flight(scn, gs, pilots, proc, port_offset, wall_limit_s, live, kill, info)
+        f.gcs_relayed = gcs_port is not None
+        if gcs_port is not None:
+            info["gcs_port"] = gcs_port
         try:
             if client is not None:
                 _fly_lockstep(f, client, scn.timing.control_hz, speedup, connect, air_start)
@@ -582,6 +597,7 @@ def run(args: argparse.Namespace) -> int:
         kill=_parse_kill(args.kill_pilot, count), air_start=air_start_of(args),
         # comparing: the GS samples the rays for OHP at the decision rate, as in-process records them
         ray_hz=scn.timing.control_hz if args.compare_inprocess else None, signing_key=args.signing_key,
+        gcs_port=args.gcs_port,
     )  # fmt: skip
     import numpy as np
 
