@@ -18,6 +18,11 @@ a protocol error (INVALID_SEQUENCE). A repeated MISSION_COUNT restarts the trans
 client's retry when our request was lost, or a new upload). After an upload completed, the last item
 again is ACKed again (the client lost our ACK) and an earlier item of it is a stale duplicate, ignored
 (PX4 answers that with MAV_MISSION_ERROR, which fails a client whose re-sent request crossed ours).
+A client that has shown a lossy link (we had to re-request an item, or got a duplicate, a stale item or
+a repeated count from it) gets the final ACCEPTED again every RETRY_S, ACK_REPEATS times, until it sends
+a mission message other than an item (a re-sent item of that upload is a duplicate): MAVSDK does not
+re-send the last item when that ACK is lost, it waits and times out (PX4 loses such uploads too). On a
+clean link nothing is repeated.
 """
 
 from __future__ import annotations
@@ -66,6 +71,9 @@ RETRY_S = 0.25
 """Upload: the request for the expected item is sent again after this long without sending (wall s)."""
 PROTOCOL_TIMEOUT_S = 5.0
 """Upload: given up after this long without a message from the client (wall s)."""
+ACK_REPEATS = 8
+"""A lossy client's final MISSION_ACK ACCEPTED is sent again up to this many times (every RETRY_S: 2 s,
+within MAVSDK's 5 x 0.5 s wait for it), until the client sends a mission message."""
 
 
 @dataclass(frozen=True)
@@ -226,6 +234,10 @@ class MissionProtocol:
         self._last_recv_s = 0.0
         self._max_requested = -1
         """The highest seq requested in this upload (across restarts by a repeated MISSION_COUNT)."""
+        self._lossy: set[tuple[int, int]] = set()
+        """Clients whose link lost or duplicated a transfer's messages (module docstring)."""
+        self._ack_repeat: tuple[Callable[[Any], None], tuple[int, int], int, float, int] | None = None
+        """(send, peer, mission type, next time, repeats left) of a final ACK being repeated."""
         self._last_upload: tuple[tuple[int, int], int, int] | None = None
         """(peer, last seq, mission type) of the upload completed last: a re-sent last item is ACKed again,
         an earlier one is ignored."""
@@ -256,12 +268,17 @@ class MissionProtocol:
     def tick(self) -> None:
         """Re-request the expected item RETRY_S after the last request; give up PROTOCOL_TIMEOUT_S after the
         client's last message (wall time)."""
+        now = time.monotonic()
+        if self._ack_repeat is not None and now >= self._ack_repeat[3]:
+            send, peer, mtype, _, left = self._ack_repeat
+            self._ack(send, peer, int(M.MAV_MISSION_ACCEPTED), mtype)
+            self._ack_repeat = (send, peer, mtype, now + RETRY_S, left - 1) if left > 1 else None
         if self._upload is None:
             return
-        now = time.monotonic()
         if now - self._last_recv_s > PROTOCOL_TIMEOUT_S:
             self._abort(int(M.MAV_MISSION_OPERATION_CANCELLED), "timeout")
         elif now - self._last_request_s > RETRY_S:
+            self._lossy.add(self._upload_peer)  # the item (or our request) did not come
             self._request()
 
     def _store(self, mtype: int, items: list[MissionItem]) -> None:
@@ -273,6 +290,9 @@ class MissionProtocol:
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
         mtype = int(getattr(msg, "mission_type", 0))
         plan = self.plans.get(mtype)
+        moved_on = t.startswith("MISSION_") and t not in ("MISSION_ITEM", "MISSION_ITEM_INT")  # not a re-sent item
+        if self._ack_repeat is not None and self._ack_repeat[1] == peer and moved_on:
+            self._ack_repeat = None  # the client moved on: it has our ACK
         if t == "MISSION_COUNT":
             if plan is None:
                 result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
@@ -289,7 +309,9 @@ class MissionProtocol:
                 self._ack(send, peer, int(M.MAV_MISSION_NO_SPACE), mtype)
                 return True
             same = self._upload is not None and (self._upload_peer, self._upload_type) == (peer, mtype)
-            if not same:
+            if same:
+                self._lossy.add(peer)  # our request (or its count) was lost or duplicated
+            else:
                 self._max_requested = -1  # a new upload (a repeated count restarts this one: stale items ignored)
             self._last_upload = None
             self._upload, self._upload_count, self._upload_peer = [], int(msg.count), peer
@@ -305,10 +327,12 @@ class MissionProtocol:
                 done = self._last_upload
                 if self._upload is None and done is not None and done == (peer, int(msg.seq), mtype):
                     # the last item again: our ACK was lost, the client re-sent it (lossy links) -> ACK again
+                    self._lossy.add(peer)
                     self._ack(send, peer, int(M.MAV_MISSION_ACCEPTED), mtype)
                     return True
                 stale = done is not None and (done[0], done[2]) == (peer, mtype) and 0 <= msg.seq < done[1]
                 if self._upload is None and stale:
+                    self._lossy.add(peer)
                     return True  # an earlier item of that upload: a stale duplicate (module docstring)
                 log.warning("%s seq %d (type %d) outside an upload", t, msg.seq, mtype)
                 self._ack(send, peer, int(M.MAV_MISSION_DENIED), mtype)
@@ -317,6 +341,7 @@ class MissionProtocol:
             if peer == self._upload_peer:
                 self._last_recv_s = time.monotonic()
             if msg.seq != expected and 0 <= msg.seq <= self._max_requested:
+                self._lossy.add(peer)
                 return True  # a duplicate, or an answer to a request that crossed a re-sent one (module docstring)
             if msg.seq != expected:
                 self._abort(int(M.MAV_MISSION_INVALID_SEQUENCE), f"item {msg.seq}, expected {expected}")
@@ -338,6 +363,8 @@ class MissionProtocol:
                 self._last_upload = (peer, len(items) - 1, mtype)
                 self._store(mtype, items)
                 self._ack(send, peer, int(M.MAV_MISSION_ACCEPTED), mtype)
+                if peer in self._lossy:
+                    self._ack_repeat = (send, peer, mtype, time.monotonic() + RETRY_S, ACK_REPEATS)
                 if mtype == M.MAV_MISSION_TYPE_MISSION:
                     self.set_current(next((i.seq for i in items if i.current), 0))
             else:

@@ -120,3 +120,58 @@ def test_requests_are_resent_after_250_ms_and_the_upload_times_out_after_5_s_of_
     proto.tick()
     assert _kinds(sent)[-1] == f"ACK{M.MAV_MISSION_OPERATION_CANCELLED}"
     assert store == []
+
+
+def _upload_clean(proto: MissionProtocol, sent: list[Any], n: int = 2) -> None:
+    proto.handle(_count(n), sent.append)
+    for s in range(n):
+        proto.handle(_item(s), sent.append)
+
+
+def test_a_lossy_clients_final_ack_is_repeated_until_it_sends_a_mission_message(clock: Clock) -> None:
+    # MAVSDK does not re-send the last item when the final ACK is lost: it waits, then times out
+    proto, _ = _proto()
+    sent: list[Any] = []
+    _upload_clean(proto, sent)  # a clean link: the ACK once, nothing repeated
+    for _ in range(12):
+        clock.t += 0.25
+        proto.tick()
+    assert _kinds(sent) == ["REQ0", "REQ1", f"ACK{M.MAV_MISSION_ACCEPTED}"]
+    del sent[:]
+    proto.handle(_count(2), sent.append)
+    clock.t += 0.3
+    proto.tick()  # item 0 did not come: re-requested, the link is lossy
+    proto.handle(_item(0), sent.append)
+    proto.handle(_item(1), sent.append)
+    assert _kinds(sent) == ["REQ0", "REQ0", "REQ1", f"ACK{M.MAV_MISSION_ACCEPTED}"]
+    del sent[:]
+    for _ in range(3):
+        clock.t += 0.26
+        proto.tick()
+    assert _kinds(sent) == [f"ACK{M.MAV_MISSION_ACCEPTED}"] * 3
+    proto.handle(_from(M.MAVLink_mission_request_list_message(1, 1, 0)), sent.append)  # it moved on
+    del sent[:]
+    for _ in range(12):
+        clock.t += 0.26
+        proto.tick()
+    assert sent == []
+    # and at most ACK_REPEATS times for a client that stays silent
+    _upload_clean(proto, sent)
+    del sent[:]
+    for _ in range(40):
+        clock.t += 0.26
+        proto.tick()
+    assert _kinds(sent) == [f"ACK{M.MAV_MISSION_ACCEPTED}"] * mission.ACK_REPEATS
+
+
+def test_a_duplicate_of_the_last_item_does_not_stop_the_ack_repeats(clock: Clock) -> None:
+    proto, _ = _proto()
+    sent: list[Any] = []
+    proto.handle(_count(2), sent.append)
+    proto.handle(_count(2), sent.append)  # repeated: lossy
+    _upload_clean(proto, sent)
+    del sent[:]
+    proto.handle(_item(1), sent.append)  # a duplicated request made the client send it twice
+    clock.t += 0.26
+    proto.tick()
+    assert _kinds(sent) == [f"ACK{M.MAV_MISSION_ACCEPTED}"] * 2
