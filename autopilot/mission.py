@@ -10,8 +10,9 @@ time, as PX4. Protocol timeouts are in wall-clock time (they concern the link, n
 
 Lossy links, as PX4's MavlinkMissionManager: during an upload the request for the expected item is
 sent again whenever nothing was sent for RETRY_S (PX4's MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT, 250 ms),
-and the upload is given up (MISSION_ACK OPERATION_CANCELLED, "timeout") when nothing came from the
-client for PROTOCOL_TIMEOUT_S (PX4's MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT, 5 s). A duplicated item
+and the upload is given up (a STATUSTEXT, no MISSION_ACK, as PX4: a late OPERATION_CANCELLED would fail
+the client's next transfer) when nothing came from the client for PROTOCOL_TIMEOUT_S (PX4's
+MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT, 5 s). A duplicated item
 is ignored; so is a stale one, an answer to one of our requests that crossed a re-sent request or
 MISSION_COUNT (any seq up to the highest we requested in this upload); an item we never asked for is
 a protocol error (INVALID_SEQUENCE). A repeated MISSION_COUNT restarts the transfer from item 0 (the
@@ -256,9 +257,9 @@ class MissionProtocol:
         self._last_request_s = time.monotonic()
         self._max_requested = max(self._max_requested, seq)
 
-    def _abort(self, result: int, why: str) -> None:
+    def _abort(self, result: int, why: str, ack: bool = True) -> None:
         log.warning("plan upload (type %d) aborted: %s", self._upload_type, why)
-        if self._upload_send is not None:
+        if self._upload_send is not None and ack:
             self._ack(self._upload_send, self._upload_peer, result, self._upload_type)
         kinds = {M.MAV_MISSION_TYPE_FENCE: "geofence", M.MAV_MISSION_TYPE_RALLY: "rally"}
         kind = kinds.get(self._upload_type, "mission")
@@ -276,7 +277,7 @@ class MissionProtocol:
         if self._upload is None:
             return
         if now - self._last_recv_s > PROTOCOL_TIMEOUT_S:
-            self._abort(int(M.MAV_MISSION_OPERATION_CANCELLED), "timeout")
+            self._abort(int(M.MAV_MISSION_OPERATION_CANCELLED), "timeout", ack=False)  # the client is gone
         elif now - self._last_request_s > RETRY_S:
             self._lossy.add(self._upload_peer)  # the item (or our request) did not come
             self._request()

@@ -116,9 +116,14 @@ def test_requests_are_resent_after_250_ms_and_the_upload_times_out_after_5_s_of_
     clock.t += 4.9
     proto.tick()
     assert _kinds(sent)[-1] == "REQ1"
-    clock.t += 0.2  # 5.1 s without a message from the client
+    clock.t += 0.2  # 5.1 s without a message from the client: given up, without an ACK (as PX4; a late
+    proto.tick()  # OPERATION_CANCELLED would fail the client's next transfer)
+    n = len(sent)
+    clock.t += 0.3
     proto.tick()
-    assert _kinds(sent)[-1] == f"ACK{M.MAV_MISSION_OPERATION_CANCELLED}"
+    assert len(sent) == n and not any(k.startswith("ACK") for k in _kinds(sent))  # no more requests either
+    proto.handle(_item(1), sent.append)  # too late
+    assert _kinds(sent)[-1] == f"ACK{M.MAV_MISSION_DENIED}"
     assert store == []
 
 
