@@ -5,10 +5,11 @@ delay, both directions, as tests/test_lossy_links.py): N pymavlink mission uploa
 P parameter downloads (the whole list), N MAVSDK mission uploads (each read back on the vehicle's clean
 GCS link; at its first upload_mission call, and within 3 calls) and N MAVSDK mission downloads through
 the proxy, against one
-``swarm sitl --speedup 2``. Deadlines are simulated time (60 s per transfer). Prints a Markdown table
+``swarm sitl --speedup 2``. Deadlines are simulated time (--deadline, 60 s per transfer). Prints a Markdown table
 (docs/sitl.md, Security and failures, has the measured one); ``--json FILE`` writes the numbers.
 
     ip netns exec NS python scripts/lossy_sweep.py [--levels 0,0.1,...] [--uploads 10] [--params 3]
+        [--deadline 60] [--port-offset 2300]
 
 (in a private network namespace: it uses the fixed ports of tests/test_lossy_links.py).
 """
@@ -25,8 +26,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import tests.test_lossy_links as lossy  # noqa: E402
 from autopilot.testing import open_scenario, start_sitl, stop_sitl  # noqa: E402
-from tests.test_lossy_links import OFFSET, mavsdk_run, pymavlink_run  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -35,21 +36,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--uploads", type=int, default=10, help="mission uploads per client and level (default 10)")
     ap.add_argument("--params", type=int, default=3, help="parameter downloads per level (default 3)")
     ap.add_argument("--seed", type=int, default=1, help="the proxy's seed (default 1)")
+    ap.add_argument("--deadline", type=float, default=60.0, help="per transfer, simulated s (default 60)")
+    ap.add_argument("--port-offset", type=int, default=lossy.OFFSET, help=f"default {lossy.OFFSET}, as the test")
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = ap.parse_args(argv)
+    lossy.OFFSET, lossy.DEADLINE_SIM_S = args.port_offset, args.deadline
     levels = [float(x) for x in args.levels.split(",")]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        proc = start_sitl(open_scenario(Path(tmp) / "open.toml"), 1, OFFSET, "--speedup", "2")
+        proc = start_sitl(open_scenario(Path(tmp) / "open.toml"), 1, lossy.OFFSET, "--speedup", "2")
         try:
             for loss in levels:
                 t0 = time.monotonic()
                 try:
-                    py = pymavlink_run(args.uploads, args.seed, loss, param_runs=args.params)
+                    py = lossy.pymavlink_run(args.uploads, args.seed, loss, param_runs=args.params)
                 except (AssertionError, RuntimeError) as exc:  # e.g. no position through the proxy at all
                     py = {"uploads": 0, "params": 0, "param_counts": [], "failures": [f"no start: {exc}"]}
                 try:
-                    ms = mavsdk_run(args.uploads, args.seed + 1, loss)
+                    ms = lossy.mavsdk_run(args.uploads, args.seed + 1, loss)
                 except AssertionError as exc:
                     ms = {"uploads": 0, "downloads": 0, "failures": [f"no start: {exc}"]}
                 row = {"loss": loss, "pymavlink_uploads": py["uploads"], "params": py["params"],

@@ -43,6 +43,8 @@ OFFSET = 2300  # API local 16880 -> remote 16840 (the proxy's upstream), client 
 SLOW = os.environ.get("SWARM_SLOW") == "1"
 LOSS = float(os.environ.get("SWARM_LOSS", "0.2"))
 UPLOADS = int(os.environ.get("SWARM_LOSSY_UPLOADS", "100" if SLOW else "10"))
+DEADLINE_SIM_S = 60.0
+"""Each transfer (upload, download, parameter list) gives up after this many simulated seconds."""
 UPLOAD_CALLS = 3
 """MAVSDK: upload_mission calls per mission at most (the application's retry of a failed transfer)."""
 IMPAIR = {"burst": 0.3, "duplicate": 0.1, "reorder": 0.1, "delay_s": 0.005, "jitter_s": 0.02}
@@ -78,18 +80,18 @@ def pymavlink_run(uploads: int, seed: int, loss: float = LOSS, param_runs: int =
         ok, failures = 0, []
         for k in range(uploads):
             items = waypoints(pos.lat * 1e-7, pos.lon * 1e-7, 8, k)
-            res = lossy_mission_upload(link, items)
+            res = lossy_mission_upload(link, items, DEADLINE_SIM_S)
             if res != "ok":
                 failures.append(f"upload {k}: {res}")
                 continue
-            back = lossy_mission_download(link)
+            back = lossy_mission_download(link, DEADLINE_SIM_S)
             if back is None:
                 failures.append(f"download {k}: deadline")
             elif [(m.x, m.y, round(m.z, 3)) for m in back] != [(m.x, m.y, round(m.z, 3)) for m in items]:
                 failures.append(f"download {k}: other items")
             else:
                 ok += 1
-        counts = [lossy_param_download(link) for _ in range(param_runs)]
+        counts = [lossy_param_download(link, DEADLINE_SIM_S) for _ in range(param_runs)]
         complete = sum(total is not None and got == total for got, total in counts)
         return {"uploads": ok, "failures": failures, "params": complete, "param_counts": counts,
                 "proxy": dict(proxy.stats)}  # fmt: skip
@@ -150,7 +152,7 @@ async def _mavsdk_uploads(uploads: int, port: int, verify: SimClockLink, failure
                     await asyncio.sleep(1.0)  # MAVSDK answers BUSY until its transfer is cleaned up
             else:
                 continue
-            back = lossy_mission_download(verify)
+            back = lossy_mission_download(verify, DEADLINE_SIM_S)
             if back is not None and _same_place([(m.x, m.y) for m in back], want):
                 ok_up += 1
                 first += calls == 1
