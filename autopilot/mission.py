@@ -7,6 +7,23 @@ line; an aborted upload keeps the previous plan. The plans a vehicle keeps are :
 mission_type (MISSION here; FENCE and RALLY items are validated by autopilot.fence); a type without
 a plan downloads as empty and its uploads are refused with MAV_MISSION_UNSUPPORTED. One upload at a
 time, as PX4. Protocol timeouts are in wall-clock time (they concern the link, not the flight).
+
+Lossy links, as PX4's MavlinkMissionManager: during an upload the request for the expected item is
+sent again whenever nothing was sent for RETRY_S (PX4's MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT, 250 ms),
+and the upload is given up (a STATUSTEXT, no MISSION_ACK, as PX4: a late OPERATION_CANCELLED would fail
+the client's next transfer) when nothing came from the client for PROTOCOL_TIMEOUT_S (PX4's
+MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT, 5 s). A duplicated item
+is ignored; so is a stale one, an answer to one of our requests that crossed a re-sent request or
+MISSION_COUNT (any seq up to the highest we requested in this upload); an item we never asked for is
+a protocol error (INVALID_SEQUENCE). A repeated MISSION_COUNT restarts the transfer from item 0 (the
+client's retry when our request was lost, or a new upload). After an upload completed, the last item
+again is ACKed again (the client lost our ACK) and an earlier item of it is a stale duplicate, ignored
+(PX4 answers that with MAV_MISSION_ERROR, which fails a client whose re-sent request crossed ours).
+A client that has shown a lossy link (we had to re-request an item, or got a duplicate, a stale item or
+a repeated count from it) gets the final ACCEPTED again every RETRY_S, ACK_REPEATS times, until it sends
+a mission message other than an item (a re-sent item of that upload is a duplicate): MAVSDK does not
+re-send the last item when that ACK is lost, it waits and times out (PX4 loses such uploads too). On a
+clean link nothing is repeated.
 """
 
 from __future__ import annotations
@@ -51,8 +68,13 @@ GLOBAL_FRAMES = {
 }
 RELATIVE_FRAMES = {M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
 MAX_ITEMS = 500
-RETRY_S = 1.0
-MAX_RETRIES = 5
+RETRY_S = 0.25
+"""Upload: the request for the expected item is sent again after this long without sending (wall s)."""
+PROTOCOL_TIMEOUT_S = 5.0
+"""Upload: given up after this long without a message from the client (wall s)."""
+ACK_REPEATS = 8
+"""A lossy client's final MISSION_ACK ACCEPTED is sent again up to this many times (every RETRY_S: 2 s,
+within MAVSDK's 5 x 0.5 s wait for it), until the client sends a mission message."""
 
 
 @dataclass(frozen=True)
@@ -210,9 +232,16 @@ class MissionProtocol:
         self._upload_send: Callable[[Any], None] | None = None
         self._upload_legacy = False
         self._last_request_s = 0.0
-        self._retries = 0
+        self._last_recv_s = 0.0
+        self._max_requested = -1
+        """The highest seq requested in this upload (across restarts by a repeated MISSION_COUNT)."""
+        self._lossy: set[tuple[int, int]] = set()
+        """Clients whose link lost or duplicated a transfer's messages (module docstring)."""
+        self._ack_repeat: tuple[Callable[[Any], None], tuple[int, int], int, float, int] | None = None
+        """(send, peer, mission type, next time, repeats left) of a final ACK being repeated."""
         self._last_upload: tuple[tuple[int, int], int, int] | None = None
-        """(peer, last seq, mission type) of the upload completed last: a re-sent last item is ACKed again."""
+        """(peer, last seq, mission type) of the upload completed last: a re-sent last item is ACKed again,
+        an earlier one is ignored."""
 
     def _ack(self, send: Callable[[Any], None], peer: tuple[int, int], result: int, mission_type: int = 0) -> None:
         send(M.MAVLink_mission_ack_message(peer[0], peer[1], result, mission_type))
@@ -226,10 +255,11 @@ class MissionProtocol:
         else:
             self._upload_send(M.MAVLink_mission_request_int_message(peer[0], peer[1], seq, mtype))
         self._last_request_s = time.monotonic()
+        self._max_requested = max(self._max_requested, seq)
 
-    def _abort(self, result: int, why: str) -> None:
+    def _abort(self, result: int, why: str, ack: bool = True) -> None:
         log.warning("plan upload (type %d) aborted: %s", self._upload_type, why)
-        if self._upload_send is not None:
+        if self._upload_send is not None and ack:
             self._ack(self._upload_send, self._upload_peer, result, self._upload_type)
         kinds = {M.MAV_MISSION_TYPE_FENCE: "geofence", M.MAV_MISSION_TYPE_RALLY: "rally"}
         kind = kinds.get(self._upload_type, "mission")
@@ -237,14 +267,19 @@ class MissionProtocol:
         self._upload = None
 
     def tick(self) -> None:
-        """Re-request a missing item after RETRY_S, give up after MAX_RETRIES (wall time)."""
+        """Re-request the expected item RETRY_S after the last request; give up PROTOCOL_TIMEOUT_S after the
+        client's last message (wall time)."""
+        now = time.monotonic()
+        if self._ack_repeat is not None and now >= self._ack_repeat[3]:
+            send, peer, mtype, _, left = self._ack_repeat
+            self._ack(send, peer, int(M.MAV_MISSION_ACCEPTED), mtype)
+            self._ack_repeat = (send, peer, mtype, now + RETRY_S, left - 1) if left > 1 else None
         if self._upload is None:
             return
-        if time.monotonic() - self._last_request_s > RETRY_S:
-            self._retries += 1
-            if self._retries > MAX_RETRIES:
-                self._abort(int(M.MAV_MISSION_OPERATION_CANCELLED), "timeout")
-                return
+        if now - self._last_recv_s > PROTOCOL_TIMEOUT_S:
+            self._abort(int(M.MAV_MISSION_OPERATION_CANCELLED), "timeout", ack=False)  # the client is gone
+        elif now - self._last_request_s > RETRY_S:
+            self._lossy.add(self._upload_peer)  # the item (or our request) did not come
             self._request()
 
     def _store(self, mtype: int, items: list[MissionItem]) -> None:
@@ -256,6 +291,9 @@ class MissionProtocol:
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
         mtype = int(getattr(msg, "mission_type", 0))
         plan = self.plans.get(mtype)
+        moved_on = t.startswith("MISSION_") and t not in ("MISSION_ITEM", "MISSION_ITEM_INT")  # not a re-sent item
+        if self._ack_repeat is not None and self._ack_repeat[1] == peer and moved_on:
+            self._ack_repeat = None  # the client moved on: it has our ACK
         if t == "MISSION_COUNT":
             if plan is None:
                 result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
@@ -271,9 +309,15 @@ class MissionProtocol:
                 log.warning("MISSION_COUNT %d > %d", msg.count, MAX_ITEMS)
                 self._ack(send, peer, int(M.MAV_MISSION_NO_SPACE), mtype)
                 return True
+            same = self._upload is not None and (self._upload_peer, self._upload_type) == (peer, mtype)
+            if same:
+                self._lossy.add(peer)  # our request (or its count) was lost or duplicated
+            else:
+                self._max_requested = -1  # a new upload (a repeated count restarts this one: stale items ignored)
             self._last_upload = None
             self._upload, self._upload_count, self._upload_peer = [], int(msg.count), peer
-            self._upload_send, self._upload_legacy, self._retries, self._upload_type = send, False, 0, mtype
+            self._upload_send, self._upload_legacy, self._upload_type = send, False, mtype
+            self._last_recv_s = time.monotonic()
             self._request()
             return True
         if t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
@@ -284,14 +328,22 @@ class MissionProtocol:
                 done = self._last_upload
                 if self._upload is None and done is not None and done == (peer, int(msg.seq), mtype):
                     # the last item again: our ACK was lost, the client re-sent it (lossy links) -> ACK again
+                    self._lossy.add(peer)
                     self._ack(send, peer, int(M.MAV_MISSION_ACCEPTED), mtype)
                     return True
+                stale = done is not None and (done[0], done[2]) == (peer, mtype) and 0 <= msg.seq < done[1]
+                if self._upload is None and stale:
+                    self._lossy.add(peer)
+                    return True  # an earlier item of that upload: a stale duplicate (module docstring)
                 log.warning("%s seq %d (type %d) outside an upload", t, msg.seq, mtype)
                 self._ack(send, peer, int(M.MAV_MISSION_DENIED), mtype)
                 return True
             expected = len(self._upload)
-            if msg.seq < expected:
-                return True  # a duplicate of an item we have (our request crossed it, or a link duplicated it)
+            if peer == self._upload_peer:
+                self._last_recv_s = time.monotonic()
+            if msg.seq != expected and 0 <= msg.seq <= self._max_requested:
+                self._lossy.add(peer)
+                return True  # a duplicate, or an answer to a request that crossed a re-sent one (module docstring)
             if msg.seq != expected:
                 self._abort(int(M.MAV_MISSION_INVALID_SEQUENCE), f"item {msg.seq}, expected {expected}")
                 return True
@@ -302,7 +354,6 @@ class MissionProtocol:
                 return True
             self._upload.append(item)
             self._upload_legacy = t == "MISSION_ITEM"
-            self._retries = 0
             if len(self._upload) == self._upload_count:
                 items = self._upload
                 result, why = plan.check(items)
@@ -313,6 +364,8 @@ class MissionProtocol:
                 self._last_upload = (peer, len(items) - 1, mtype)
                 self._store(mtype, items)
                 self._ack(send, peer, int(M.MAV_MISSION_ACCEPTED), mtype)
+                if peer in self._lossy:
+                    self._ack_repeat = (send, peer, mtype, time.monotonic() + RETRY_S, ACK_REPEATS)
                 if mtype == M.MAV_MISSION_TYPE_MISSION:
                     self.set_current(next((i.seq for i in items if i.current), 0))
             else:

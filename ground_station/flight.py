@@ -150,6 +150,8 @@ class _Flight:
         self.t0 = time.monotonic()
         self.wall_limit_s = wall_limit_s
         self.shown_events = 0
+        self.gcs_relayed = False
+        """The ground station is behind a relay (gcs_port): its telemetry may be late or lost, not waited for."""
 
     def fds(self) -> list[int]:
         return [self.gs.link.fileno()] + [p.conn.port.fileno() for p in self.live]
@@ -206,7 +208,7 @@ def _has_telemetry(f: _Flight, sim_s: float) -> bool:
     for p in f.live:
         if p.streaming and min(p.tel.t_pos_s, p.tel.t_att_s) < sim_s - tol_s:
             return False
-    return all(u.time_s >= sim_s - tol_s for u in f.gs.uavs if u.start_s is not None and not u.ended)
+    return f.gcs_relayed or all(u.time_s >= sim_s - tol_s for u in f.gs.uavs if u.start_s is not None and not u.ended)
 
 
 def _preflight(f: _Flight, sim_s: float) -> str:
@@ -407,6 +409,7 @@ def fly(
     air_start: bool = False,
     ray_hz: float | None = None,
     signing_key: Path | None = None,
+    gcs_port: int | None = None,
 ) -> FlightResult:
     """Fly one episode over MAVLink; returns the ground station, the run info and the trajectories.
 
@@ -420,7 +423,9 @@ def fly(
     the SITL free-runs at speedup. kill: (UAV index, episode s): close that pilot then (fault test).
     air_start: the SITL starts the UAVs in the air at their start poses (module docstring; with
     connect, the running SITL must have been started with --air-start). ray_hz: the rate the ground
-    station asks the rays at for its OHP samples (default GroundStationConfig's 2 Hz).
+    station asks the rays at for its OHP samples (default GroundStationConfig's 2 Hz). gcs_port: the
+    ground station's own port (default 14550 + port_offset, where the vehicles send; with another, a relay
+    forwards between them, and the loop does not wait for the ground station's telemetry of each period).
     """
     if not isinstance(scn, Scenario):
         scenario_path = Path(scn)
@@ -446,7 +451,7 @@ def fly(
                 from autopilot.signing import load_keys
 
                 keys = load_keys(signing_key)  # swarm fly checks the file first (one-line error)
-            link = GcsLink(port_offset, tlog=tlog, signing_keys=keys)
+            link = GcsLink(port_offset, tlog=tlog, signing_keys=keys, port=gcs_port)
             n_rays = len(scn.sensors.rays.planes_deg) * scn.sensors.rays.per_plane
             pilots = make_pilots(
                 policy, count, port_offset, clock_speedup, origin, scn.sensors.rays.range_m, n_rays, discrete,
@@ -469,6 +474,9 @@ def fly(
         info["gcs_ray_hz"] = gs_cfg.ray_hz
         gs = GroundStation(scn, count, link, gs_cfg)
         f = _Flight(scn, gs, pilots, proc, port_offset, wall_limit_s, live, kill, info)
+        f.gcs_relayed = gcs_port is not None
+        if gcs_port is not None:
+            info["gcs_port"] = gcs_port
         try:
             if client is not None:
                 _fly_lockstep(f, client, scn.timing.control_hz, speedup, connect, air_start)

@@ -50,6 +50,11 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--seed", metavar="S", type=int, default=None, help="seed (default: the scenario's)")
     p.add_argument("--port-offset", metavar="K", type=int, default=0, help="added to every UDP port (default 0)")
     p.add_argument(
+        "--gcs-port", metavar="P", type=int, default=None,
+        help="bind the ground station to udp P instead of 14550+K; the vehicles still send to 14550+K, where a "
+        "relay forwards to P (a radio bridge, or an impairment proxy: docs/fly.md, lossy links)",
+    )  # fmt: skip
+    p.add_argument(
         "--signing-key", metavar="FILE", type=Path, default=None,
         help="MAVLink 2 signing of the GCS link (the SITL started with the same key file; see swarm sitl --help)",
     )  # fmt: skip
@@ -141,6 +146,8 @@ def _validate(args: argparse.Namespace) -> tuple[Any, int, Any, str, bool]:
         raise UserError(f"--max-time: expected a positive number of seconds, got {args.max_time}")
     if not 0 <= args.port_offset <= 20000:
         raise UserError(f"--port-offset: expected 0..20000, got {args.port_offset}")
+    if args.gcs_port is not None and not 1 <= args.gcs_port <= 65535:
+        raise UserError(f"--gcs-port: expected 1..65535, got {args.gcs_port}")
     try:
         scn = load_scenario(args.scenario)
     except ScenarioError as exc:
@@ -183,6 +190,7 @@ def run(args: argparse.Namespace) -> int:
             kill=_parse_kill(args.kill_pilot, count), air_start=air_start_of(args),
             # comparing: the GS samples the rays for OHP at the decision rate, as in-process records them
             ray_hz=scn.timing.control_hz if args.compare_inprocess else None, signing_key=args.signing_key,
+            gcs_port=args.gcs_port,
         )  # fmt: skip
     except FlightSetupError as exc:
         raise UserError(str(exc)) from None
