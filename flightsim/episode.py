@@ -1,8 +1,9 @@
 """One episode's record: per-UAV trajectories and how each ended, whatever flew them.
 
-In-process simulation (:func:`flightsim.simulate.simulate`), the environments' evaluation and the
-MAVLink ground station all record :class:`Trajectory` objects; :mod:`flightsim.metrics` turns them
-into the paper's metrics. The outcome names are defined here, once (:data:`OUTCOMES`); the
+In-process simulation (:func:`flightsim.simulation.simulate`), the environments' evaluation and the
+MAVLink ground station all record :class:`Trajectory` objects, with :class:`EpisodeRecorder` (a
+swarm sampled at once: simulation, evaluation, P2D) or :class:`TrajectoryRecorder` (one UAV on its
+own clock: the ground station); :mod:`flightsim.metrics` turns them into the paper's metrics. The outcome names are defined here, once (:data:`OUTCOMES`); the
 environments map their own outcome codes onto them. Pure numpy.
 """
 
@@ -155,9 +156,9 @@ class TrajectoryRecorder:
         if self.time_s and time_s <= self.time_s[-1]:
             return False
         self.time_s.append(float(time_s))
-        self.pos_m.append(np.array(pos_m, dtype=float))
+        self.pos_m.append(np.array(pos_m, copy=True))
         self.segment.append(int(segment))
-        self.ray_dist_m.append(np.array(ray_dist_m, dtype=float))
+        self.ray_dist_m.append(np.array(ray_dist_m, copy=True))
         return True
 
     def trajectory(

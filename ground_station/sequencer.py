@@ -50,7 +50,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flightsim.course import CourseProgress
-from flightsim.episode import Outcome, Trajectory
+from flightsim.episode import Outcome, Trajectory, TrajectoryRecorder
 from flightsim.scenario import Scenario, start_poses, to3
 from ground_station.link import GcsLink, M
 
@@ -109,10 +109,8 @@ class UavState:
     crash_pending: bool = False
     """A crash was reported in the episode: it ends at the next update (module docstring)."""
     collisions: int = 0
-    samples_t: list[float] = field(default_factory=list)
-    samples_pos: list[FloatArray] = field(default_factory=list)
-    samples_seg: list[int] = field(default_factory=list)
-    samples_rays: list[FloatArray] = field(default_factory=list)
+    track: TrajectoryRecorder = field(default_factory=TrajectoryRecorder)
+    """The UAV's samples in its episode (its own clock), for its Trajectory."""
     texts: list[str] = field(default_factory=list)
     set_current_wall_s: float = -math.inf
     upload_asked: int | None = None
@@ -270,8 +268,8 @@ class GroundStation:
                 u.rays_m = np.full(self.n_rays, msg.max_distance / 100.0)
             if 0 <= msg.id < len(u.rays_m):
                 u.rays_m[msg.id] = msg.current_distance / 100.0
-                if u.samples_t and int(msg.time_boot_ms) == round(u.samples_t[-1] * 1000.0) and not u.ended:
-                    u.samples_rays[-1][msg.id] = u.rays_m[msg.id]  # the reading of the sample's own time
+                if len(u.track) and int(msg.time_boot_ms) == round(u.track.time_s[-1] * 1000.0) and not u.ended:
+                    u.track.ray_dist_m[-1][msg.id] = u.rays_m[msg.id]  # the reading of the sample's own time
         elif t == "MISSION_CURRENT":
             u.mission_seq = int(msg.seq)
         elif t == "EXTENDED_SYS_STATE":
@@ -365,13 +363,10 @@ class GroundStation:
 
     def _sample(self, u: UavState) -> None:
         assert u.pos_ned_m is not None
-        if u.samples_t and u.time_s <= u.samples_t[-1]:
-            return  # a second reading of the same time (a stream asked for again answers at once)
-        u.samples_t.append(u.time_s)
-        u.samples_pos.append(u.pos_ned_m.copy())
-        u.samples_seg.append(int(self.course.next_index[u.index]))
+        # a second reading of the same time (a stream asked for again answers at once) is dropped
         rng = self.scn.sensors.rays.range_m
-        u.samples_rays.append(u.rays_m.copy() if u.rays_m is not None else np.full(self.n_rays, rng))
+        rays = u.rays_m if u.rays_m is not None else np.full(self.n_rays, rng)
+        u.track.record(u.time_s, u.pos_ned_m, int(self.course.next_index[u.index]), rays)
 
     def _sequence(self, now: float) -> None:
         """CourseProgress over the latest positions of the UAVs in their episode."""
@@ -387,8 +382,8 @@ class GroundStation:
             u = self.uavs[ev.uav]
             label = "goal" if ev.is_goal else f"checkpoint {ev.index + 1}"
             self.events.append(f"UAV {ev.uav + 1}: {label} at t={ev.time_s - (u.start_s or 0.0):.1f} s")
-            if u.samples_seg:
-                u.samples_seg[-1] = int(self.course.next_index[ev.uav])
+            if len(u.track):
+                u.track.segment[-1] = int(self.course.next_index[ev.uav])
             if not ev.is_goal:
                 self.link.send(ev.uav + 1, M.MAVLink_mission_set_current_message(ev.uav + 1, 1, ev.index + 1))
                 u.set_current_wall_s = now
@@ -427,27 +422,14 @@ class GroundStation:
         out = []
         targets = self.course.targets_ned_m
         for u in self.uavs:
-            if u.samples_t:
-                t = np.asarray(u.samples_t)
-                pos = np.stack(u.samples_pos)
-                seg = np.asarray(u.samples_seg, dtype=np.int64)
-                rays = np.stack(u.samples_rays)
-            else:
-                p = u.pos_ned_m if u.pos_ned_m is not None else np.zeros(3)
-                t, pos, seg = np.array([u.time_s]), p[None].copy(), np.zeros(1, dtype=np.int64)
-                rays = np.full((1, self.n_rays), self.scn.sensors.rays.range_m)
+            last = u.pos_ned_m if u.pos_ned_m is not None else np.zeros(3)
             out.append(
-                Trajectory(
-                    time_s=t,
-                    pos_m=pos,
-                    goal_m=targets[u.index, -1].copy(),
-                    segment=seg,
-                    outcome=u.outcome,
-                    ray_dist_m=rays,
-                    reached_time_s=tuple(self.course.reached_s[u.index]),
-                    collisions=u.collisions,
+                u.track.trajectory(
+                    targets[u.index, -1], u.outcome, self.course.reached_s[u.index], u.collisions,
+                    last_time_s=u.time_s, last_pos_m=last, ray_range_m=self.scn.sensors.rays.range_m,
+                    n_rays=self.n_rays,
                 )
-            )
+            )  # fmt: skip
         return out
 
     def rows(self) -> list[dict[str, Any]]:
