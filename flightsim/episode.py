@@ -3,8 +3,9 @@
 In-process simulation (:func:`flightsim.simulation.simulate`), the environments' evaluation and the
 MAVLink ground station all record :class:`Trajectory` objects, with :class:`EpisodeRecorder` (a
 swarm sampled at once: simulation, evaluation, P2D) or :class:`TrajectoryRecorder` (one UAV on its
-own clock: the ground station); :mod:`flightsim.metrics` turns them into the paper's metrics. The outcome names are defined here, once (:data:`OUTCOMES`); the
-environments map their own outcome codes onto them. Pure numpy.
+own clock: the ground station); :mod:`flightsim.metrics` turns them into the paper's metrics. The
+outcome names are defined here, once (:data:`OUTCOMES`); the environments map their own outcome
+codes onto them. Pure numpy.
 """
 
 from __future__ import annotations

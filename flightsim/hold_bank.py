@@ -56,19 +56,26 @@ def _py_min(a: float, b: float) -> float:
 
 
 @numba.njit(cache=True, nogil=True)
-def _rate_pid(prm: FloatArray, state: FloatArray, k: int, error: float, rate: float, dt_s: float,
-              positive_dt: bool) -> float:  # fmt: skip
-    """AttitudeSpeedHold.update_values' inlined PID.update with a measured rate (roll, pitch)."""
-    d = -prm[k, KD] * rate
+def _pid_output(prm: FloatArray, state: FloatArray, k: int, error: float, d: float, dt_s: float,
+                positive_dt: bool) -> float:  # fmt: skip
+    """The PID's shared part: proportional + integral (anti-wind-up, clamped) + the derivative term d."""
     pe = prm[k, KP] * error
     integral = state[k, 0]
     u = pe + integral + d
     if not ((u >= prm[k, OUT_MAX] and error > 0.0) or (u <= prm[k, OUT_MIN] and error < 0.0)) and positive_dt:
         integral = _py_min(prm[k, I_MAX], _py_max(prm[k, I_MIN], integral + prm[k, KI] * error * dt_s))
         state[k, 0] = integral
+    return _py_min(prm[k, OUT_MAX], _py_max(prm[k, OUT_MIN], pe + integral + d))
+
+
+@numba.njit(cache=True, nogil=True)
+def _rate_pid(prm: FloatArray, state: FloatArray, k: int, error: float, rate: float, dt_s: float,
+              positive_dt: bool) -> float:  # fmt: skip
+    """AttitudeSpeedHold.update_values' inlined PID.update with a measured rate (roll, pitch)."""
+    out = _pid_output(prm, state, k, error, -prm[k, KD] * rate, dt_s, positive_dt)
     state[k, 1] = error
     state[k, 2] = 1.0
-    return _py_min(prm[k, OUT_MAX], _py_max(prm[k, OUT_MIN], pe + integral + d))
+    return out
 
 
 @numba.njit(cache=True, nogil=True)
@@ -77,13 +84,7 @@ def _error_pid(prm: FloatArray, state: FloatArray, k: int, error: float, dt_s: f
     d = prm[k, KD] * (error - state[k, 1]) / dt_s if state[k, 2] != 0.0 and positive_dt else 0.0
     state[k, 1] = error
     state[k, 2] = 1.0
-    pe = prm[k, KP] * error
-    integral = state[k, 0]
-    u = pe + integral + d
-    if not ((u >= prm[k, OUT_MAX] and error > 0.0) or (u <= prm[k, OUT_MIN] and error < 0.0)) and positive_dt:
-        integral = _py_min(prm[k, I_MAX], _py_max(prm[k, I_MIN], integral + prm[k, KI] * error * dt_s))
-        state[k, 0] = integral
-    return _py_min(prm[k, OUT_MAX], _py_max(prm[k, OUT_MIN], pe + integral + d))
+    return _pid_output(prm, state, k, error, d, dt_s, positive_dt)
 
 
 @numba.njit(cache=True, nogil=True)

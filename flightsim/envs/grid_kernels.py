@@ -22,6 +22,40 @@ _MOVES = np.array([[-1, 0], [1, 0], [0, -1], [0, 1], [-1, -1], [-1, 1], [1, -1],
 """(8, 2) grid moves (d_row, d_col): the 4 straight ones first, then the diagonals (the kernels' move order)."""
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _move_step(occ: NDArray[np.bool_], r: int, c: int, m: int) -> float:
+    """Length (cells) of move m from (r, c): 1 or sqrt(2); 0.0 where it leaves the grid, enters an
+    obstacle or cuts the corner of one (a diagonal needs both cells beside it free)."""
+    h, w = occ.shape
+    dr, dc = _MOVES[m, 0], _MOVES[m, 1]
+    rr, cc = r + dr, c + dc
+    if rr < 0 or rr >= h or cc < 0 or cc >= w or occ[rr, cc]:
+        return 0.0
+    if m >= 4:
+        if occ[r + dr, c] or occ[r, c + dc]:
+            return 0.0
+        return SQRT2
+    return 1.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _best_move(field: NDArray[np.float64], occ: NDArray[np.bool_], cost: NDArray[np.float64], r: int, c: int,
+               diagonal: bool) -> tuple[int, int]:  # fmt: skip
+    """The neighbour of (r, c) with the least field + step * cost (the next cell down a
+    :func:`distance_field_fast` field), or (-1, -1) if none is reachable; ties: the first in _MOVES."""
+    best = np.inf
+    br, bc = -1, -1
+    for m in range(8 if diagonal else 4):
+        step = _move_step(occ, r, c, m)
+        if step == 0.0:
+            continue
+        rr, cc = r + _MOVES[m, 0], c + _MOVES[m, 1]
+        v = field[rr, cc] + step * cost[rr, cc]
+        if v < best:
+            best, br, bc = v, rr, cc
+    return br, bc
+
+
 @numba.njit(cache=True, nogil=True)
 def _push(keys: NDArray[np.float64], vals: NDArray[np.int64], n: int, key: float, val: int) -> int:
     """Binary min-heap in arrays: insert (key, val) at size n; returns the new size."""
@@ -80,15 +114,10 @@ def _field(occ: NDArray[np.bool_], gr: int, gc: int, cost: NDArray[np.float64], 
         # reverse search: the forward move (r', c') -> (r, c) costs step * cost[r, c]
         k = cost[r, c]
         for m in range(8 if diagonal else 4):
-            dr, dc = _MOVES[m, 0], _MOVES[m, 1]
-            rr, cc = r + dr, c + dc
-            if rr < 0 or rr >= h or cc < 0 or cc >= w or occ[rr, cc]:
+            step = _move_step(occ, r, c, m)
+            if step == 0.0:
                 continue
-            step = 1.0
-            if m >= 4:
-                if occ[r + dr, c] or occ[r, c + dc]:
-                    continue
-                step = SQRT2
+            rr, cc = r + _MOVES[m, 0], c + _MOVES[m, 1]
             nd = d + step * k
             if nd < dist[rr, cc]:
                 dist[rr, cc] = nd
@@ -127,21 +156,7 @@ def _descend(field: NDArray[np.float64], occ: NDArray[np.bool_], cost: NDArray[n
     out[0, 0], out[0, 1] = r, c
     n = 1
     while field[r, c] > 0.0 and n < h * w:
-        best = np.inf
-        br, bc = -1, -1
-        for m in range(8 if diagonal else 4):
-            dr, dc = _MOVES[m, 0], _MOVES[m, 1]
-            rr, cc = r + dr, c + dc
-            if rr < 0 or rr >= h or cc < 0 or cc >= w or occ[rr, cc]:
-                continue
-            step = 1.0
-            if m >= 4:
-                if occ[r + dr, c] or occ[r, c + dc]:
-                    continue
-                step = SQRT2
-            v = field[rr, cc] + step * cost[rr, cc]
-            if v < best:
-                best, br, bc = v, rr, cc
+        br, bc = _best_move(field, occ, cost, r, c, diagonal)
         if br < 0:
             break
         r, c = br, bc
@@ -268,28 +283,12 @@ def _route_next(occ: NDArray[np.bool_], field: NDArray[np.float64], cost: NDArra
     nxt = np.arange(hp * wp).astype(np.int64)  # padded flat index -> next cell (itself by default)
     for r in range(h):
         for c in range(w):
-            f0 = field[r, c]
-            if occ[r, c] or not np.isfinite(f0):
+            # the goal (field 0), obstacles and unreachable cells stay where they are
+            if occ[r, c] or not 0.0 < field[r, c] < np.inf:
                 continue
-            best = np.inf
-            bi = -1
-            for m in range(8):
-                dr, dc = _MOVES[m, 0], _MOVES[m, 1]
-                rr, cc = r + dr, c + dc
-                if rr < 0 or rr >= h or cc < 0 or cc >= w or occ[rr, cc]:
-                    continue
-                step = 1.0
-                if m >= 4:
-                    if occ[r + dr, c] or occ[r, c + dc]:
-                        continue
-                    step = SQRT2
-                if not field[rr, cc] < f0:
-                    continue
-                v = field[rr, cc] + step * cost[rr, cc]
-                if v < best:
-                    best, bi = v, (rr + 1) * wp + cc + 1
-            if bi >= 0:
-                nxt[(r + 1) * wp + c + 1] = bi
+            br, bc = _best_move(field, occ, cost, r, c, True)
+            if br >= 0:
+                nxt[(r + 1) * wp + c + 1] = (br + 1) * wp + bc + 1
     out = np.empty(hp * wp, dtype=np.int32)
     for i in range(hp * wp):
         j = i
@@ -302,9 +301,7 @@ def _route_next(occ: NDArray[np.bool_], field: NDArray[np.float64], cost: NDArra
 def route_next(occupied: NDArray[np.bool_], field: NDArray[np.float64], cell_cost: NDArray[np.float64],
                steps: int) -> NDArray[np.int32]:  # fmt: skip
     """((H + 2) * (W + 2),) flat index, on the grid padded by one cell, of the cell ``steps`` moves down
-    ``field`` (a :func:`distance_field_fast` field with ``cell_cost``) from every cell: each move to the
-    neighbour with the least step cost + field among those with a lower field value (diagonals only
-    between two free cells, as :func:`descend_path`). Goal, occupied, unreachable and padding cells
-    map to themselves."""
+    ``field`` (a :func:`distance_field_fast` field with ``cell_cost``) from every cell, each move as
+    :func:`descend_path` makes it. Goal, occupied, unreachable and padding cells map to themselves."""
     return np.asarray(_route_next(np.ascontiguousarray(occupied, dtype=np.bool_), np.ascontiguousarray(field),
                                   np.ascontiguousarray(cell_cost, dtype=np.float64), int(steps)))  # fmt: skip

@@ -39,10 +39,12 @@ larger world extent), ``speed_fwd``, ``speed_right`` (= [speed / max speed, 0]),
 - ``vel_north``, ``vel_east``: velocity divided by the maximum speed (max_speed_m_s with the speed
   action, so their norm is the normalised speed; the constant speed without it: (cos psi, sin psi)).
 - with ``obs_route`` (the preset's default), ``route_north``, ``route_east``: unit vector from the
-  UAV towards the cell ``route_lookahead_cells`` steepest-descent moves past the cell its shortest
-  grid path runs through (the goal itself once that is the goal's cell; zero if unreachable), and
-  ``route_dist``: that path's length divided by north + east extent, clipped to [0, 1]. The
-  planner's next waypoint; without it (``obs_route=False``) the observation is the paper's.
+  UAV towards the centre of the cell ``route_lookahead_cells`` moves along the route from the UAV's
+  cell (the goal itself once that is the goal's cell; zero if unreachable); the route descends a
+  Dijkstra field in which cells beside obstacles cost :data:`ROUTE_WALL_COST`, so it keeps to the
+  middle of passages. ``route_dist``: the shortest path's length (the progress potential) divided
+  by north + east extent, clipped to [0, 1]. The planner's next waypoint; without it
+  (``obs_route=False``) the observation is the paper's.
 
 Reward (per UAV, per step it flies): ``reward_step`` + ``reward_progress_per_m`` * (decrease of the
 shortest-path distance to the goal, m) + ``reward_clearance`` * (change of the normalised clearance
@@ -81,7 +83,7 @@ from pettingzoo import ParallelEnv
 from flightsim.envs.api import BatchStep, SpaceSpec
 from flightsim.envs.astar import distance_field
 from flightsim.envs.grid_kernels import distance_field_fast, distance_table_fast, geodesic_potential, route_next
-from flightsim.envs.p2d_maps import GridFrame, MapLayout, paper_map_layout, reference_path, scenario_toml
+from flightsim.envs.p2d_maps import GridFrame, MapLayout, _dilate, paper_map_layout, reference_path, scenario_toml
 from flightsim.envs.p2d_worlds import WorldParams, WorldStream, default_world_params
 from flightsim.episode import EpisodeRecorder, Outcome, Trajectory
 from flightsim.presets import build, read_toml
@@ -142,11 +144,11 @@ class P2DParams:
     the world frame, north up, as the paper (False)."""
     obs_route: bool
     """Add the planner's route to the observation (``route_north``, ``route_east``: unit vector along
-    the shortest grid path, ``route_dist``: its length over the world's perimeter / 2): what a
-    ground station that knows the map uplinks as the next waypoint. False: the paper's local grid,
-    target and velocity only (the form the map-1 policies shipped before issue 15 fly)."""
+    a wall-averse grid route to the goal, ``route_dist``: the shortest path's length over north +
+    east extent): what a ground station that knows the map uplinks as the next waypoint. False: the
+    paper's local grid, target and velocity only (the form the map-1 policies shipped before issue 15 fly)."""
     route_lookahead_cells: int
-    """The route vector points at the cell this many steepest-descent moves past the nearest path cell
+    """The route vector points at the centre of the cell this many route moves on from the UAV's cell
     (larger: smoother, cuts corners more)."""
     reward_collision: float
     """Reward on the step a UAV crashes (negative)."""
@@ -366,12 +368,8 @@ def _route_table(occupied: NDArray[np.bool_], goal_cells: NDArray[np.int64], ste
     The route field is the grid's Dijkstra field with :data:`ROUTE_WALL_COST` on cells beside
     obstacles (:func:`flightsim.envs.grid_kernels.route_next` walks it).
     """
-    h, w = occupied.shape
-    near = np.pad(occupied, 1, constant_values=True)
-    wall = np.zeros((h, w), dtype=bool)
-    for dr in (-1, 0, 1):
-        for dc in (-1, 0, 1):
-            wall |= near[1 + dr : 1 + dr + h, 1 + dc : 1 + dc + w]
+    # cells within one cell of an obstacle or the world's edge
+    wall = _dilate(np.pad(occupied, 1, constant_values=True), 1)[1:-1, 1:-1]
     cost = np.where(wall, ROUTE_WALL_COST, 1.0)
     return np.stack([
         route_next(occupied, distance_field_fast(occupied, (int(gc[0]), int(gc[1])), cell_cost=cost), cost, steps)
@@ -604,7 +602,6 @@ class _Engine:
         self.offsets_m = np.stack([(half - rr) * p.obs_cell_m, (cc - half) * p.obs_cell_m], axis=-1).reshape(-1, 2)
         self.offset_bearing = np.arctan2(self.offsets_m[:, 1], self.offsets_m[:, 0])
         self.offset_is_centre = np.all(self.offsets_m == 0.0, axis=1)
-        self.obs_route = p.obs_route
         self.obs_dim = g * g + 4 + (3 if p.obs_route else 0)
         self.pair_reach_m = p.obs_range_m + half * p.obs_cell_m * math.sqrt(2.0) + 1e-9
         self.max_turn_rad = math.radians(p.max_turn_deg)
@@ -941,7 +938,8 @@ class _Engine:
 
 def _spaces(engine: _Engine, discrete: bool, n_choices: int) -> tuple[gymnasium.spaces.Box, gymnasium.spaces.Space]:
     g2 = engine.p.obs_grid_size**2
-    low = np.concatenate([np.zeros(g2), -np.ones(4), [-1.0, -1.0, 0.0] if engine.obs_route else []]).astype(np.float32)
+    route_low = [-1.0, -1.0, 0.0] if engine.p.obs_route else []
+    low = np.concatenate([np.zeros(g2), -np.ones(4), route_low]).astype(np.float32)
     obs_space = gymnasium.spaces.Box(low=low, high=np.ones(engine.obs_dim, dtype=np.float32), dtype=np.float32)
     k = 2 if engine.speed_action else 1
     act_space: gymnasium.spaces.Space
@@ -968,7 +966,7 @@ def _spec(engine: _Engine, discrete: bool, n_choices: int) -> SpaceSpec:
     body = engine.p.obs_body_frame
     names = tuple(f"grid_r{r}_c{c}" for r in range(g) for c in range(g))
     names += BODY_NAMES if body else ("target_north", "target_east", "vel_north", "vel_east")
-    if engine.obs_route:
+    if engine.p.obs_route:
         names += BODY_ROUTE_NAMES if body else ROUTE_NAMES
     k = 2 if engine.speed_action else 1
     return SpaceSpec(
