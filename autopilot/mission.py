@@ -24,6 +24,13 @@ a repeated count from it) gets the final ACCEPTED again every RETRY_S, ACK_REPEA
 a mission message other than an item (a re-sent item of that upload is a duplicate): MAVSDK does not
 re-send the last item when that ACK is lost, it waits and times out (PX4 loses such uploads too). On a
 clean link nothing is repeated.
+
+Downloads: a MISSION_REQUEST_LIST is answered with MISSION_COUNT, except a repeat from the same client
+for the same type within RETRY_S of our count with nothing else from it in between (a duplicated
+datagram, or a client retry queued behind the first while we were slow): MAVSDK (to 3.x) resets its
+download to item 0 on every MISSION_COUNT without dropping the items it already has, so a second count
+that crosses its first item request makes it return the first waypoint twice. A retry after a lost
+count comes later than RETRY_S (MAVSDK waits 0.5 s) and is answered.
 """
 
 from __future__ import annotations
@@ -239,6 +246,9 @@ class MissionProtocol:
         """Clients whose link lost or duplicated a transfer's messages (module docstring)."""
         self._ack_repeat: tuple[Callable[[Any], None], tuple[int, int], int, float, int] | None = None
         """(send, peer, mission type, next time, repeats left) of a final ACK being repeated."""
+        self._count_sent: tuple[tuple[int, int], int, float] | None = None
+        """(peer, mission type, wall time) of the last MISSION_COUNT answering a request list, until that
+        client sends anything else."""
         self._last_upload: tuple[tuple[int, int], int, int] | None = None
         """(peer, last seq, mission type) of the upload completed last: a re-sent last item is ACKed again,
         an earlier one is ignored."""
@@ -294,6 +304,12 @@ class MissionProtocol:
         moved_on = t.startswith("MISSION_") and t not in ("MISSION_ITEM", "MISSION_ITEM_INT")  # not a re-sent item
         if self._ack_repeat is not None and self._ack_repeat[1] == peer and moved_on:
             self._ack_repeat = None  # the client moved on: it has our ACK
+        last_count = self._count_sent
+        repeat_list = (t == "MISSION_REQUEST_LIST" and last_count is not None and last_count[:2] == (peer, mtype)
+                       and time.monotonic() - last_count[2] < RETRY_S)  # fmt: skip
+        from_counted = last_count is not None and last_count[0] == peer
+        if from_counted and t.startswith("MISSION_") and t != "MISSION_REQUEST_LIST":
+            self._count_sent = None  # the client sent something after our count
         if t == "MISSION_COUNT":
             if plan is None:
                 result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
@@ -372,8 +388,12 @@ class MissionProtocol:
                 self._request()
             return True
         if t == "MISSION_REQUEST_LIST":
+            if repeat_list:
+                log.debug("repeated MISSION_REQUEST_LIST from %s within %.2f s of our count: ignored", peer, RETRY_S)
+                return True
             n = len(plan.get_items()) if plan is not None else 0
             send(M.MAVLink_mission_count_message(peer[0], peer[1], n, mtype))
+            self._count_sent = (peer, mtype, time.monotonic())
             return True
         if t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
             items = plan.get_items() if plan is not None else []

@@ -180,3 +180,32 @@ def test_a_duplicate_of_the_last_item_does_not_stop_the_ack_repeats(clock: Clock
     clock.t += 0.26
     proto.tick()
     assert _kinds(sent) == [f"ACK{M.MAV_MISSION_ACCEPTED}"] * 2
+
+
+def _request_list() -> Any:
+    return _from(M.MAVLink_mission_request_list_message(1, 1, 0))
+
+
+def _request_item(seq: int) -> Any:
+    return _from(M.MAVLink_mission_request_int_message(1, 1, seq, 0))
+
+
+def test_a_repeated_request_list_right_after_our_count_is_not_answered_twice(clock: Clock) -> None:
+    # MAVSDK resets its download on every MISSION_COUNT without dropping the items it has: a second
+    # count crossing its request for item 0 made it return the first waypoint twice
+    proto, store = _proto()
+    store[:] = [mission.MissionItem.from_msg(_item(k)) for k in range(3)]
+    sent: list[Any] = []
+    proto.handle(_request_list(), sent.append)
+    clock.t += 0.05
+    proto.handle(_request_list(), sent.append)  # a duplicate, or a retry queued behind the first
+    assert _kinds(sent) == ["MISSION_COUNT"]
+    proto.handle(_request_item(0), sent.append)
+    assert _kinds(sent) == ["MISSION_COUNT", "MISSION_ITEM_INT"] and sent[1].seq == 0
+    # once the client moved on, a request list is a new download, however soon
+    proto.handle(_request_list(), sent.append)
+    assert _kinds(sent)[-1] == "MISSION_COUNT"
+    # a retry after a lost count comes later than RETRY_S: answered
+    clock.t += mission.RETRY_S + 0.01
+    proto.handle(_request_list(), sent.append)
+    assert _kinds(sent).count("MISSION_COUNT") == 3 and sent[-1].count == 3

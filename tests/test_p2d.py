@@ -36,7 +36,9 @@ from flightsim.scenario import Scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 MAP = ROOT / "scenarios" / "p2d"
-QUIET: dict[str, Any] = {"start_jitter_m": 0.0, "heading_jitter_deg": 0.0}
+# no start jitter; no neighbour slots, so the route stays the observation's last three values
+# (test_neighbour_observation checks the preset's neighbour slots)
+QUIET: dict[str, Any] = {"start_jitter_m": 0.0, "heading_jitter_deg": 0.0, "obs_neighbours": 0}
 ONLY_TERMINAL: dict[str, Any] = {**QUIET, "reward_progress_per_m": 0.0, "reward_clearance": 0.0, "reward_turn": 0.0}
 
 
@@ -156,6 +158,42 @@ def test_observation_on_a_hand_built_map() -> None:
     assert b1[g * g : g * g + 4] == pytest.approx([6.0 / 9.0, 4.0 / 9.0, 1.0, 0.0], abs=1e-6)
     # UAV 0 heads north: its own frame is the world frame
     assert np.array_equal(b_obs["uav_0"][: g * g + 2], o[: g * g + 2])
+
+
+def test_neighbour_observation() -> None:
+    # UAV 0 at (4.5, 4.5) heading north, UAV 1 at (4.5, 2.5) heading east, UAV 2 at (0.5, 0.5) beyond
+    # UAV 0's range; all at 0.5 m/s
+    scn = tiny(OPEN9, [(4.5, 4.5, 0.0), (4.5, 2.5, 90.0), (0.5, 0.5, 0.0)], [(8.5, 8.5), (0.5, 8.5), (8.5, 0.5)])
+    over = {**QUIET, "obs_neighbours": 2, "neighbour_range_m": 5.0}
+    env = P2DParallelEnv(scn, **over)
+    k = 2 * p2d_mod.NEIGHBOUR_WIDTH
+    assert env.spec.obs_names[-k:] == p2d_mod.neighbour_names(2, True)
+    assert env.spec.obs_dim == env.params.obs_grid_size ** 2 + 4 + 3 + k
+    obs, _ = env.reset(seed=0)
+    n1 = obs["uav_1"][-k:].reshape(2, -1)
+    # UAV 1 (heading east) has UAV 0 2 m dead ahead; UAV 0 flies north (to its left) while it flies
+    # east: relative velocity (0.5, -0.5) north/east m/s = [-0.5, -0.5] forward/right m/s, over 2 x 0.5;
+    # UAV 2 (also flying north) is sqrt(16 + 4) = 4.47 m away, 4 m south and 2 m west: behind and to the
+    # right of a UAV heading east, [-2, 4] m forward/right
+    assert n1[0] == pytest.approx([2.0 / 5.0, 0.0, -0.5, -0.5, 1.0], abs=1e-6)
+    assert n1[1] == pytest.approx([-2.0 / 5.0, 4.0 / 5.0, -0.5, -0.5, 1.0], abs=1e-6)
+    # UAV 0 (heading north, its frame is the world's) sees UAV 1 2 m to its left; UAV 2 at 5.66 m is
+    # out of range: an empty slot
+    n0 = obs["uav_0"][-k:].reshape(2, -1)
+    assert n0[0] == pytest.approx([0.0, -2.0 / 5.0, -0.5, 0.5, 1.0], abs=1e-6)
+    assert np.all(n0[1] == 0.0)
+    assert env.observation_space("uav_0").contains(obs["uav_0"])
+    # the world frame: [north, east]
+    world = P2DParallelEnv(scn, **over, obs_body_frame=False)
+    w_obs, _ = world.reset(seed=0)
+    assert world.spec.obs_names[-k:] == p2d_mod.neighbour_names(2, False)
+    assert w_obs["uav_1"][-k:][:5] == pytest.approx([0.0, 2.0 / 5.0, 0.5, -0.5, 1.0], abs=1e-6)
+    assert p2d_mod.env_options_for(env.spec)["obs_neighbours"] == 2
+    assert p2d_mod.env_options_for(P2DParallelEnv(scn, **QUIET).spec)["obs_neighbours"] == 0
+    # a UAV that ended leaves the others' slots
+    obs, *_ = env.step({"uav_0": np.zeros(2, np.float32), "uav_1": np.zeros(2, np.float32),
+                        "uav_2": np.zeros(2, np.float32)})  # fmt: skip
+    assert obs["uav_1"][-k:][4] == 1.0
 
 
 # a wall across the map (north 4..5 m) with a 3-cell gap at its eastern end (east 6..9 m)
@@ -389,11 +427,12 @@ def test_heading_only_form_flies_the_scenario_speed() -> None:
     with pytest.raises(ValueError, match="action of 2 value"):
         env.step({"uav_0": np.zeros(2, np.float32)})
     assert p2d_mod.env_options_for(env.spec) == {
-        "discrete": False, "speed_action": False, "obs_route": True, "obs_body_frame": True
+        "discrete": False, "speed_action": False, "obs_route": True, "obs_body_frame": True, "obs_neighbours": 0
     }
     speed = P2DParallelEnv(tiny(OPEN9, [(1.5, 4.5, 0.0)], [(8.5, 8.5)]), discrete=True, n_choices=3)
     assert p2d_mod.env_options_for(speed.spec) == {
-        "discrete": True, "speed_action": True, "obs_route": True, "obs_body_frame": True, "n_choices": 3
+        "discrete": True, "speed_action": True, "obs_route": True, "obs_body_frame": True, "obs_neighbours": 3,
+        "n_choices": 3,
     }
     with pytest.raises(ValueError, match="not a P2D action spec"):
         p2d_mod.env_options_for({"act_dim": 3})

@@ -21,7 +21,8 @@ episode; ``worlds='procedural'`` draws a new world (obstacles, swarm size, start
 N is the largest swarm size and the UAVs beyond a world's swarm never fly (``active`` False from
 the start, zero observations, outcome 0).
 
-Observation (per UAV, float32, length ``G*G + 4`` with G = ``obs_grid_size``, ``+ 3`` with ``obs_route``),
+Observation (per UAV, float32, length ``G*G + 4`` with G = ``obs_grid_size``, ``+ 3`` with ``obs_route``,
+``+ 5 K`` with ``obs_neighbours = K``),
 described in the world frame (``obs_body_frame=False``, the paper's). With ``obs_body_frame`` (the
 preset's default) the same quantities are in the UAV's frame: the grid's row 0 lies farthest ahead
 and column 0 farthest left; ``target_fwd``, ``target_right`` (goal minus position, divided by the
@@ -45,6 +46,11 @@ larger world extent), ``speed_fwd``, ``speed_right`` (= [speed / max speed, 0]),
   middle of passages. ``route_dist``: the shortest path's length (the progress potential) divided
   by north + east extent, clipped to [0, 1]. The planner's next waypoint; without it
   (``obs_route=False``) the observation is the paper's.
+- with ``obs_neighbours = K > 0`` (the preset's default), K slots for the nearest other UAVs still
+  flying within ``neighbour_range_m``, nearest first: ``nbr{i}_north``, ``nbr{i}_east`` (their
+  position minus ours over the range), ``nbr{i}_vnorth``, ``nbr{i}_veast`` (their velocity minus
+  ours over twice the maximum speed), ``nbr{i}_seen`` (1; an empty slot is all 0); in the UAV's
+  frame ``nbr{i}_fwd``, ``_right``, ``_vfwd``, ``_vright``, ``_seen``.
 
 Reward (per UAV, per step it flies): ``reward_step`` + ``reward_progress_per_m`` * (decrease of the
 shortest-path distance to the goal, m) + ``reward_clearance`` * (change of the normalised clearance
@@ -147,6 +153,15 @@ class P2DParams:
     a wall-averse grid route to the goal, ``route_dist``: the shortest path's length over north +
     east extent): what a ground station that knows the map uplinks as the next waypoint. False: the
     paper's local grid, target and velocity only (the form the map-1 policies shipped before issue 15 fly)."""
+    obs_neighbours: int
+    """K: observe the K nearest other UAVs still flying within ``neighbour_range_m`` (nearest first),
+    5 values each: relative position (theirs minus ours) over the range, relative velocity over twice
+    the maximum speed (both in the UAV's frame with ``obs_body_frame``, else [north, east]) and 1 (0
+    for an empty slot, whose other values are 0). The grid shows where the other UAVs are but not
+    where they are going; two UAVs merging onto one route cannot tell who yields without it. 0: none
+    (the form the policies before it fly)."""
+    neighbour_range_m: float
+    """Range of the neighbour observation, metres."""
     route_lookahead_cells: int
     """The route vector points at the centre of the cell this many route moves on from the UAV's cell
     (larger: smoother, cuts corners more)."""
@@ -199,6 +214,10 @@ class P2DParams:
         """Raise ValueError on values outside their meaningful range."""
         if not 0.0 < self.max_turn_deg <= 180.0:
             raise ValueError(f"max_turn_deg must be in (0, 180], got {self.max_turn_deg}")
+        if self.obs_neighbours < 0:
+            raise ValueError(f"obs_neighbours must be >= 0, got {self.obs_neighbours}")
+        if self.neighbour_range_m <= 0.0:
+            raise ValueError(f"neighbour_range_m must be positive, got {self.neighbour_range_m}")
         if self.route_lookahead_cells < 0:
             raise ValueError(f"route_lookahead_cells must be >= 0, got {self.route_lookahead_cells}")
         if self.obs_grid_size < 1 or self.obs_grid_size % 2 == 0:
@@ -602,7 +621,7 @@ class _Engine:
         self.offsets_m = np.stack([(half - rr) * p.obs_cell_m, (cc - half) * p.obs_cell_m], axis=-1).reshape(-1, 2)
         self.offset_bearing = np.arctan2(self.offsets_m[:, 1], self.offsets_m[:, 0])
         self.offset_is_centre = np.all(self.offsets_m == 0.0, axis=1)
-        self.obs_dim = g * g + 4 + (3 if p.obs_route else 0)
+        self.obs_dim = g * g + 4 + (3 if p.obs_route else 0) + NEIGHBOUR_WIDTH * p.obs_neighbours
         self.pair_reach_m = p.obs_range_m + half * p.obs_cell_m * math.sqrt(2.0) + 1e-9
         self.max_turn_rad = math.radians(p.max_turn_deg)
         self.speed_action = p.speed_action
@@ -751,6 +770,8 @@ class _Engine:
             if p.obs_body_frame:
                 route[..., :2] = self._to_body(route[..., :2], cos_h, sin_h)
             parts.append(route)
+        if p.obs_neighbours:
+            parts.append(self._neighbour_obs(pos, heading, active, idx, cos_h, sin_h))
         out = np.concatenate(parts, axis=-1).astype(np.float32)
         if self.streams is not None:
             out[~self.present[idx]] = 0.0
@@ -761,6 +782,38 @@ class _Engine:
         """(..., 2) [north, east] -> [forward, right] for headings with these cos / sin (...)."""
         n, e = v_ne[..., 0], v_ne[..., 1]
         return np.stack([n * cos_h + e * sin_h, -n * sin_h + e * cos_h], axis=-1)
+
+    def _neighbour_obs(self, pos: F64, heading: F64, active: NDArray[np.bool_], idx: NDArray[np.int64] | slice,
+                       cos_h: F64, sin_h: F64) -> F64:  # fmt: skip
+        """(b, N, 5 K) the K nearest other flying UAVs within neighbour_range_m, nearest first: relative
+        position / range, relative velocity / (2 max speed) (the UAV's frame with obs_body_frame), 1;
+        empty slots all 0."""
+        p = self.p
+        k = p.obs_neighbours
+        b, n = pos.shape[:2]
+        out = np.zeros((b, n, k, NEIGHBOUR_WIDTH))
+        if n > 1:
+            speed = self.speed[idx] if self.speed_action else self.airspeed[idx][:, None] * np.ones(n)
+            vel = np.stack([np.cos(heading), np.sin(heading)], axis=-1) * speed[..., None]
+            rel = pos[:, None, :, :] - pos[:, :, None, :]  # (b, i, j, 2): p_j - p_i
+            rvel = vel[:, None, :, :] - vel[:, :, None, :]
+            d = np.sqrt(rel[..., 0] ** 2 + rel[..., 1] ** 2)
+            valid = active[:, None, :] & self.not_self[None] & (d < p.neighbour_range_m)
+            key = np.where(valid, d, np.inf)
+            m = min(k, n - 1)
+            order = np.argsort(key, axis=2, kind="stable")[..., :m]  # (b, i, m)
+            seen = np.take_along_axis(valid, order, axis=2)
+            rp = np.take_along_axis(rel, order[..., None], axis=2)
+            rv = np.take_along_axis(rvel, order[..., None], axis=2)
+            if p.obs_body_frame:
+                rp = self._to_body(rp, cos_h[..., None], sin_h[..., None])
+                rv = self._to_body(rv, cos_h[..., None], sin_h[..., None])
+            out[:, :, :m, 0:2] = rp / p.neighbour_range_m
+            out[:, :, :m, 2:4] = np.clip(rv / (2.0 * p.max_speed_m_s), -1.0, 1.0)
+            out[:, :, :m, 4] = 1.0
+            out[:, :, :m] *= seen[..., None]
+        out[~active] = 0.0
+        return out.reshape(b, n, k * NEIGHBOUR_WIDTH)
 
     def _route_obs(self, pos: F64, idx: NDArray[np.int64] | slice) -> F64:
         """(b, N, 3) route_north, route_east (unit vector towards the look-ahead cell of the route from
@@ -939,7 +992,8 @@ class _Engine:
 def _spaces(engine: _Engine, discrete: bool, n_choices: int) -> tuple[gymnasium.spaces.Box, gymnasium.spaces.Space]:
     g2 = engine.p.obs_grid_size**2
     route_low = [-1.0, -1.0, 0.0] if engine.p.obs_route else []
-    low = np.concatenate([np.zeros(g2), -np.ones(4), route_low]).astype(np.float32)
+    nbr_low = [-1.0, -1.0, -1.0, -1.0, 0.0] * engine.p.obs_neighbours
+    low = np.concatenate([np.zeros(g2), -np.ones(4), route_low, nbr_low]).astype(np.float32)
     obs_space = gymnasium.spaces.Box(low=low, high=np.ones(engine.obs_dim, dtype=np.float32), dtype=np.float32)
     k = 2 if engine.speed_action else 1
     act_space: gymnasium.spaces.Space
@@ -957,6 +1011,17 @@ BODY_NAMES: tuple[str, ...] = ("target_fwd", "target_right", "speed_fwd", "speed
 BODY_ROUTE_NAMES: tuple[str, ...] = ("route_fwd", "route_right", "route_dist")
 """Names of the route components in the UAV's frame."""
 
+NEIGHBOUR_WIDTH = 5
+"""Values per observed neighbour (``obs_neighbours``)."""
+
+
+def neighbour_names(k: int, body: bool) -> tuple[str, ...]:
+    """Observation names of K neighbour slots: ``nbr{i}_fwd, _right, _vfwd, _vright, _seen`` in the
+    UAV's frame, ``nbr{i}_north, _east, _vnorth, _veast, _seen`` in the world frame."""
+    comps = ("fwd", "right", "vfwd", "vright", "seen") if body else ("north", "east", "vnorth", "veast", "seen")
+    return tuple(f"nbr{i}_{c}" for i in range(k) for c in comps)
+
+
 ACT_NAMES: tuple[str, ...] = ("heading_change", "speed_change")
 """Names of the action components (the speed action has both, the heading-only form the first)."""
 
@@ -968,6 +1033,7 @@ def _spec(engine: _Engine, discrete: bool, n_choices: int) -> SpaceSpec:
     names += BODY_NAMES if body else ("target_north", "target_east", "vel_north", "vel_east")
     if engine.p.obs_route:
         names += BODY_ROUTE_NAMES if body else ROUTE_NAMES
+    names += neighbour_names(engine.p.obs_neighbours, body)
     k = 2 if engine.speed_action else 1
     return SpaceSpec(
         env="p2d",
@@ -983,10 +1049,11 @@ def _spec(engine: _Engine, discrete: bool, n_choices: int) -> SpaceSpec:
 def env_options_for(spec: Mapping[str, Any] | SpaceSpec) -> dict[str, Any]:
     """The P2D options that give a policy's spec (a SpaceSpec or its dict, e.g. a sidecar's "spec").
 
-    ``{"discrete", "n_choices" (discrete only), "speed_action", "obs_route"}``: a policy whose
-    actions are [heading change, speed change] flies the speed action, one with a heading change
-    only the heading-only form (the map-1 policies shipped before issue 15); one whose observation
-    names include ``route_north`` observes the route.
+    ``{"discrete", "n_choices" (discrete only), "speed_action", "obs_route", "obs_body_frame",
+    "obs_neighbours"}``: a policy whose actions are [heading change, speed change] flies the speed
+    action, one with a heading change only the heading-only form (the map-1 policies shipped before
+    issue 15); one whose observation names include ``route_north`` / ``route_fwd`` observes the
+    route, ``target_fwd`` the UAV's frame, and ``nbr{i}_seen`` for i < K its K nearest neighbours.
     """
     d = dict(spec) if isinstance(spec, Mapping) else dataclasses.asdict(spec)
     names = tuple(d.get("act_names") or ())
@@ -998,6 +1065,7 @@ def env_options_for(spec: Mapping[str, Any] | SpaceSpec) -> dict[str, Any]:
     obs_names = tuple(d.get("obs_names") or ())
     out["obs_route"] = bool({ROUTE_NAMES[0], BODY_ROUTE_NAMES[0]} & set(obs_names))
     out["obs_body_frame"] = BODY_NAMES[0] in obs_names
+    out["obs_neighbours"] = sum(1 for x in obs_names if x.startswith("nbr") and x.endswith("_seen"))
     if out["discrete"]:
         out["n_choices"] = int(d.get("n_choices") or 5)
     return out
