@@ -1,0 +1,120 @@
+"""Learning bars: does a set of policies meet issue 15's P2D bars on maps they never saw?
+
+The bars live in ``experiments/presets/p2d_bars.toml`` (:class:`P2DBars`). :func:`check_p2d_bars`
+takes the policies x test-maps :class:`experiments.table.Table` of the 6-UAV maps and, for the best
+algorithm, the table of the 20-UAV scenarios, and returns one :class:`Bar` per bar and policy.
+Policies named in ``baselines`` (the scripted pilot) are shown, not judged. Shares are 0..1,
+pooled over each policy's cells as the table's means are (every cell has the same UAV count).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from experiments.table import Table
+from flightsim.presets import load_sections
+
+BARS_PATH = Path(__file__).resolve().parent / "presets" / "p2d_bars.toml"
+
+
+@dataclass(frozen=True)
+class _Each:
+    at_target_min: float
+    """Every algorithm: at least this share of UAVs at target."""
+    collision_max: float
+    """Every algorithm: at most this share of UAVs crashed."""
+    path_over_astar_max: float
+    """Every algorithm: mean path flown / A* length of the arrivals at most this."""
+
+
+@dataclass(frozen=True)
+class _Best:
+    at_target_min: float
+    """The best algorithm: at least this share at target."""
+    collision_max: float
+    """The best algorithm: at most this share crashed."""
+    n20_at_target_min: float
+    """The best algorithm with 20 UAVs: at least this share at target on each 20-UAV scenario."""
+
+
+@dataclass(frozen=True)
+class _Speed:
+    av_spread_min_m_s: float
+    """The largest minus the smallest algorithm's mean average velocity, at least this, m/s."""
+
+
+@dataclass(frozen=True)
+class P2DBars:
+    """The bars (``experiments/presets/p2d_bars.toml``)."""
+
+    each: _Each
+    best: _Best
+    speed: _Speed
+
+    @classmethod
+    def load(cls, path: str | Path = BARS_PATH) -> P2DBars:
+        """Read a bars file (PresetError naming the file and key on bad input)."""
+        return cls(**load_sections(path, {"each": _Each, "best": _Best, "speed": _Speed}))
+
+
+@dataclass(frozen=True)
+class Bar:
+    """One bar for one policy (or for the set of policies: ``policy`` "all")."""
+
+    name: str
+    policy: str
+    value: float | None
+    threshold: float
+    passed: bool
+    at_least: bool
+    """The bar is a minimum (True) or a maximum (False)."""
+
+    def line(self) -> str:
+        op = ">=" if self.at_least else "<="
+        v = "n/a" if self.value is None else f"{self.value:.3f}"
+        return f"{'PASS' if self.passed else 'FAIL'} {self.name} [{self.policy}]: {v} (bar {op} {self.threshold:g})"
+
+
+def best_policy(n6: Table, baselines: tuple[str, ...] = ("scripted",)) -> str | None:
+    """The algorithm with the most UAVs at target on the 6-UAV maps (fewer collisions breaks a tie)."""
+    algos = [p for p in n6.policies if p not in baselines]
+    if not algos:
+        return None
+    return max(algos, key=lambda p: (n6.mean(p, "at_target") or 0.0, -(n6.mean(p, "collision_rate") or 1.0)))
+
+
+def check_p2d_bars(
+    n6: Table, n20: Table | None = None, bars: P2DBars | None = None, baselines: tuple[str, ...] = ("scripted",)
+) -> list[Bar]:
+    """Every bar of ``bars`` (default: the preset) for the policies of ``n6`` (and the best one's cells of
+    ``n20``, when given; a bar on a missing figure fails)."""
+    b = bars if bars is not None else P2DBars.load()
+    out: list[Bar] = []
+
+    def at_least(name: str, pol: str, v: float | None, t: float) -> None:
+        out.append(Bar(name, pol, v, t, v is not None and v >= t - 1e-12, True))
+
+    def at_most(name: str, pol: str, v: float | None, t: float) -> None:
+        out.append(Bar(name, pol, v, t, v is not None and v <= t + 1e-12, False))
+
+    algos = [p for p in n6.policies if p not in baselines]
+    for p in algos:
+        at_least("each.at_target", p, n6.mean(p, "at_target"), b.each.at_target_min)
+        at_most("each.collision", p, n6.mean(p, "collision_rate"), b.each.collision_max)
+        at_most("each.path_over_astar", p, n6.mean(p, "path_over_astar"), b.each.path_over_astar_max)
+    best = best_policy(n6, baselines)
+    if best is not None:
+        at_least("best.at_target", best, n6.mean(best, "at_target"), b.best.at_target_min)
+        at_most("best.collision", best, n6.mean(best, "collision_rate"), b.best.collision_max)
+        if n20 is not None:
+            for s in n20.scenarios:
+                try:
+                    v: float | None = n20.cell(best, s).at_target
+                except KeyError:
+                    v = None
+                at_least(f"best.n20_at_target {s}", best, v, b.best.n20_at_target_min)
+    avs = [v for p in algos if (v := n6.mean(p, "av_m_s")) is not None]
+    if len(avs) >= 2:
+        at_least("speed.av_spread", "all", max(avs) - min(avs), b.speed.av_spread_min_m_s)
+    return out

@@ -1,0 +1,100 @@
+"""Issue 15's held-out judgement of P2D policies: the test maps, the bars, one Markdown page.
+
+    python scripts/p2d_heldout.py --policy policies/shipped/p2d/ppo.onnx --policy ... [--policy scripted]
+        [--episodes 5] [--seed 0] [--out DIR] [--write policies/shipped/p2d/heldout.md]
+
+Runs the project's commands: ``swarm evaluate`` with every policy on the 6-UAV test maps (the paper's
+ten, ``scenarios/p2d/map01..10_n6.toml``, and ten generated from seeds training never draws,
+``scenarios/p2d/heldout/held01..10_n6.toml``), then on the 20-UAV scenarios of map 1 and map 7, over
+``--episodes`` episodes with seeds ``--seed``.. (evaluation seeds training never uses), and checks
+``experiments/presets/p2d_bars.toml`` (:mod:`experiments.bars`). Prints the bars, one per line, and
+with ``--write`` writes the page: the commands, both tables, the bars. Exit status 0 whether or not
+the bars pass (1 with ``--strict`` when one fails).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # run from a checkout without installing
+
+N6 = [f"scenarios/p2d/{k}" for i in range(1, 11) for k in (f"map{i:02d}_n6.toml", f"heldout/held{i:02d}_n6.toml")]
+N20 = ["scenarios/p2d/map01_n20.toml", "scenarios/p2d/map07_n20.toml"]
+
+
+def run_table(policies: list[str], scenarios: list[str], episodes: int, seed: int, out: Path) -> str:
+    """``swarm evaluate`` of every policy on every scenario into ``out``; returns the command line."""
+    argv = ["evaluate"] + [a for p in policies for a in ("--policy", p)]
+    argv += [a for s in scenarios for a in ("--scenario", s)]
+    argv += ["--episodes", str(episodes), "--seed", str(seed), "--out", str(out), "--quiet"]
+    line = "swarm " + " ".join(shlex.quote(a) for a in argv)
+    print("$ " + line, flush=True)
+    rc = subprocess.run([sys.executable, "-m", "swarmcli", *argv], cwd=ROOT).returncode
+    if rc != 0:
+        sys.exit(rc)
+    return line
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="p2d_heldout.py", description=__doc__.split("\n\n")[0])
+    p.add_argument("--policy", action="append", required=True, help="an exported .onnx policy or 'scripted' (repeat)")
+    p.add_argument("--episodes", type=int, default=5, help="episodes per policy and map (default 5)")
+    p.add_argument("--seed", type=int, default=0, help="first evaluation seed (default 0)")
+    p.add_argument("--out", type=Path, default=Path("runs/p2d_heldout"), help="run folder (default runs/p2d_heldout)")
+    p.add_argument("--write", type=Path, help="write the Markdown page here")
+    p.add_argument("--no-n20", action="store_true", help="skip the 20-UAV scenarios")
+    p.add_argument("--strict", action="store_true", help="exit 1 when a bar fails")
+    args = p.parse_args(argv)
+    if args.episodes < 1:
+        p.error(f"--episodes: expected >= 1, got {args.episodes}")
+    from experiments.bars import check_p2d_bars
+    from experiments.table import Cell, Table
+
+    def load(d: Path) -> Table:
+        js = json.loads((d / "table.json").read_text())
+        return Table(cells=[Cell(**c) for c in js["cells"]], episodes=js["episodes"], seed=js["seed"])
+
+    cmd6 = run_table(args.policy, N6, args.episodes, args.seed, args.out / "n6")
+    n6 = load(args.out / "n6")
+    n20 = None
+    cmd20 = ""
+    if not args.no_n20:
+        cmd20 = run_table(args.policy, N20, args.episodes, args.seed, args.out / "n20")
+        n20 = load(args.out / "n20")
+    bars = check_p2d_bars(n6, n20)
+    for b in bars:
+        print(b.line())
+    if args.write is not None:
+        page = [
+            "# P2D policies on maps they never saw",
+            "",
+            "Written by `scripts/p2d_heldout.py`. Training drew procedural worlds only; these are the paper's",
+            "ten maps and ten maps generated from seeds training never draws (`scenarios/p2d/heldout/`), flown",
+            f"with evaluation seeds {args.seed}..{args.seed + args.episodes - 1}, which training never uses.",
+            "",
+            "```",
+            cmd6,
+            *([cmd20] if cmd20 else []),
+            "```",
+            "",
+            "## 6 UAVs",
+            "",
+            n6.markdown(),
+        ]
+        if n20 is not None:
+            page += ["## 20 UAVs", "", n20.markdown()]
+        page += ["## Bars (`experiments/presets/p2d_bars.toml`)", "", "```", *(b.line() for b in bars), "```", ""]
+        args.write.parent.mkdir(parents=True, exist_ok=True)
+        args.write.write_text("\n".join(page))
+        print(f"wrote {args.write}")
+    return 1 if args.strict and not all(b.passed for b in bars) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,54 @@
+"""experiments.bars: issue 15's P2D bars on hand-built tables (known answers)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from experiments.bars import P2DBars, best_policy, check_p2d_bars
+from experiments.table import Cell, Table
+from flightsim.presets import PresetError
+
+
+def cell(policy: str, scn: str, at: float, col: float, path: float | None, av: float) -> Cell:
+    return Cell(policy=policy, scenario=scn, episodes=5, uavs=6, at_target=at, collision_rate=col,
+                path_over_astar=path, av_m_s=av, completed_mean=6 * at)  # fmt: skip
+
+
+def n6_table() -> Table:
+    # ppo: means 0.9 at target, 0.05 crashed, 1.15 x; trpo: 0.975, 0.025, 1.05 x; scripted: perfect
+    return Table(cells=[
+        cell("ppo", "a", 1.0, 0.0, 1.1, 0.45), cell("ppo", "b", 0.8, 0.1, 1.2, 0.43),
+        cell("trpo", "a", 1.0, 0.0, 1.0, 0.40), cell("trpo", "b", 0.95, 0.05, 1.1, 0.42),
+        cell("scripted", "a", 1.0, 0.0, 0.95, 0.5), cell("scripted", "b", 1.0, 0.0, 0.95, 0.5),
+    ], episodes=5)  # fmt: skip
+
+
+def test_bars_on_a_hand_built_table() -> None:
+    n6 = n6_table()
+    assert best_policy(n6) == "trpo"  # the scripted baseline is shown, not judged
+    n20 = Table(cells=[cell("trpo", "m1", 0.85, 0.1, 1.1, 0.4), cell("trpo", "m7", 0.75, 0.2, 1.1, 0.4)])
+    got = {(b.name, b.policy): b for b in check_p2d_bars(n6, n20)}
+    assert got[("each.at_target", "ppo")].value == pytest.approx(0.9) and got[("each.at_target", "ppo")].passed
+    assert got[("each.path_over_astar", "ppo")].value == pytest.approx(1.15)
+    assert got[("best.at_target", "trpo")].value == pytest.approx(0.975) and got[("best.at_target", "trpo")].passed
+    assert got[("best.collision", "trpo")].value == pytest.approx(0.025) and got[("best.collision", "trpo")].passed
+    assert got[("best.n20_at_target m1", "trpo")].passed and not got[("best.n20_at_target m7", "trpo")].passed
+    # mean AV: ppo 0.44, trpo 0.41 -> spread 0.03 >= 0.02
+    assert got[("speed.av_spread", "all")].value == pytest.approx(0.03) and got[("speed.av_spread", "all")].passed
+    assert not any(p == "scripted" for _, p in got)
+    assert "FAIL best.n20_at_target m7 [trpo]: 0.750 (bar >= 0.8)" in [b.line() for b in got.values()]
+
+
+def test_a_policy_above_the_collision_bar_fails_it() -> None:
+    n6 = Table(cells=[cell("sac", "a", 0.85, 0.15, 1.1, 0.3)])
+    got = {b.name: b for b in check_p2d_bars(n6)}
+    assert got["each.at_target"].passed and not got["each.collision"].passed and not got["best.collision"].passed
+
+
+def test_a_bad_bars_file_is_one_clear_error(tmp_path: Path) -> None:
+    f = tmp_path / "bars.toml"
+    f.write_text("[each]\nat_target_min = 0.8\ncollision_max = 0.1\npath_over_astar_max = 1.3\nbogus = 1\n")
+    with pytest.raises(PresetError, match="bogus: unknown key"):
+        P2DBars.load(f)
