@@ -9,8 +9,9 @@ a plan downloads as empty and its uploads are refused with MAV_MISSION_UNSUPPORT
 time, as PX4. Protocol timeouts are in wall-clock time (they concern the link, not the flight).
 
 Lossy links, as PX4's MavlinkMissionManager: during an upload the request for the expected item is
-sent again whenever nothing was sent for RETRY_S (PX4's MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT, 250 ms),
-and the upload is given up (a STATUSTEXT, no MISSION_ACK, as PX4: a late OPERATION_CANCELLED would fail
+sent again whenever nothing was sent for RETRY_S (PX4's MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT, 250 ms)
+while the client was heard within CLIENT_GONE_S (beyond PX4: see there), and the upload is given
+up (a STATUSTEXT, no MISSION_ACK, as PX4: a late OPERATION_CANCELLED would fail
 the client's next transfer) when nothing came from the client for PROTOCOL_TIMEOUT_S (PX4's
 MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT, 5 s). A duplicated item
 is ignored; so is a stale one, an answer to one of our requests that crossed a re-sent request or
@@ -79,6 +80,13 @@ RETRY_S = 0.25
 """Upload: the request for the expected item is sent again after this long without sending (wall s)."""
 PROTOCOL_TIMEOUT_S = 5.0
 """Upload: given up after this long without a message from the client (wall s)."""
+CLIENT_GONE_S = 1.5
+"""Upload: no more re-requests after this long without a message from the client (wall s); the upload
+stays open until PROTOCOL_TIMEOUT_S for a re-sent item or a new MISSION_COUNT. MAVSDK sends an item at
+most 5 times (its 0.5 s waits count too): after 6 unanswered requests it has given up, and a request of
+ours that reaches its *next* upload before its MISSION_COUNT got through switches that upload to
+waiting for requests, so it never sends its count again and fails too (three failed calls in a row
+at 20 % loss before this)."""
 ACK_REPEATS = 8
 """A lossy client's final MISSION_ACK ACCEPTED is sent again up to this many times (every RETRY_S: 2 s,
 within MAVSDK's 5 x 0.5 s wait for it), until the client sends a mission message."""
@@ -288,7 +296,7 @@ class MissionProtocol:
             return
         if now - self._last_recv_s > PROTOCOL_TIMEOUT_S:
             self._abort(int(M.MAV_MISSION_OPERATION_CANCELLED), "timeout", ack=False)  # the client is gone
-        elif now - self._last_request_s > RETRY_S:
+        elif now - self._last_request_s > RETRY_S and now - self._last_recv_s < CLIENT_GONE_S:
             self._lossy.add(self._upload_peer)  # the item (or our request) did not come
             self._request()
 

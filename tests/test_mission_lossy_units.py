@@ -113,10 +113,18 @@ def test_requests_are_resent_after_250_ms_and_the_upload_times_out_after_5_s_of_
         proto.tick()
         proto.handle(_item(0), sent.append)
     assert set(_kinds(sent)[2:]) == {"REQ1"}
-    clock.t += 4.9
+    clock.t += 1.2
     proto.tick()
-    assert _kinds(sent)[-1] == "REQ1"
-    clock.t += 0.2  # 5.1 s without a message from the client: given up, without an ACK (as PX4; a late
+    assert _kinds(sent)[-1] == "REQ1"  # 1.2 s without a message from the client: still asking
+    n = len(sent)
+    for _ in range(12):  # to 4.56 s: one more request (1.48 s), then none after CLIENT_GONE_S = 1.5 s
+        clock.t += 0.28
+        proto.tick()
+    assert _kinds(sent)[n:] == ["REQ1"]
+    clock.t += 0.3
+    proto.tick()
+    assert len(sent) == n + 1
+    clock.t += 0.2  # 5.06 s without a message from the client: given up, without an ACK (as PX4; a late
     proto.tick()  # OPERATION_CANCELLED would fail the client's next transfer)
     n = len(sent)
     clock.t += 0.3
@@ -209,3 +217,27 @@ def test_a_repeated_request_list_right_after_our_count_is_not_answered_twice(clo
     clock.t += mission.RETRY_S + 0.01
     proto.handle(_request_list(), sent.append)
     assert _kinds(sent).count("MISSION_COUNT") == 3 and sent[-1].count == 3
+
+
+def test_a_client_that_went_quiet_is_not_asked_again_until_it_speaks(clock: Clock) -> None:
+    # MAVSDK gives an item up after 5 sends; our requests must not reach its next upload before its count
+    proto, store = _proto()
+    sent: list[Any] = []
+    proto.handle(_count(2), sent.append)
+    proto.handle(_item(0), sent.append)  # -> REQ1, then silence
+    for _ in range(12):  # 3.1 s
+        clock.t += 0.26
+        proto.tick()
+    # the request, then a re-request every tick (0.26 s > RETRY_S) while silent for less than 1.5 s
+    assert _kinds(sent) == ["REQ0"] + ["REQ1"] * 6
+    proto.handle(_item(1), sent.append)  # a client that re-sends on its own (QGC, pymavlink) carries on
+    assert _kinds(sent)[-1] == f"ACK{M.MAV_MISSION_ACCEPTED}" and [i.seq for i in store] == [0, 1]
+    # MAVSDK's next call: a new count restarts an upload left quiet
+    proto.handle(_count(3), sent.append)
+    proto.handle(_item(0), sent.append)
+    for _ in range(8):
+        clock.t += 0.26
+        proto.tick()
+    n = len(sent)
+    proto.handle(_count(3), sent.append)
+    assert _kinds(sent)[n:] == ["REQ0"]
