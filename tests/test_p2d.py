@@ -39,7 +39,9 @@ MAP = ROOT / "scenarios" / "p2d"
 # no start jitter; no neighbour slots, so the route stays the observation's last three values
 # (test_neighbour_observation checks the preset's neighbour slots)
 QUIET: dict[str, Any] = {"start_jitter_m": 0.0, "heading_jitter_deg": 0.0, "obs_neighbours": 0}
-ONLY_TERMINAL: dict[str, Any] = {**QUIET, "reward_progress_per_m": 0.0, "reward_clearance": 0.0, "reward_turn": 0.0}
+ONLY_TERMINAL: dict[str, Any] = {
+    **QUIET, "reward_progress_per_m": 0.0, "reward_clearance": 0.0, "reward_turn": 0.0, "reward_uav_separation": 0.0
+}
 
 
 def tiny(
@@ -299,6 +301,26 @@ def test_reward_clearance_potential() -> None:
     assert rew["uav_0"] == pytest.approx(env.params.reward_step)
     _, rew, _, _, _ = env.step(act(env))  # 5.0 -> 5.5: clearance 0.5, normalised 0.5
     assert rew["uav_0"] == pytest.approx(env.params.reward_step - 0.5)
+
+
+def test_reward_uav_separation_potential() -> None:
+    # two UAVs head-on along north 4.5, 5 m apart, closing 1 m per step; safe distance 1 m, cap 1.5 m
+    scn = tiny(OPEN9, [(4.5, 2.0, 90.0), (4.5, 7.0, 270.0)], [(0.5, 0.5), (8.5, 8.5)])
+    env = P2DParallelEnv(scn, **{**ONLY_TERMINAL, "reward_uav_separation": 3.0, "separation_cap_m": 1.5})
+    env.reset(seed=0)
+    step = env.params.reward_step
+    for gap_m in (4.0, 3.0):  # separation (gap - 1) / 1.5 stays capped at 1: nothing
+        _, rew, _, _, _ = env.step(act(env))
+        assert rew["uav_0"] == pytest.approx(step) and rew["uav_1"] == pytest.approx(step)
+    _, rew, term, _, _ = env.step(act(env))  # 2 m apart: separation 2/3 -> 3 x (2/3 - 1) = -1 each
+    assert rew["uav_0"] == pytest.approx(step - 1.0) and rew["uav_1"] == pytest.approx(step - 1.0)
+    assert not term["uav_0"]
+    # flying apart from 1.5 m to 2.5 m: separation 1/3 -> 1, +2 each (potential-based: the way back pays)
+    scn = tiny(OPEN9, [(4.5, 3.75, 270.0), (4.5, 5.25, 90.0)], [(0.5, 0.5), (8.5, 8.5)])
+    env = P2DParallelEnv(scn, **{**ONLY_TERMINAL, "reward_uav_separation": 3.0, "separation_cap_m": 1.5})
+    env.reset(seed=0)
+    _, rew, _, _, _ = env.step(act(env))
+    assert rew["uav_0"] == pytest.approx(step + 2.0) and rew["uav_1"] == pytest.approx(step + 2.0)
 
 
 def test_reward_reach_target() -> None:

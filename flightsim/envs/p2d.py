@@ -54,7 +54,8 @@ larger world extent), ``speed_fwd``, ``speed_right`` (= [speed / max speed, 0]),
 
 Reward (per UAV, per step it flies): ``reward_step`` + ``reward_progress_per_m`` * (decrease of the
 shortest-path distance to the goal, m) + ``reward_clearance`` * (change of the normalised clearance
-to the nearest obstacle or UAV) - ``reward_turn`` * a^2 - ``reward_speed_change`` * v^2, plus
+to the nearest obstacle or UAV) + ``reward_uav_separation`` * (change of the normalised separation
+from the nearest other UAV beyond the safe distance) - ``reward_turn`` * a^2 - ``reward_speed_change`` * v^2, plus
 ``reward_target`` on the step it reaches its goal and ``reward_collision`` on the step it crashes.
 The progress and clearance terms are potential-based (differences of a function of the state), so
 they shape without changing which policy is optimal.
@@ -177,6 +178,13 @@ class P2DParams:
     """Measure that distance along the shortest grid path around obstacles (True) or straight (False)."""
     reward_clearance: float
     """Reward per unit change of the normalised clearance min(d_nearest, cap) / cap (potential-based)."""
+    reward_uav_separation: float
+    """Reward per unit change of the normalised separation from the nearest other UAV flying,
+    clip((d - safe_dist_uav_m) / separation_cap_m, 0, 1) (potential-based). The clearance term cannot
+    shape this: its distance is capped at one map cell, where two UAVs (safe_dist_uav_m apart) have
+    already crashed."""
+    separation_cap_m: float
+    """Separation normalisation: the margin beyond safe_dist_uav_m where the separation term saturates, metres."""
     clearance_cap_m: float
     """Clearance normalisation and cap, metres (at most one map cell)."""
     reward_turn: float
@@ -218,6 +226,8 @@ class P2DParams:
             raise ValueError(f"obs_neighbours must be >= 0, got {self.obs_neighbours}")
         if self.neighbour_range_m <= 0.0:
             raise ValueError(f"neighbour_range_m must be positive, got {self.neighbour_range_m}")
+        if self.separation_cap_m <= 0.0:
+            raise ValueError(f"separation_cap_m must be positive, got {self.separation_cap_m}")
         if self.route_lookahead_cells < 0:
             raise ValueError(f"route_lookahead_cells must be >= 0, got {self.route_lookahead_cells}")
         if self.obs_grid_size < 1 or self.obs_grid_size % 2 == 0:
@@ -655,6 +665,7 @@ class _Engine:
         self.steps = np.zeros(b, dtype=np.int64)
         self.phi = np.zeros((b, n))
         self.clear = np.zeros((b, n))
+        self.sep = np.zeros((b, n))
         self.obs = np.zeros((b, n, self.obs_dim), dtype=np.float32)
         self.ep_return = np.zeros((b, n))
         self.ep_len = np.zeros((b, n), dtype=np.int64)
@@ -869,11 +880,17 @@ class _Engine:
         pos = self.pos[idx]
         self.phi[idx] = self.potential_m(pos, idx)
         self.clear[idx] = self._clearance_norm(pos, self.active[idx], idx)
+        self.sep[idx] = self._separation_norm(self._uav_nearest_m(pos, self.active[idx]))
         self.obs[idx] = self.observe(idx)
 
     def _clearance_norm(self, pos: F64, others: NDArray[np.bool_], idx: NDArray[np.int64] | slice) -> F64:
         d = np.minimum(self.clearance_m(pos, idx), self._uav_nearest_m(pos, others))
         return np.asarray(np.minimum(d, self.p.clearance_cap_m) / self.p.clearance_cap_m)
+
+    def _separation_norm(self, d_uav_m: F64) -> F64:
+        """(B, N) separation potential from the distance to the nearest other UAV (inf: none -> 1)."""
+        p = self.p
+        return np.asarray(np.clip((d_uav_m - p.safe_dist_uav_m) / p.separation_cap_m, 0.0, 1.0))
 
     def step(
         self, a: F64, dv: F64 | None = None
@@ -935,12 +952,15 @@ class _Engine:
         phi_new = self.potential_m(new)
         ok = np.isfinite(phi_new) & np.isfinite(self.phi)
         progress = np.where(ok, self.phi - np.where(ok, phi_new, 0.0), 0.0)
-        d_near = np.minimum(clear_end, self._uav_nearest_m(new, acted))
+        d_uav = self._uav_nearest_m(new, acted)
+        d_near = np.minimum(clear_end, d_uav)
         clear_new = np.minimum(d_near, p.clearance_cap_m) / p.clearance_cap_m
+        sep_new = self._separation_norm(d_uav)
         reward = (
             p.reward_step
             + p.reward_progress_per_m * progress
             + p.reward_clearance * (clear_new - self.clear)
+            + p.reward_uav_separation * (sep_new - self.sep)
             - p.reward_turn * a * a
             + p.reward_target * reached
             + p.reward_collision * crash
@@ -959,6 +979,7 @@ class _Engine:
         self.speed = speed
         self.phi = np.where(acted, phi_new, self.phi)
         self.clear = np.where(acted, clear_new, self.clear)
+        self.sep = np.where(acted, sep_new, self.sep)
         self.active = acted & ~terminated & ~truncated
         self.ep_return += reward
         self.ep_len += acted
