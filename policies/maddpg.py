@@ -12,14 +12,19 @@ and gives one Q value per agent, Q_i(o_1..o_N, a_1..a_N). Two forms (``critic``)
   parameter-shared actor is trained), so each joint sample gives N targets to one function
   instead of one target to each of N heads. On P2D Map 1 (6 UAVs) it reached 0.6 success at 100k
   env steps, where the heads form (batch 256, joint actor update) was at 0 with 80% collisions.
+- ``"pooled"``: :class:`policies.networks.PooledQ`, Q_i = head(o_i, a_i, mean over the other agents
+  present of enc(o_j, a_j)): one function for any swarm size (agents absent from a world or ended
+  are masked out of the pool), at a cost linear in N. One run trains on procedural worlds of 6 to
+  20 UAVs, as the parameter-shared algorithms do.
 
 Agent i's actor gradient comes from Q_i with a_i = mu(o_i) and the other agents' actions as
 stored (``actor_update = "per_agent"``, the paper's form), or with every action from the current
 actor (``"joint"``). With ``"heads"`` the per-agent form costs N critic passes, with ``"shared"``
 one (agent i's own action is slot 0 of its own row).
 
-The critic's input size is N (obs_dim + act_dim), so a trained run is for one swarm size; train
-and evaluate one run per size (6, 10 and 20 UAVs in the study). Continuous actions only.
+With ``heads`` and ``shared`` the critic's input size is N (obs_dim + act_dim), so a run is for one
+swarm size: train one run per size (6, 10 and 20 UAVs in the study); ``pooled`` takes any. Continuous
+actions only.
 """
 
 from __future__ import annotations
@@ -37,7 +42,15 @@ from flightsim.envs.api import BatchStep, SpaceSpec
 from policies.base import check_discrete_ok, load_state, save_state
 from policies.buffers import OffPolicyReplay
 from policies.config import check_replay
-from policies.networks import DeterministicActor, QEnsemble, frozen, optimize, set_requires_grad, soft_update
+from policies.networks import (
+    DeterministicActor,
+    PooledQ,
+    QEnsemble,
+    frozen,
+    optimize,
+    set_requires_grad,
+    soft_update,
+)
 
 
 @dataclass
@@ -67,8 +80,9 @@ class Config:
     actor_update: str = "per_agent"
     """'per_agent' (Q_i with only a_i from the actor) or 'joint' (all actions from the actor)."""
     critic: str = "heads"
-    """'heads' (one output per agent over the joint input in agent order) or 'shared' (one output,
-    the joint input rotated to put each agent first; see the module docstring)."""
+    """'heads' (one output per agent over the joint input in agent order), 'shared' (one output,
+    the joint input rotated to put each agent first) or 'pooled' (own input plus the mean of the
+    others' embeddings: any swarm size); see the module docstring."""
     hidden: tuple[int, ...] = (256, 256)
     """Hidden widths of the actor and the critic."""
     num_envs: int = 1
@@ -80,8 +94,8 @@ class Config:
             raise ValueError("learning rates must be > 0 and noise_std >= 0")
         if self.actor_update not in ("per_agent", "joint"):
             raise ValueError(f"actor_update must be 'per_agent' or 'joint', got {self.actor_update!r}")
-        if self.critic not in ("heads", "shared"):
-            raise ValueError(f"critic must be 'heads' or 'shared', got {self.critic!r}")
+        if self.critic not in ("heads", "shared", "pooled"):
+            raise ValueError(f"critic must be 'heads', 'shared' or 'pooled', got {self.critic!r}")
 
 
 class Agent:
@@ -98,8 +112,12 @@ class Agent:
         self.actor = DeterministicActor(od, ad, cfg.hidden)
         self.actor_target = copy.deepcopy(self.actor)
         # 'heads': one network with N outputs, head i is Q_i; 'shared': one output, per rotated row
-        self.shared = cfg.critic == "shared"
-        self.critic = QEnsemble(n * (od + ad), cfg.hidden, k=1, out_dim=1 if self.shared else n)
+        self.shared, self.pooled = cfg.critic == "shared", cfg.critic == "pooled"
+        self.critic: nn.Module
+        if self.pooled:
+            self.critic = PooledQ(od, ad, cfg.hidden)
+        else:
+            self.critic = QEnsemble(n * (od + ad), cfg.hidden, k=1, out_dim=1 if self.shared else n)
         # row i of rot: agent i first, then i+1, ..., i-1 (agent indices into the joint sample)
         self.rot = (torch.arange(n)[:, None] + torch.arange(n)[None, :]) % n
         self.critic_target = copy.deepcopy(self.critic)
@@ -109,12 +127,17 @@ class Agent:
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, fused=True)
         self.replay = OffPolicyReplay(cfg, od, ad, seed, joint_agents=n)  # joint transitions
 
-    def _q(self, critic: nn.Module, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        """Centralised Q: obs (M, N, od), act (M, N, ad) -> (M, N) in agent order.
+    def _q(self, critic: nn.Module, obs: torch.Tensor, act: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
+        """Centralised Q: obs (M, N, od), act (M, N, ad) -> (M, N) in agent order; ``present`` (M, N)
+        0/1 marks the agents in the world (the pooled critic pools over those; the joint-input forms
+        see an absent agent as its zero observation).
 
         For the shared critic ``act`` may also be (M, N, N, ad), already rotated (row i: agent i's
         view of the joint action), as the per-agent actor update builds it."""
         m, n = obs.shape[0], self.n
+        if self.pooled:
+            q_pool: torch.Tensor = critic(obs, act, present)
+            return q_pool
         if not self.shared:
             out: torch.Tensor = critic(torch.cat([obs.reshape(m, -1), act.reshape(m, -1)], -1))
             return out.squeeze(0).reshape(m, n)
@@ -123,23 +146,26 @@ class Agent:
         q: torch.Tensor = critic(x)
         return q.reshape(m, n)
 
-    def _q_pi(self, obs: torch.Tensor, act: torch.Tensor, a_pi: torch.Tensor) -> torch.Tensor:
+    def _q_pi(self, obs: torch.Tensor, act: torch.Tensor, a_pi: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
         """The actor loss's Q_i (bs, N): obs (bs, N, od), stored act and actor actions a_pi (bs, N, ad).
 
         'per_agent': Q_i sees a_pi for agent i only (the stored actions for the others), so column i
         depends on a_pi[:, i] alone; 'joint': every action from a_pi."""
         cfg, n, bs = self.cfg, self.n, obs.shape[0]
         if cfg.actor_update == "joint":
-            return self._q(self.critic, obs, a_pi)
+            return self._q(self.critic, obs, a_pi, present)
+        if self.pooled:  # own action from the actor in each head, the others' pooled as stored
+            q_own: torch.Tensor = self.critic(obs, act, present, own_act=a_pi)
+            return q_own
         if self.shared:
             # row i: agent i's own action (slot 0) from the actor, the others' as stored
             rot = act[:, self.rot]  # (bs, N, N, ad)
-            return self._q(self.critic, obs, torch.cat([a_pi.unsqueeze(2), rot[:, :, 1:]], 2))
+            return self._q(self.critic, obs, torch.cat([a_pi.unsqueeze(2), rot[:, :, 1:]], 2), present)
         # copy i of the joint action has agent i's action from the actor, the rest as stored
         eye = torch.eye(n).view(n, 1, n, 1)
         joint = eye * a_pi.unsqueeze(0) + (1.0 - eye) * act.unsqueeze(0)  # (N, bs, N, ad)
         obs_n = obs.unsqueeze(0).expand(n, *obs.shape).reshape(n * bs, n, -1)
-        q_all = self._q(self.critic, obs_n, joint.reshape(n * bs, n, -1))
+        q_all = self._q(self.critic, obs_n, joint.reshape(n * bs, n, -1), present.repeat(n, 1))
         return q_all.view(n, bs, n).diagonal(dim1=0, dim2=2)  # (bs, N): copy i, head i
 
     def act(self, obs: NDArray[np.float32], active: NDArray[np.bool_]) -> NDArray[Any]:
@@ -162,14 +188,16 @@ class Agent:
         with torch.no_grad():
             nxt = d["next_obs"]
             a2 = self.actor_target(nxt.reshape(bs * n, -1)).reshape(bs, n, -1)
-            y = d["rew"] + cfg.gamma * (1.0 - d["term"]) * self._q(self.critic_target, nxt, a2)
-        q = self._q(self.critic, obs, act)
+            # next state: the agents still flying (one that ended in this step has left the world)
+            present_next = mask * (1.0 - d["term"])
+            y = d["rew"] + cfg.gamma * (1.0 - d["term"]) * self._q(self.critic_target, nxt, a2, present_next)
+        q = self._q(self.critic, obs, act, mask)
         critic_loss = ((q - y).square() * mask).sum() / denom
         optimize(self.critic_opt, critic_loss)
 
         with frozen(self.critic):
             a_pi = self.actor(obs.reshape(bs * n, -1)).reshape(bs, n, -1)
-            q_pi = self._q_pi(obs, act, a_pi)
+            q_pi = self._q_pi(obs, act, a_pi, mask)
             actor_loss = -(q_pi * mask).sum() / denom
             optimize(self.actor_opt, actor_loss)
 

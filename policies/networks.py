@@ -360,6 +360,39 @@ class QEnsemble(nn.Module):
         return q.squeeze(-1) if self.out_dim == 1 else q
 
 
+class PooledQ(nn.Module):
+    """A centralised Q over any number of agents (MADDPG's ``critic = "pooled"``): agent i's value
+    Q_i = head(o_i, a_i, mean over the other present agents j of enc(o_j, a_j)).
+
+    obs (M, N, obs_dim), act (M, N, act_dim), present (M, N) 0/1 -> (M, N); an agent with no other
+    present agent pools zeros. Shared weights for every agent and every swarm size: one run trains
+    on worlds of 6 to 20 UAVs, and its cost grows as N, not N^2 (the rotated joint input of the
+    ``shared`` form is N rows of N (obs_dim + act_dim) values per sample). A mean (not a sum) keeps the
+    pooled scale independent of N. The joint-input forms' per-agent ordering is lost: the others
+    are a set, which is what a homogeneous swarm is.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int], embed: int = 128) -> None:
+        super().__init__()
+        self.enc = mlp(obs_dim + act_dim, (embed,), embed)
+        self.head = mlp(obs_dim + act_dim + embed, hidden, 1)
+
+    def pool(self, x: Tensor, present: Tensor) -> Tensor:
+        """Mean of the others' embeddings: x (M, N, obs+act), present (M, N) -> (M, N, embed)."""
+        e = torch.relu(self.enc(x)) * present.unsqueeze(-1)
+        total = e.sum(1, keepdim=True) - e  # everyone else's
+        count = (present.sum(1, keepdim=True) - present).clamp_min(1.0).unsqueeze(-1)
+        return total / count
+
+    def forward(self, obs: Tensor, act: Tensor, present: Tensor, own_act: Tensor | None = None) -> Tensor:
+        """Q (M, N); ``own_act`` (M, N, act_dim), when given, replaces each agent's own action in its
+        head only (the others' pooled actions stay ``act``: MADDPG's per-agent actor update)."""
+        pooled = self.pool(torch.cat([obs, act], -1), present)
+        mine = act if own_act is None else own_act
+        out: Tensor = self.head(torch.cat([obs, mine, pooled], -1))
+        return out.squeeze(-1)
+
+
 class VCritic(nn.Module):
     """State value: obs (M, obs_dim) -> (M,)."""
 

@@ -193,6 +193,12 @@ def write_table(dest: Path) -> None:
         "| return per UAV |\n"
         "|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
     )
+    if (dest / "p2d" / "heldout.md").is_file():
+        text += (
+            "\nThe P2D policies on maps they never saw (the paper's ten and ten held-out maps, 5 episodes each;\n"
+            "tables per map and the learning bars, with the commands): [p2d/heldout.md](p2d/heldout.md)\n"
+            "(`scripts/p2d_heldout.py`).\n"
+        )
     (dest / "README.md").write_text(text)
 
 

@@ -309,7 +309,7 @@ def test_reward_uav_separation_potential() -> None:
     env = P2DParallelEnv(scn, **{**ONLY_TERMINAL, "reward_uav_separation": 3.0, "separation_cap_m": 1.5})
     env.reset(seed=0)
     step = env.params.reward_step
-    for gap_m in (4.0, 3.0):  # separation (gap - 1) / 1.5 stays capped at 1: nothing
+    for _ in range(2):  # 4 m, then 3 m apart: separation (gap - 1) / 1.5 stays capped at 1: nothing
         _, rew, _, _, _ = env.step(act(env))
         assert rew["uav_0"] == pytest.approx(step) and rew["uav_1"] == pytest.approx(step)
     _, rew, term, _, _ = env.step(act(env))  # 2 m apart: separation 2/3 -> 3 x (2/3 - 1) = -1 each

@@ -323,7 +323,7 @@ def test_maddpg_shared_critic_puts_each_agent_first() -> None:
     ag = _maddpg(3, critic="shared")
     g = torch.Generator().manual_seed(0)
     obs, act = torch.randn(5, 3, 2, generator=g), torch.randn(5, 3, 1, generator=g)
-    q = ag._q(ag.critic, obs, act)
+    q = ag._q(ag.critic, obs, act, torch.ones(5, 3))
     assert q.shape == (5, 3)
     for i in range(3):
         order = [i, (i + 1) % 3, (i + 2) % 3]
@@ -331,7 +331,11 @@ def test_maddpg_shared_critic_puts_each_agent_first() -> None:
         torch.testing.assert_close(q[:, i], ag.critic(x)[0], rtol=0, atol=1e-6)
 
 
-@pytest.mark.parametrize("critic", ["heads", "shared"])
+EVERYONE = torch.ones(2, 3)
+"""Every agent present (batch 2, 3 agents)."""
+
+
+@pytest.mark.parametrize("critic", ["heads", "shared", "pooled"])
 def test_maddpg_per_agent_actor_loss_moves_only_own_action(critic: str) -> None:
     """'per_agent': agent i's Q in the actor loss takes the actor's action for agent i only, so
     dQ_i/da_pi_j = 0 for j != i (and not 0 for j = i); 'joint' couples them."""
@@ -340,7 +344,7 @@ def test_maddpg_per_agent_actor_loss_moves_only_own_action(critic: str) -> None:
     a_pi = torch.randn(2, 3, 1, generator=g)
     for mode in ("per_agent", "joint"):
         q_pi = _maddpg(3, critic=critic, actor_update=mode)._q_pi
-        jac = torch.autograd.functional.jacobian(lambda a, f=q_pi: f(obs, act, a), a_pi)  # (2, 3, 2, 3, 1)
+        jac = torch.autograd.functional.jacobian(lambda a, f=q_pi: f(obs, act, a, EVERYONE), a_pi)  # (2, 3, 2, 3, 1)
         per_agent = jac[:, :, :, :, 0].diagonal(dim1=0, dim2=2).permute(2, 0, 1)  # (batch, Q_i, a_j)
         off = per_agent * (1.0 - torch.eye(3))
         assert (per_agent.diagonal(dim1=1, dim2=2).abs() > 0).all()
@@ -348,6 +352,53 @@ def test_maddpg_per_agent_actor_loss_moves_only_own_action(critic: str) -> None:
             assert off.abs().max() == 0.0
         else:
             assert off.abs().max() > 1e-6
+
+
+def test_maddpg_pooled_critic_is_one_function_of_own_input_and_the_others_mean() -> None:
+    """Q_i = head(o_i, a_i, mean_{j != i present} enc(o_j, a_j)), by hand; an absent agent changes
+    nobody's value, the others' order does not matter, and the same weights take any swarm size."""
+    ag = _maddpg(3, critic="pooled")
+    c = ag.critic
+    g = torch.Generator().manual_seed(2)
+    obs, act = torch.randn(4, 3, 2, generator=g), torch.randn(4, 3, 1, generator=g)
+    present = torch.tensor([[1.0, 1.0, 1.0]] * 3 + [[1.0, 1.0, 0.0]])
+    q = ag._q(c, obs, act, present)
+    x = torch.cat([obs, act], -1)
+    e = torch.relu(c.enc(x))
+    for b in range(4):
+        for i in range(3):
+            others = [j for j in range(3) if j != i and present[b, j] > 0]
+            pooled = e[b, others].mean(0)
+            want = c.head(torch.cat([x[b, i], pooled]))[0]
+            torch.testing.assert_close(q[b, i], want, rtol=0, atol=1e-6)
+    # the absent agent 2 of row 3: its observation does not reach the others
+    obs2 = obs.clone()
+    obs2[3, 2] += 5.0
+    torch.testing.assert_close(ag._q(c, obs2, act, present)[3, :2], q[3, :2])
+    # permuting the others leaves agent 0's value
+    perm = [0, 2, 1]
+    torch.testing.assert_close(ag._q(c, obs[:3, perm], act[:3, perm], present[:3])[:, 0], q[:3, 0])
+    # any swarm size: 5 agents through the same weights
+    assert ag._q(c, torch.randn(2, 5, 2), torch.randn(2, 5, 1), torch.ones(2, 5)).shape == (2, 5)
+
+
+def test_maddpg_pooled_critic_trains_on_procedural_p2d_worlds(tmp_path: Path) -> None:
+    """One MADDPG run with the pooled critic on worlds of 6 to 20 UAVs (a fixed-N critic cannot)."""
+    job = TrainSpec(
+        env="p2d",
+        algo="maddpg",
+        steps=300,
+        out=tmp_path / "pooled",
+        overrides={"batch_size": 16, "hidden": [32, 32], "learning_starts": 100, "buffer_size": 2000,
+                   "critic": "pooled", "num_envs": 2},  # fmt: skip
+        env_options={"worlds": "procedural"},
+        eval_every=300,
+        eval_episodes=1,
+        tensorboard=False,
+        progress=False,
+    )
+    out = train(job)
+    assert out["eval_return"] is not None and np.isfinite(out["eval_return"])
 
 
 @pytest.mark.parametrize("ent_coef", [0.0, 0.01])
