@@ -12,6 +12,7 @@ import pytest
 from flightsim.envs import p2d_worlds as pw
 from flightsim.envs.astar import astar, distance_field
 from flightsim.envs.grid_kernels import (
+    clearance,
     descend_path,
     distance_field_fast,
     distance_table_fast,
@@ -28,6 +29,44 @@ LIMIT = pw.HELDOUT_SEED_LIMIT
 
 
 # --- the compiled kernels --------------------------------------------------------------------
+
+
+def _clearance_numpy(occ_pad: np.ndarray, sel: Any, north_max_m: float, east_min_m: float, cell_m: float, pad: int,
+                     pos_m: np.ndarray) -> np.ndarray:  # fmt: skip
+    """The clearance in numpy, vectorised (what p2d._clearance_m computed before the compiled kernel)."""
+    rows = (north_max_m - pos_m[..., 0]) / cell_m + pad
+    cols = (pos_m[..., 1] - east_min_m) / cell_m + pad
+    hp, wp = occ_pad.shape[1:]
+    r0 = np.clip(np.floor(rows).astype(np.int64), 1, hp - 2)
+    c0 = np.clip(np.floor(cols).astype(np.int64), 1, wp - 2)
+    best = np.ones(rows.shape)
+    for dr in (-1, 0, 1):
+        r = r0 + dr
+        dy = np.maximum(np.abs(rows - (r + 0.5)) - 0.5, 0.0)
+        for dc in (-1, 0, 1):
+            c = c0 + dc
+            dx = np.maximum(np.abs(cols - (c + 0.5)) - 0.5, 0.0)
+            d = np.sqrt(dx * dx + dy * dy)
+            best = np.where(occ_pad[sel, r, c], np.minimum(best, d), best)
+    return np.asarray(np.minimum(best, 1.0) * cell_m)
+
+
+def test_clearance_kernel_equals_the_numpy_definition_and_known_distances() -> None:
+    occ = np.pad(paper_map_layout(4).occupied, 2, constant_values=True)  # padded by 2 cells, 1 m cells
+    occ2 = np.stack([occ, np.zeros_like(occ)])  # world 1: no obstacles at all
+    rng = np.random.default_rng(7)
+    pts = rng.uniform(-0.5, 48.5, (3000, 2))
+    world = rng.integers(0, 2, 3000)
+    got = clearance(occ2, world, pts, 48.0, 0.0, 1.0, 2)
+    want = _clearance_numpy(occ2, world, 48.0, 0.0, 1.0, 2, pts)
+    assert np.allclose(got, want, rtol=0, atol=1e-12)
+    assert np.all(got[world == 1] == 1.0)  # nothing within a cell: capped at one cell
+    # by hand on an open world with one obstacle cell (north 6..7, east 6..7) and its edge
+    one = np.zeros((1, 13, 13), bool)
+    one[0, 2 + 2, 2 + 6] = True  # frame north_max 9 m: north 6..7 is row 9 - 7 = 2, east 6..7 column 6; + pad 2
+    pos = np.array([[5.5, 6.5], [6.5, 5.2], [5.0, 5.0], [8.0, 8.0]])
+    d = clearance(one, np.zeros(4, np.int64), pos, 9.0, 0.0, 1.0, 2)
+    assert d == pytest.approx([0.5, 0.8, 1.0, 1.0])  # below it, west of it, corner sqrt(2) > 1 capped, NE
 
 
 def test_fast_kernels_equal_the_reference_ones() -> None:

@@ -262,6 +262,44 @@ def _potential(geo: NDArray[np.float64], world: NDArray[np.int64], pos: NDArray[
     return out
 
 
+@numba.njit(cache=True, nogil=True)
+def _clearance(occ_pad: NDArray[np.bool_], world: NDArray[np.int64], pos: NDArray[np.float64], north_max_m: float,
+               east_min_m: float, cell_m: float, pad: int) -> NDArray[np.float64]:  # fmt: skip
+    m = pos.shape[0]
+    hp, wp = occ_pad.shape[1], occ_pad.shape[2]
+    out = np.empty(m)
+    for i in range(m):
+        k = world[i]
+        rows = (north_max_m - pos[i, 0]) / cell_m + pad
+        cols = (pos[i, 1] - east_min_m) / cell_m + pad
+        r0 = min(max(int(math.floor(rows)), 1), hp - 2)
+        c0 = min(max(int(math.floor(cols)), 1), wp - 2)
+        best = 1.0
+        for dr in range(-1, 2):
+            r = r0 + dr
+            dy = max(abs(rows - (r + 0.5)) - 0.5, 0.0)
+            for dc in range(-1, 2):
+                c = c0 + dc
+                if occ_pad[k, r, c]:
+                    dx = max(abs(cols - (c + 0.5)) - 0.5, 0.0)
+                    d = math.sqrt(dx * dx + dy * dy)
+                    if d < best:
+                        best = d
+        out[i] = min(best, 1.0) * cell_m
+    return out
+
+
+def clearance(occ_pad: NDArray[np.bool_], world: NDArray[np.int64], pos_m: NDArray[np.float64], north_max_m: float,
+              east_min_m: float, cell_m: float, pad: int) -> NDArray[np.float64]:  # fmt: skip
+    """(M,) distance of points pos_m (M, 2) [north, east] m to the nearest occupied cell among the 3 x 3
+    cells around each, capped at one cell, metres (``flightsim.envs.p2d._clearance_m``'s definition,
+    compiled). occ_pad (K, H + 2 pad, W + 2 pad): the padded occupancy of each world (the world's
+    edge is occupied padding); world (M,): the world of each point."""
+    return np.asarray(_clearance(np.ascontiguousarray(occ_pad), np.ascontiguousarray(world, dtype=np.int64),
+                                 np.ascontiguousarray(pos_m, dtype=np.float64), float(north_max_m), float(east_min_m),
+                                 float(cell_m), int(pad)))  # fmt: skip
+
+
 def geodesic_potential(geo: NDArray[np.float64], world: NDArray[np.int64], pos_m: NDArray[np.float64],
                        north_max_m: float, east_min_m: float, cell_m: float) -> NDArray[np.float64]:  # fmt: skip
     """(M, N) geodesic distance of points pos_m (M, N, 2) [north, east] m to each UAV's goal.

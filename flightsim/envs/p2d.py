@@ -89,7 +89,13 @@ from pettingzoo import ParallelEnv
 
 from flightsim.envs.api import BatchStep, SpaceSpec
 from flightsim.envs.astar import distance_field
-from flightsim.envs.grid_kernels import distance_field_fast, distance_table_fast, geodesic_potential, route_next
+from flightsim.envs.grid_kernels import (
+    clearance,
+    distance_field_fast,
+    distance_table_fast,
+    geodesic_potential,
+    route_next,
+)
 from flightsim.envs.p2d_maps import GridFrame, MapLayout, _dilate, paper_map_layout, reference_path, scenario_toml
 from flightsim.envs.p2d_worlds import WorldParams, WorldStream, default_world_params
 from flightsim.episode import EpisodeRecorder, Outcome, Trajectory
@@ -335,20 +341,12 @@ def _padded_rc(frame: GridFrame, pad: int, pos_m: F64) -> tuple[F64, F64]:
 
 
 def _clearance_m(occ_pad: NDArray[np.bool_], sel: Any, frame: GridFrame, pad: int, pos_m: F64) -> F64:
-    rows, cols = _padded_rc(frame, pad, pos_m)
-    hp, wp = occ_pad.shape[1:]
-    r0 = np.clip(np.floor(rows).astype(np.int64), 1, hp - 2)
-    c0 = np.clip(np.floor(cols).astype(np.int64), 1, wp - 2)
-    best = np.ones(rows.shape)
-    for dr in (-1, 0, 1):
-        r = r0 + dr
-        dy = np.maximum(np.abs(rows - (r + 0.5)) - 0.5, 0.0)
-        for dc in (-1, 0, 1):
-            c = c0 + dc
-            dx = np.maximum(np.abs(cols - (c + 0.5)) - 0.5, 0.0)
-            d = np.sqrt(dx * dx + dy * dy)
-            best = np.where(occ_pad[sel, r, c], np.minimum(best, d), best)
-    return np.asarray(np.minimum(best, 1.0) * frame.cell_m)
+    """(...) distance of points (..., 2) to the nearest obstacle cell or the world's edge, capped at one
+    cell, metres (the 3 x 3 padded cells around each point: :func:`grid_kernels.clearance`)."""
+    lead = pos_m.shape[:-1]
+    world = np.broadcast_to(np.asarray(sel, dtype=np.int64), lead).reshape(-1)
+    out = clearance(occ_pad, world, pos_m.reshape(-1, 2), frame.north_max_m, frame.east_min_m, frame.cell_m, pad)
+    return out.reshape(lead)
 
 
 def _static_distance_m(table: NDArray[np.float32], sel: Any, frame: GridFrame, pad: int, pos_m: F64) -> F64:
