@@ -94,6 +94,7 @@ from flightsim.envs.grid_kernels import (
     distance_field_fast,
     distance_table_fast,
     geodesic_potential,
+    local_grid,
     route_next,
 )
 from flightsim.envs.p2d_maps import GridFrame, MapLayout, _dilate, paper_map_layout, reference_path, scenario_toml
@@ -738,26 +739,12 @@ class _Engine:
                            axis=-1)  # (b, N, G*G, 2)  # fmt: skip
         else:
             off = np.broadcast_to(self.offsets_m, (*pos.shape[:2], *self.offsets_m.shape))
-        centres = pos[:, :, None, :] + off  # (b, N, G*G, 2)
-        dist = _static_distance_m(self.table, self._sel(idx, 3), self.frame, self.pad, centres)  # (b, N, G*G)
-        if self.N > 1:
-            rel = pos[:, :, None, :] - pos[:, None, :, :]  # (b, i, j, 2): p_i - p_j
-            gap = np.sqrt(rel[..., 0] ** 2 + rel[..., 1] ** 2)
-            # only UAVs j that can come within obs_range of one of i's cell centres change the clipped
-            # value; others would read >= 1 anyway. j must still fly and not be i itself.
-            valid = active[:, None, :] & self.not_self[None] & (gap < self.pair_reach_m)
-            bb, ii, jj = np.nonzero(valid)  # C order: sorted by (b, i)
-            if len(bb):
-                rp = rel[bb, ii, jj]  # (P, 2)
-                oi = off[bb, ii]  # (P, G*G, 2) i's cell offsets
-                dn = rp[:, 0, None] + oi[..., 0]  # (P, G*G): cell centre of i minus p_j
-                de = rp[:, 1, None] + oi[..., 1]
-                d = np.sqrt(dn * dn + de * de)
-                key = bb * self.N + ii
-                first = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
-                rows = dist.reshape(-1, self.offsets_m.shape[0])
-                k = key[first]
-                rows[k] = np.minimum(rows[k], np.minimum.reduceat(d, first, axis=0))
+        # static obstacles from the table, then the other UAVs still flying (moving obstacles); UAVs
+        # farther than pair_reach_m cannot bring any cell below obs_range (they would read 1 anyway)
+        others = active if self.N > 1 else np.zeros_like(active)
+        fr = self.frame
+        dist = local_grid(self.table, np.arange(self.B)[idx], pos, off, others, fr.north_max_m, fr.east_min_m,
+                          fr.cell_m, self.pad, _TABLE_PER_CELL, self.pair_reach_m)  # fmt: skip
         grid = np.clip(dist / p.obs_range_m, 0.0, 1.0)
         if p.fov_deg < 360.0:
             bearing = self.offset_bearing[None, None]
