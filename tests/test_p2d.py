@@ -37,8 +37,10 @@ from flightsim.scenario import Scenario, parse_scenario
 ROOT = Path(__file__).resolve().parents[1]
 MAP = ROOT / "scenarios" / "p2d"
 # no start jitter; no neighbour slots, so the route stays the observation's last three values
-# (test_neighbour_observation checks the preset's neighbour slots)
-QUIET: dict[str, Any] = {"start_jitter_m": 0.0, "heading_jitter_deg": 0.0, "obs_neighbours": 0}
+# (test_neighbour_observation checks the preset's neighbour slots); UAVs in the grid at their distance
+QUIET: dict[str, Any] = {
+    "start_jitter_m": 0.0, "heading_jitter_deg": 0.0, "obs_neighbours": 0, "grid_uav_inflate": False
+}
 ONLY_TERMINAL: dict[str, Any] = {
     **QUIET, "reward_progress_per_m": 0.0, "reward_clearance": 0.0, "reward_turn": 0.0, "reward_uav_separation": 0.0
 }
@@ -149,6 +151,13 @@ def test_observation_on_a_hand_built_map() -> None:
     assert o1[: g * g].reshape(g, g)[c, c + 2] == 0.0
     assert o1[g * g + 2 : g * g + 4] == pytest.approx([0.0, 1.0], abs=1e-7)
     assert env.observation_space("uav_0").contains(o) and env.observation_space("uav_1").contains(o1)
+    # inflated UAVs (the preset's default): UAV 1 reads 2 - (1.0 - 0.3) = 1.3 m from UAV 0's cell
+    inflated = P2DParallelEnv(scn, obs_body_frame=False, **{**QUIET, "grid_uav_inflate": True})
+    i_obs, _ = inflated.reset(seed=0)
+    assert i_obs["uav_0"][: g * g].reshape(g, g)[c, c] == pytest.approx(1.3 / rng_m, abs=1e-6)
+    assert i_obs["uav_0"][: g * g].reshape(g, g)[c, c - 2] == 0.0
+    assert i_obs["uav_0"][g * g :] == pytest.approx(o[g * g :])  # the rest unchanged
+    assert inflated.spec.obs_names[0] == "igrid_r0_c0" and p2d_mod.env_options_for(inflated.spec)["grid_uav_inflate"]
     # in the UAV's own frame (the preset's default) UAV 1, heading east, has UAV 0 2 m dead ahead, its
     # goal (0.5, 8.5) 6 m ahead and 4 m to the right (over the larger extent, 9 m), speed [1, 0]
     body = P2DParallelEnv(scn, **QUIET)
@@ -449,12 +458,13 @@ def test_heading_only_form_flies_the_scenario_speed() -> None:
     with pytest.raises(ValueError, match="action of 2 value"):
         env.step({"uav_0": np.zeros(2, np.float32)})
     assert p2d_mod.env_options_for(env.spec) == {
-        "discrete": False, "speed_action": False, "obs_route": True, "obs_body_frame": True, "obs_neighbours": 0
+        "discrete": False, "speed_action": False, "obs_route": True, "obs_body_frame": True, "obs_neighbours": 0,
+        "grid_uav_inflate": False,
     }
     speed = P2DParallelEnv(tiny(OPEN9, [(1.5, 4.5, 0.0)], [(8.5, 8.5)]), discrete=True, n_choices=3)
     assert p2d_mod.env_options_for(speed.spec) == {
         "discrete": True, "speed_action": True, "obs_route": True, "obs_body_frame": True, "obs_neighbours": 3,
-        "n_choices": 3,
+        "grid_uav_inflate": True, "n_choices": 3,
     }
     with pytest.raises(ValueError, match="not a P2D action spec"):
         p2d_mod.env_options_for({"act_dim": 3})

@@ -303,7 +303,8 @@ def clearance(occ_pad: NDArray[np.bool_], world: NDArray[np.int64], pos_m: NDArr
 @numba.njit(cache=True, nogil=True)
 def _local_grid(table: NDArray[np.float32], world: NDArray[np.int64], pos: NDArray[np.float64],
                 off: NDArray[np.float64], active: NDArray[np.bool_], north_max_m: float, east_min_m: float,
-                cell_m: float, pad: int, per_cell: int, reach_m: float) -> NDArray[np.float64]:  # fmt: skip
+                cell_m: float, pad: int, per_cell: int, reach_m: float,
+                inflate_m: float) -> NDArray[np.float64]:  # fmt: skip
     b, n, gg = off.shape[0], off.shape[1], off.shape[2]
     h, w = table.shape[1], table.shape[2]
     out = np.empty((b, n, gg))
@@ -326,6 +327,8 @@ def _local_grid(table: NDArray[np.float32], world: NDArray[np.int64], pos: NDArr
                 for g in range(gg):
                     dn, de = rn + off[k, i, g, 0], re + off[k, i, g, 1]
                     d = math.sqrt(dn * dn + de * de)
+                    if inflate_m > 0.0:
+                        d = max(d - inflate_m, 0.0)
                     if d < out[k, i, g]:
                         out[k, i, g] = d
     return out
@@ -333,18 +336,20 @@ def _local_grid(table: NDArray[np.float32], world: NDArray[np.int64], pos: NDArr
 
 def local_grid(table: NDArray[np.float32], world: NDArray[np.int64], pos_m: NDArray[np.float64],
                offsets_m: NDArray[np.float64], active: NDArray[np.bool_], north_max_m: float, east_min_m: float,
-               cell_m: float, pad: int, per_cell: int, reach_m: float) -> NDArray[np.float64]:  # fmt: skip
+               cell_m: float, pad: int, per_cell: int, reach_m: float,
+               inflate_m: float = 0.0) -> NDArray[np.float64]:  # fmt: skip
     """(B, N, C) distance, metres, from each of a UAV's C local-grid cell centres to the nearest obstacle
     (the static table: ``table`` (K, rows, cols) float32 cells, ``per_cell`` samples per map cell, of
     the padded map) or other flying UAV (``active``, only UAVs within ``reach_m`` of the UAV).
 
     pos_m (B, N, 2) [north, east]; offsets_m (B, N, C, 2) each UAV's cell centres relative to it;
-    world (B,): the world of each copy. ``flightsim.envs.p2d._Engine.observe``'s grid, compiled."""
+    world (B,): the world of each copy; distances to UAVs are reduced by ``inflate_m`` (floored at 0).
+    ``flightsim.envs.p2d._Engine.observe``'s grid, compiled."""
     return np.asarray(_local_grid(np.ascontiguousarray(table), np.ascontiguousarray(world, dtype=np.int64),
                                   np.ascontiguousarray(pos_m, dtype=np.float64),
                                   np.ascontiguousarray(offsets_m, dtype=np.float64), np.ascontiguousarray(active),
                                   float(north_max_m), float(east_min_m), float(cell_m), int(pad), int(per_cell),
-                                  float(reach_m)))  # fmt: skip
+                                  float(reach_m), float(inflate_m)))  # fmt: skip
 
 
 def geodesic_potential(geo: NDArray[np.float64], world: NDArray[np.int64], pos_m: NDArray[np.float64],

@@ -161,6 +161,11 @@ class P2DParams:
     a wall-averse grid route to the goal, ``route_dist``: the shortest path's length over north +
     east extent): what a ground station that knows the map uplinks as the next waypoint. False: the
     paper's local grid, target and velocity only (the form the map-1 policies shipped before issue 15 fly)."""
+    grid_uav_inflate: bool
+    """In the local grid, the other UAVs read nearer by safe_dist_uav_m - safe_dist_obstacle_m (floored
+    at 0; grid names ``igrid_rR_cC``): a UAV at its crash distance then reads as a wall at the wall's
+    crash distance. Without it (``grid_rR_cC``) a UAV 1.2 m away looks like a wall 1.2 m away, safe
+    for a wall (0.3 m) and 0.2 m from a crash for a UAV (1 m)."""
     obs_neighbours: int
     """K: observe the K nearest other UAVs still flying within ``neighbour_range_m`` (nearest first),
     5 values each: relative position (theirs minus ours) over the range, relative velocity over twice
@@ -743,8 +748,9 @@ class _Engine:
         # farther than pair_reach_m cannot bring any cell below obs_range (they would read 1 anyway)
         others = active if self.N > 1 else np.zeros_like(active)
         fr = self.frame
+        inflate = p.safe_dist_uav_m - p.safe_dist_obstacle_m if p.grid_uav_inflate else 0.0
         dist = local_grid(self.table, np.arange(self.B)[idx], pos, off, others, fr.north_max_m, fr.east_min_m,
-                          fr.cell_m, self.pad, _TABLE_PER_CELL, self.pair_reach_m)  # fmt: skip
+                          fr.cell_m, self.pad, _TABLE_PER_CELL, self.pair_reach_m + inflate, inflate)  # fmt: skip
         grid = np.clip(dist / p.obs_range_m, 0.0, 1.0)
         if p.fov_deg < 360.0:
             bearing = self.offset_bearing[None, None]
@@ -1035,7 +1041,8 @@ ACT_NAMES: tuple[str, ...] = ("heading_change", "speed_change")
 def _spec(engine: _Engine, discrete: bool, n_choices: int) -> SpaceSpec:
     g = engine.p.obs_grid_size
     body = engine.p.obs_body_frame
-    names = tuple(f"grid_r{r}_c{c}" for r in range(g) for c in range(g))
+    cell = "igrid" if engine.p.grid_uav_inflate else "grid"
+    names = tuple(f"{cell}_r{r}_c{c}" for r in range(g) for c in range(g))
     names += BODY_NAMES if body else ("target_north", "target_east", "vel_north", "vel_east")
     if engine.p.obs_route:
         names += BODY_ROUTE_NAMES if body else ROUTE_NAMES
@@ -1059,7 +1066,8 @@ def env_options_for(spec: Mapping[str, Any] | SpaceSpec) -> dict[str, Any]:
     "obs_neighbours"}``: a policy whose actions are [heading change, speed change] flies the speed
     action, one with a heading change only the heading-only form (the map-1 policies shipped before
     issue 15); one whose observation names include ``route_north`` / ``route_fwd`` observes the
-    route, ``target_fwd`` the UAV's frame, and ``nbr{i}_seen`` for i < K its K nearest neighbours.
+    route, ``target_fwd`` the UAV's frame, ``nbr{i}_seen`` for i < K its K nearest neighbours, and
+    ``igrid_r0_c0`` the grid with inflated UAVs.
     """
     d = dict(spec) if isinstance(spec, Mapping) else dataclasses.asdict(spec)
     names = tuple(d.get("act_names") or ())
@@ -1072,6 +1080,7 @@ def env_options_for(spec: Mapping[str, Any] | SpaceSpec) -> dict[str, Any]:
     out["obs_route"] = bool({ROUTE_NAMES[0], BODY_ROUTE_NAMES[0]} & set(obs_names))
     out["obs_body_frame"] = BODY_NAMES[0] in obs_names
     out["obs_neighbours"] = sum(1 for x in obs_names if x.startswith("nbr") and x.endswith("_seen"))
+    out["grid_uav_inflate"] = bool(obs_names) and obs_names[0].startswith("igrid_")
     if out["discrete"]:
         out["n_choices"] = int(d.get("n_choices") or 5)
     return out
