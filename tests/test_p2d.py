@@ -464,7 +464,7 @@ def test_heading_only_form_flies_the_scenario_speed() -> None:
     speed = P2DParallelEnv(tiny(OPEN9, [(1.5, 4.5, 0.0)], [(8.5, 8.5)]), discrete=True, n_choices=3)
     assert p2d_mod.env_options_for(speed.spec) == {
         "discrete": True, "speed_action": True, "obs_route": True, "obs_body_frame": True, "obs_neighbours": 3,
-        "grid_uav_inflate": True, "n_choices": 3,
+        "grid_uav_inflate": False, "n_choices": 3,
     }
     with pytest.raises(ValueError, match="not a P2D action spec"):
         p2d_mod.env_options_for({"act_dim": 3})
@@ -698,3 +698,16 @@ def test_default_scenario_is_map01_n6() -> None:
     assert np.array_equal(env.map.occupied, ship.map.occupied)
     assert np.array_equal(env.map.starts_m, ship.map.starts_m)
     assert p2d_mod.PRESET_PATH.exists()
+
+
+def test_params_pickled_before_a_field_existed_resume_without_it() -> None:
+    import pickle
+
+    p = default_params().replace(grid_uav_inflate=True, obs_neighbours=2)
+    state = dict(p.__dict__)
+    del state["grid_uav_inflate"], state["obs_neighbours"]  # a checkpoint from before those fields
+    old = P2DParams.__new__(P2DParams)
+    old.__setstate__(state)
+    assert old.grid_uav_inflate is False and old.obs_neighbours == 0  # the behaviour of then
+    assert old.reward_collision == p.reward_collision
+    assert pickle.loads(pickle.dumps(p)) == p

@@ -226,6 +226,12 @@ class P2DParams:
         required, names, types and :meth:`check` verified); PresetError (a ValueError) otherwise."""
         return build(cls, data, source, require_all=True)
 
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Unpickle (a training checkpoint's environment): fields added since the checkpoint was written
+        take the value under which the environment behaves as it did then (:data:`ADDED_FIELDS`)."""
+        for name, value in {**ADDED_FIELDS, **state}.items():
+            object.__setattr__(self, name, value)
+
     def replace(self, **overrides: Any) -> P2DParams:
         """A copy with some fields changed (checked like a preset)."""
         return P2DParams.from_mapping({**dataclasses.asdict(self), **overrides}, source="overrides")
@@ -259,6 +265,17 @@ class P2DParams:
             )
         if self.max_speed_change_m_s < 0.0:
             raise ValueError(f"max_speed_change_m_s must be >= 0, got {self.max_speed_change_m_s}")
+
+
+ADDED_FIELDS: dict[str, Any] = {
+    "obs_neighbours": 0,
+    "neighbour_range_m": 6.0,
+    "reward_uav_separation": 0.0,
+    "separation_cap_m": 1.5,
+    "grid_uav_inflate": False,
+}
+"""P2DParams fields added after training checkpoints were written, with the value that reproduces the
+environment without them (a checkpoint resumes as it was trained)."""
 
 
 @functools.lru_cache(maxsize=8)
