@@ -83,3 +83,19 @@ def test_where_a_policy_trained_from_its_metadata() -> None:
     opts = {"worlds": "procedural", "swarm_sizes": [10]}
     assert describe_training({"scenario": None, "env_options": opts}, "p2d") == "procedural worlds with 10 UAVs"
     assert describe_training({"scenario": "/x/course3d.toml", "num_agents": 6}, "course3d") == "course3d.toml (6 UAVs)"
+
+
+def test_a_pooled_maddpg_critic_trains_once_for_every_swarm_size(tmp_path: Path) -> None:
+    """With critic = "pooled" (any swarm size) the plan has one MADDPG training on procedural worlds,
+    like the parameter-shared algorithms; the joint-input critics one per flown size."""
+    from experiments.study.planning import plan
+    from experiments.study.schema import load_preset
+
+    def trainings(extra: str) -> list[tuple[str, int]]:
+        text = PRESET.replace('swarm_sizes = [6]', 'swarm_sizes = [6, 20]') + extra
+        path = tmp_path / f"p{len(extra)}.toml"
+        path.write_text(text)
+        return sorted((u.algo, u.size) for u in plan(load_preset(str(path))) if u.kind == "train")
+
+    assert trainings("") == [("maddpg", 6), ("maddpg", 20), ("ppo", 0)]
+    assert trainings('critic = "pooled"\n') == [("maddpg", 0), ("ppo", 0)]

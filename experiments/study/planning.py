@@ -266,11 +266,21 @@ def _c3d_eval_env(c: Course3DPart, n: int) -> dict[str, Any]:
     return e_env
 
 
+def _fixed_size_critic(p: P2DPart, algo: str) -> bool:
+    """MADDPG with a joint-input critic ('heads' or 'shared': a fixed swarm size), not the pooled one."""
+    if algo != "maddpg":
+        return False
+    from policies.config import preset_table
+
+    critic = _merge(p.overrides, algo).get("critic", preset_table("p2d", algo)[0].get("critic", "heads"))
+    return critic != "pooled"
+
+
 def _p2d_train_size(p: P2DPart, algo: str, n: int) -> int:
     """The swarm size of the training whose policy flies n UAVs; 0: sizes drawn (procedural worlds)."""
     if p.train_worlds == "procedural":
-        # MADDPG's centralised critic sees a fixed swarm: one policy per flown size
-        return n if algo == "maddpg" else 0
+        # a joint-input MADDPG critic sees a fixed swarm: one policy per flown size (the pooled one: one)
+        return n if _fixed_size_critic(p, algo) else 0
     return p.train_size or n
 
 
