@@ -352,6 +352,62 @@ def local_grid(table: NDArray[np.float32], world: NDArray[np.int64], pos_m: NDAr
                                   float(reach_m), float(inflate_m)))  # fmt: skip
 
 
+@numba.njit(cache=True, nogil=True)
+def _neighbours(pos: NDArray[np.float64], cos_h: NDArray[np.float64], sin_h: NDArray[np.float64],
+                speed: NDArray[np.float64], active: NDArray[np.bool_], k: int, range_m: float, vel_scale: float,
+                body: bool) -> NDArray[np.float64]:  # fmt: skip
+    b, n = pos.shape[0], pos.shape[1]
+    out = np.zeros((b, n, k, 5))
+    key = np.empty(n)
+    for c in range(b):
+        for i in range(n):
+            if not active[c, i]:
+                continue
+            for j in range(n):
+                key[j] = np.inf
+                if j != i and active[c, j]:
+                    rn, re = pos[c, j, 0] - pos[c, i, 0], pos[c, j, 1] - pos[c, i, 1]
+                    d = math.sqrt(rn * rn + re * re)
+                    if d < range_m:
+                        key[j] = d
+            for slot in range(k):
+                best, jb = np.inf, -1
+                for j in range(n):  # the nearest left, the lower index on a tie (a stable sort's order)
+                    if key[j] < best:
+                        best, jb = key[j], j
+                if jb < 0:
+                    break
+                key[jb] = np.inf
+                rn, re = pos[c, jb, 0] - pos[c, i, 0], pos[c, jb, 1] - pos[c, i, 1]
+                vn = cos_h[c, jb] * speed[c, jb] - cos_h[c, i] * speed[c, i]
+                ve = sin_h[c, jb] * speed[c, jb] - sin_h[c, i] * speed[c, i]
+                if body:
+                    ci, si = cos_h[c, i], sin_h[c, i]
+                    rn, re = rn * ci + re * si, -rn * si + re * ci
+                    vn, ve = vn * ci + ve * si, -vn * si + ve * ci
+                out[c, i, slot, 0] = rn / range_m
+                out[c, i, slot, 1] = re / range_m
+                out[c, i, slot, 2] = min(max(vn / vel_scale, -1.0), 1.0)
+                out[c, i, slot, 3] = min(max(ve / vel_scale, -1.0), 1.0)
+                out[c, i, slot, 4] = 1.0
+    return out
+
+
+def neighbours(pos_m: NDArray[np.float64], cos_h: NDArray[np.float64], sin_h: NDArray[np.float64],
+               speed_m_s: NDArray[np.float64], active: NDArray[np.bool_], k: int, range_m: float,
+               vel_scale_m_s: float, body: bool) -> NDArray[np.float64]:  # fmt: skip
+    """(B, N, K, 5) the K nearest other active UAVs within ``range_m`` of each active UAV, nearest first
+    (the lower index on a tie): [position difference over range_m (2), velocity difference over
+    vel_scale_m_s clipped to [-1, 1] (2), 1], in the UAV's frame [forward, right] with ``body``, else
+    [north, east]; empty slots and inactive UAVs all 0. pos_m (B, N, 2) [north, east] m; cos_h, sin_h,
+    speed_m_s (B, N) of the headings and speeds. ``flightsim.envs.p2d``'s neighbour slots, compiled."""
+    return np.asarray(_neighbours(np.ascontiguousarray(pos_m, dtype=np.float64),
+                                  np.ascontiguousarray(cos_h, dtype=np.float64),
+                                  np.ascontiguousarray(sin_h, dtype=np.float64),
+                                  np.ascontiguousarray(speed_m_s, dtype=np.float64), np.ascontiguousarray(active),
+                                  int(k), float(range_m), float(vel_scale_m_s), bool(body)))  # fmt: skip
+
+
 def geodesic_potential(geo: NDArray[np.float64], world: NDArray[np.int64], pos_m: NDArray[np.float64],
                        north_max_m: float, east_min_m: float, cell_m: float) -> NDArray[np.float64]:  # fmt: skip
     """(M, N) geodesic distance of points pos_m (M, N, 2) [north, east] m to each UAV's goal.

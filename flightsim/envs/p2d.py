@@ -95,6 +95,7 @@ from flightsim.envs.grid_kernels import (
     distance_table_fast,
     geodesic_potential,
     local_grid,
+    neighbours,
     route_next,
 )
 from flightsim.envs.p2d_maps import GridFrame, MapLayout, _dilate, paper_map_layout, reference_path, scenario_toml
@@ -790,7 +791,7 @@ class _Engine:
                 route[..., :2] = self._to_body(route[..., :2], cos_h, sin_h)
             parts.append(route)
         if p.obs_neighbours:
-            parts.append(self._neighbour_obs(pos, heading, active, idx, cos_h, sin_h))
+            parts.append(self._neighbour_obs(pos, active, idx, cos_h, sin_h))
         out = np.concatenate(parts, axis=-1).astype(np.float32)
         if self.streams is not None:
             out[~self.present[idx]] = 0.0
@@ -802,37 +803,17 @@ class _Engine:
         n, e = v_ne[..., 0], v_ne[..., 1]
         return np.stack([n * cos_h + e * sin_h, -n * sin_h + e * cos_h], axis=-1)
 
-    def _neighbour_obs(self, pos: F64, heading: F64, active: NDArray[np.bool_], idx: NDArray[np.int64] | slice,
+    def _neighbour_obs(self, pos: F64, active: NDArray[np.bool_], idx: NDArray[np.int64] | slice,
                        cos_h: F64, sin_h: F64) -> F64:  # fmt: skip
         """(b, N, 5 K) the K nearest other flying UAVs within neighbour_range_m, nearest first: relative
         position / range, relative velocity / (2 max speed) (the UAV's frame with obs_body_frame), 1;
-        empty slots all 0."""
+        empty slots all 0 (:func:`grid_kernels.neighbours`)."""
         p = self.p
-        k = p.obs_neighbours
         b, n = pos.shape[:2]
-        out = np.zeros((b, n, k, NEIGHBOUR_WIDTH))
-        if n > 1:
-            speed = self.speed[idx] if self.speed_action else self.airspeed[idx][:, None] * np.ones(n)
-            vel = np.stack([np.cos(heading), np.sin(heading)], axis=-1) * speed[..., None]
-            rel = pos[:, None, :, :] - pos[:, :, None, :]  # (b, i, j, 2): p_j - p_i
-            rvel = vel[:, None, :, :] - vel[:, :, None, :]
-            d = np.sqrt(rel[..., 0] ** 2 + rel[..., 1] ** 2)
-            valid = active[:, None, :] & self.not_self[None] & (d < p.neighbour_range_m)
-            key = np.where(valid, d, np.inf)
-            m = min(k, n - 1)
-            order = np.argsort(key, axis=2, kind="stable")[..., :m]  # (b, i, m)
-            seen = np.take_along_axis(valid, order, axis=2)
-            rp = np.take_along_axis(rel, order[..., None], axis=2)
-            rv = np.take_along_axis(rvel, order[..., None], axis=2)
-            if p.obs_body_frame:
-                rp = self._to_body(rp, cos_h[..., None], sin_h[..., None])
-                rv = self._to_body(rv, cos_h[..., None], sin_h[..., None])
-            out[:, :, :m, 0:2] = rp / p.neighbour_range_m
-            out[:, :, :m, 2:4] = np.clip(rv / (2.0 * p.max_speed_m_s), -1.0, 1.0)
-            out[:, :, :m, 4] = 1.0
-            out[:, :, :m] *= seen[..., None]
-        out[~active] = 0.0
-        return out.reshape(b, n, k * NEIGHBOUR_WIDTH)
+        speed = self.speed[idx] if self.speed_action else self.airspeed[idx][:, None] * np.ones(n)
+        out = neighbours(pos, cos_h, sin_h, speed, active, p.obs_neighbours, p.neighbour_range_m,
+                         2.0 * p.max_speed_m_s, p.obs_body_frame)  # fmt: skip
+        return out.reshape(b, n, p.obs_neighbours * NEIGHBOUR_WIDTH)
 
     def _route_obs(self, pos: F64, idx: NDArray[np.int64] | slice) -> F64:
         """(b, N, 3) route_north, route_east (unit vector towards the look-ahead cell of the route from
