@@ -15,11 +15,14 @@ the bars pass (1 with ``--strict`` when one fails).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import shlex
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # run from a checkout without installing
@@ -28,17 +31,44 @@ N6 = [f"scenarios/p2d/{k}" for i in range(1, 11) for k in (f"map{i:02d}_n6.toml"
 N20 = ["scenarios/p2d/map01_n20.toml", "scenarios/p2d/map07_n20.toml"]
 
 
-def run_table(policies: list[str], scenarios: list[str], episodes: int, seed: int, out: Path) -> str:
-    """``swarm evaluate`` of every policy on every scenario into ``out``; returns the command line."""
+def command(policies: list[str], scenarios: list[str], episodes: int, seed: int, out: Path) -> list[str]:
+    """``swarm evaluate`` arguments: every policy on every scenario into ``out``."""
     argv = ["evaluate"] + [a for p in policies for a in ("--policy", p)]
     argv += [a for s in scenarios for a in ("--scenario", s)]
-    argv += ["--episodes", str(episodes), "--seed", str(seed), "--out", str(out), "--quiet"]
-    line = "swarm " + " ".join(shlex.quote(a) for a in argv)
-    print("$ " + line, flush=True)
-    rc = subprocess.run([sys.executable, "-m", "swarmcli", *argv], cwd=ROOT).returncode
-    if rc != 0:
-        sys.exit(rc)
-    return line
+    return argv + ["--episodes", str(episodes), "--seed", str(seed), "--out", str(out), "--quiet"]
+
+
+def run_table(policies: list[str], scenarios: list[str], episodes: int, seed: int, out: Path, jobs: int) -> str:
+    """The policies x scenarios table in ``out`` (table.json): one ``swarm evaluate`` per policy, ``jobs``
+    at a time (each in out/part<k>/), merged in the given order; returns the one-command equivalent."""
+    from experiments.table import Table
+
+    parts = [command([p], scenarios, episodes, seed, out / f"part{k}") for k, p in enumerate(policies)]
+
+    def run(argv: list[str]) -> int:
+        print("$ swarm " + " ".join(shlex.quote(a) for a in argv), flush=True)
+        return subprocess.run([sys.executable, "-m", "swarmcli", *argv], cwd=ROOT).returncode
+
+    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+        codes = list(pool.map(run, parts))
+    if any(codes):
+        sys.exit(next(c for c in codes if c))
+    merged = Table(episodes=episodes, seed=seed)
+    for k, pol in enumerate(policies):
+        cells = load(out / f"part{k}").cells
+        if cells and cells[0].policy in merged.policies:  # two files of one algorithm: name by file
+            cells = [dataclasses.replace(c, policy=Path(pol).stem) for c in cells]
+        merged.cells += cells
+    merged.write(out)
+    return "swarm " + " ".join(shlex.quote(a) for a in command(policies, scenarios, episodes, seed, out))
+
+
+def load(d: Path) -> Any:
+    """The :class:`experiments.table.Table` a ``swarm evaluate`` wrote as d/table.json."""
+    from experiments.table import Cell, Table
+
+    js = json.loads((d / "table.json").read_text())
+    return Table(cells=[Cell(**c) for c in js["cells"]], episodes=js["episodes"], seed=js["seed"])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -50,22 +80,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--write", type=Path, help="write the Markdown page here")
     p.add_argument("--no-n20", action="store_true", help="skip the 20-UAV scenarios")
     p.add_argument("--strict", action="store_true", help="exit 1 when a bar fails")
+    p.add_argument("--jobs", type=int, default=1, help="policies evaluated at once (default 1; one core each)")
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error(f"--episodes: expected >= 1, got {args.episodes}")
     from experiments.bars import check_p2d_bars
-    from experiments.table import Cell, Table
 
-    def load(d: Path) -> Table:
-        js = json.loads((d / "table.json").read_text())
-        return Table(cells=[Cell(**c) for c in js["cells"]], episodes=js["episodes"], seed=js["seed"])
-
-    cmd6 = run_table(args.policy, N6, args.episodes, args.seed, args.out / "n6")
+    cmd6 = run_table(args.policy, N6, args.episodes, args.seed, args.out / "n6", args.jobs)
     n6 = load(args.out / "n6")
     n20 = None
     cmd20 = ""
     if not args.no_n20:
-        cmd20 = run_table(args.policy, N20, args.episodes, args.seed, args.out / "n20")
+        cmd20 = run_table(args.policy, N20, args.episodes, args.seed, args.out / "n20", args.jobs)
         n20 = load(args.out / "n20")
     bars = check_p2d_bars(n6, n20)
     for b in bars:
