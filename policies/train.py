@@ -27,8 +27,11 @@ import dataclasses
 import json
 import os
 import pickle
+import signal
+import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -442,8 +445,14 @@ def train(job: TrainSpec) -> dict[str, Any]:
     next_log = (step // job.log_every + 1) * job.log_every
     last_eval: dict[str, float] = {}
     best_eval: dict[str, float] | None = load_checkpoint(out / BEST).get("eval") if (out / BEST).is_file() else None
+    interrupted = False
+    stop, restore_signals = _catch_stop_signals()
     try:
         while step < job.steps:
+            if stop.is_set():  # SIGINT / SIGTERM: between two steps, so the checkpoint resumes exactly
+                checkpoint()
+                interrupted = True
+                break
             actions = agent.act(obs, np.ones((b, n), bool))
             st = env.step(actions)
             reset = copies_reset(st.terminated, st.truncated, st.active)
@@ -501,6 +510,7 @@ def train(job: TrainSpec) -> dict[str, Any]:
                 checkpoint()
                 next_ckpt += ckpt_every
     finally:
+        restore_signals()
         if bar is not None:
             bar.close()
         logger.close()
@@ -513,4 +523,30 @@ def train(job: TrainSpec) -> dict[str, Any]:
         "best_eval": best_eval,
         "train_return": float(np.mean(recent)) if recent else None,
         "elapsed_s": elapsed + time.perf_counter() - t0,
+        "interrupted": interrupted,
     }
+
+
+def _catch_stop_signals() -> tuple[threading.Event, Callable[[], None]]:
+    """SIGINT and SIGTERM set the returned event instead of stopping the process (main thread only;
+    elsewhere the event never fires), so training stops between two steps with a checkpoint; the
+    second call restores the previous handlers. A second signal while stopping stops at once."""
+    stop = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        return stop, lambda: None
+    previous: dict[int, Any] = {int(sig): signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def handler(signum: int, frame: Any) -> None:
+        if stop.is_set():  # asked twice: the default behaviour
+            signal.signal(signum, previous[signum])
+            signal.raise_signal(signum)
+        stop.set()
+
+    for sig in previous:
+        signal.signal(sig, handler)
+
+    def restore() -> None:
+        for sig, h in previous.items():
+            signal.signal(sig, h)
+
+    return stop, restore

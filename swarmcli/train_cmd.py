@@ -162,6 +162,10 @@ def run(args: argparse.Namespace) -> int:
         summary = train(job)
     except TrainError as exc:
         raise UserError(str(exc)) from None
+    if summary.get("interrupted"):
+        print(f"interrupted at step {summary['step']}: checkpoint written; continue with "
+              f"swarm train --resume {summary['run_dir']} --steps {job.steps}")  # fmt: skip
+        return 130
     ev = summary["eval_return"]
     print(
         f"run: {summary['run_dir']} ({summary['step']} steps, eval return {ev:.2f})"

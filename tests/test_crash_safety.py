@@ -93,6 +93,41 @@ def test_kill_9_mid_train_then_resume_matches_uninterrupted(tmp_path: Path) -> N
     assert not list(b.glob("*.tmp*")), "a temp checkpoint of the killed run was left behind"
 
 
+def test_sigterm_mid_train_checkpoints_where_it_stopped_and_resumes_exactly(tmp_path: Path) -> None:
+    # checkpoints only every 10,000 steps: what SIGTERM saves is its own, at the step it stopped
+    common = [c if c != "200" else "10000" for c in COMMON]
+    base = tmp_path / "base"
+    argv = ["train", "--env", "toy:bandit", "--algo", "sac", "--seed", "6", "--out", str(base), *FAST_SAC]
+    assert main([*argv, "--steps", str(K_STEPS), *common]) == 0
+    a, b = tmp_path / "a", tmp_path / "b"
+    shutil.copytree(base, a)
+    shutil.copytree(base, b)
+    assert main(["train", "--resume", str(a), "--steps", str(TOTAL_STEPS), *common]) == 0
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    cmd = [sys.executable, "-m", "swarmcli", "train", "--resume", str(b), "--steps", str(TOTAL_STEPS), *common]
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sent = False
+    try:
+        end = time.monotonic() + 300
+        while time.monotonic() < end and proc.poll() is None:
+            if _last_logged_step(b) >= K_STEPS + 400:  # the evaluation at 800
+                proc.send_signal(signal.SIGTERM)
+                sent = True
+                break
+            time.sleep(0.01)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert sent, f"the run ended before the signal: {err[-500:]}"
+    assert proc.returncode == 130, err[-500:]
+    ck_step = int(torch.load(b / "checkpoint.pt", weights_only=False)["step"])
+    assert K_STEPS + 400 <= ck_step < TOTAL_STEPS  # where it stopped (no periodic checkpoint after 400)
+    assert f"interrupted at step {ck_step}: checkpoint written" in out and "--resume" in out
+    assert main(["train", "--resume", str(b), "--steps", str(TOTAL_STEPS), *common]) == 0
+    assert torch.equal(_actor(a), _actor(b)), "resumed after SIGTERM: weights differ from the uninterrupted run"
+
+
 def test_vehicle_fault_is_isolated_and_the_others_fly_on(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     """An exception inside one vehicle's step (injected) isolates that vehicle: reported (log, EMERGENCY
     STATUSTEXT, a crashed and disarmed vehicle), never updated again, while the others keep flying
