@@ -31,8 +31,12 @@ def test_every_algorithm_is_shipped_with_its_record_and_loads_for_its_env(env: s
     assert onnx.is_file() and (SHIPPED / env / f"{algo}.onnx.json").is_file()
     rec = record(env, algo)
     assert (rec["env"], rec["algo"], rec["scenario"]) == (env, algo, SCENARIOS[env])
-    assert rec["train_command"].startswith(f"swarm train --env {env} --algo {algo} --scenario {SCENARIOS[env]}")
-    assert rec["num_agents"] == 6 and rec["steps"] > 0
+    if rec.get("train_worlds") == "procedural":  # trained on procedural worlds, recorded on the test map
+        assert rec["train_command"].startswith(f"swarm train --env {env} --algo {algo} --worlds procedural")
+        assert rec["num_agents"] >= 6 and rec["steps"] > 0  # the largest swarm drawn
+    else:
+        assert rec["train_command"].startswith(f"swarm train --env {env} --algo {algo} --scenario {SCENARIOS[env]}")
+        assert rec["num_agents"] == 6 and rec["steps"] > 0
     summary = rec["evaluation"]["summary"]
     assert 0.0 <= summary["completed"]["mean"] <= 6.0 and 0.0 <= summary["collision_rate"]["mean"] <= 1.0
     # a P2D policy flies the action form its sidecar's spec records (the map-1 policies: heading only)
