@@ -79,14 +79,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("runs/p2d_heldout"), help="run folder (default runs/p2d_heldout)")
     p.add_argument("--write", type=Path, help="write the Markdown page here")
     p.add_argument("--no-n20", action="store_true", help="skip the 20-UAV scenarios")
+    p.add_argument("--maps", type=int, default=10, help="map pairs flown: paper map k and held-out map k, k <= K "
+                   "(default 10: all; fewer only for a quick look, the bars need all)")  # fmt: skip
     p.add_argument("--strict", action="store_true", help="exit 1 when a bar fails")
     p.add_argument("--jobs", type=int, default=1, help="policies evaluated at once (default 1; one core each)")
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error(f"--episodes: expected >= 1, got {args.episodes}")
+    if not 1 <= args.maps <= 10:
+        p.error(f"--maps: expected 1..10, got {args.maps}")
     from experiments.bars import check_p2d_bars
 
-    cmd6 = run_table(args.policy, N6, args.episodes, args.seed, args.out / "n6", args.jobs)
+    cmd6 = run_table(args.policy, N6[: 2 * args.maps], args.episodes, args.seed, args.out / "n6", args.jobs)
     n6 = load(args.out / "n6")
     n20 = None
     cmd20 = ""
