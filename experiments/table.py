@@ -119,6 +119,12 @@ class Table:
             "means": {p: {k: self.mean(p, k) for k in FIGURES} for p in self.policies},
         }
 
+    @classmethod
+    def read(cls, out_dir: Path) -> Table:
+        """The table :meth:`write` wrote as out_dir/table.json."""
+        js = json.loads((out_dir / "table.json").read_text())
+        return cls(cells=[Cell(**c) for c in js["cells"]], episodes=js["episodes"], seed=js["seed"])
+
     def write(self, out_dir: Path) -> tuple[Path, Path]:
         """table.md and table.json in ``out_dir``; returns their paths."""
         out_dir.mkdir(parents=True, exist_ok=True)

@@ -16,13 +16,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import shlex
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # run from a checkout without installing
@@ -55,20 +53,12 @@ def run_table(policies: list[str], scenarios: list[str], episodes: int, seed: in
         sys.exit(next(c for c in codes if c))
     merged = Table(episodes=episodes, seed=seed)
     for k, pol in enumerate(policies):
-        cells = load(out / f"part{k}").cells
+        cells = Table.read(out / f"part{k}").cells
         if cells and cells[0].policy in merged.policies:  # two files of one algorithm: name by file
             cells = [dataclasses.replace(c, policy=Path(pol).stem) for c in cells]
         merged.cells += cells
     merged.write(out)
     return "swarm " + " ".join(shlex.quote(a) for a in command(policies, scenarios, episodes, seed, out))
-
-
-def load(d: Path) -> Any:
-    """The :class:`experiments.table.Table` a ``swarm evaluate`` wrote as d/table.json."""
-    from experiments.table import Cell, Table
-
-    js = json.loads((d / "table.json").read_text())
-    return Table(cells=[Cell(**c) for c in js["cells"]], episodes=js["episodes"], seed=js["seed"])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -89,14 +79,15 @@ def main(argv: list[str] | None = None) -> int:
     if not 1 <= args.maps <= 10:
         p.error(f"--maps: expected 1..10, got {args.maps}")
     from experiments.bars import check_p2d_bars
+    from experiments.table import Table
 
     cmd6 = run_table(args.policy, N6[: 2 * args.maps], args.episodes, args.seed, args.out / "n6", args.jobs)
-    n6 = load(args.out / "n6")
+    n6 = Table.read(args.out / "n6")
     n20 = None
     cmd20 = ""
     if not args.no_n20:
         cmd20 = run_table(args.policy, N20, args.episodes, args.seed, args.out / "n20", args.jobs)
-        n20 = load(args.out / "n20")
+        n20 = Table.read(args.out / "n20")
     bars = check_p2d_bars(n6, n20)
     for b in bars:
         print(b.line())

@@ -52,3 +52,13 @@ def test_a_bad_bars_file_is_one_clear_error(tmp_path: Path) -> None:
     f.write_text("[each]\nat_target_min = 0.8\ncollision_max = 0.1\npath_over_astar_max = 1.3\nbogus = 1\n")
     with pytest.raises(PresetError, match="bogus: unknown key"):
         P2DBars.load(f)
+
+
+def test_a_written_table_reads_back_equal(tmp_path: Path) -> None:
+    t = n6_table()
+    t.write(tmp_path)
+    back = Table.read(tmp_path)
+    assert back.cells == t.cells and back.episodes == t.episodes
+    assert [(b.name, b.policy, b.value) for b in check_p2d_bars(back)] == [
+        (b.name, b.policy, b.value) for b in check_p2d_bars(t)
+    ]

@@ -44,18 +44,25 @@ def _last_logged_step(run: Path) -> int:
     return max((int(r[0]) for r in rows), default=0)
 
 
-def test_kill_9_mid_train_then_resume_matches_uninterrupted(tmp_path: Path) -> None:
+def _two_runs_from_one(tmp_path: Path, seed: int, common: list[str]) -> tuple[Path, Path, list[str]]:
+    """A K_STEPS run copied twice: a continued to TOTAL_STEPS uninterrupted, b left to continue; returns
+    (a, b, the command that continues b in a subprocess)."""
     base = tmp_path / "base"
-    argv = ["train", "--env", "toy:bandit", "--algo", "sac", "--seed", "5", "--out", str(base), *FAST_SAC]
-    assert main([*argv, "--steps", str(K_STEPS), *COMMON]) == 0
+    argv = ["train", "--env", "toy:bandit", "--algo", "sac", "--seed", str(seed), "--out", str(base), *FAST_SAC]
+    assert main([*argv, "--steps", str(K_STEPS), *common]) == 0
     a, b = tmp_path / "a", tmp_path / "b"
     shutil.copytree(base, a)
     shutil.copytree(base, b)
-    # a: continues to TOTAL_STEPS without interruption
-    assert main(["train", "--resume", str(a), "--steps", str(TOTAL_STEPS), *COMMON]) == 0
-    # b: the same continuation in a subprocess, killed with SIGKILL once it has checkpointed at least once
+    assert main(["train", "--resume", str(a), "--steps", str(TOTAL_STEPS), *common]) == 0
+    cmd = [sys.executable, "-m", "swarmcli", "train", "--resume", str(b), "--steps", str(TOTAL_STEPS), *common]
+    return a, b, cmd
+
+
+def test_kill_9_mid_train_then_resume_matches_uninterrupted(tmp_path: Path) -> None:
+    # a: continues to TOTAL_STEPS without interruption; b: the same continuation in a subprocess,
+    # killed with SIGKILL once it has checkpointed at least once
+    a, b, cmd = _two_runs_from_one(tmp_path, 5, COMMON)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [sys.executable, "-m", "swarmcli", "train", "--resume", str(b), "--steps", str(TOTAL_STEPS), *COMMON]
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     killed_at = None
     try:
@@ -96,15 +103,8 @@ def test_kill_9_mid_train_then_resume_matches_uninterrupted(tmp_path: Path) -> N
 def test_sigterm_mid_train_checkpoints_where_it_stopped_and_resumes_exactly(tmp_path: Path) -> None:
     # checkpoints only every 10,000 steps: what SIGTERM saves is its own, at the step it stopped
     common = [c if c != "200" else "10000" for c in COMMON]
-    base = tmp_path / "base"
-    argv = ["train", "--env", "toy:bandit", "--algo", "sac", "--seed", "6", "--out", str(base), *FAST_SAC]
-    assert main([*argv, "--steps", str(K_STEPS), *common]) == 0
-    a, b = tmp_path / "a", tmp_path / "b"
-    shutil.copytree(base, a)
-    shutil.copytree(base, b)
-    assert main(["train", "--resume", str(a), "--steps", str(TOTAL_STEPS), *common]) == 0
+    a, b, cmd = _two_runs_from_one(tmp_path, 6, common)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [sys.executable, "-m", "swarmcli", "train", "--resume", str(b), "--steps", str(TOTAL_STEPS), *common]
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     sent = False
     try:

@@ -229,15 +229,20 @@ FAST = {
 }
 
 
-def _fit(tmp_path: Path, algo: str, env: str, steps: int, **extra: object) -> float:
+def _fit(
+    tmp_path: Path, algo: str, env: str, steps: int, *, env_options: dict[str, Any] | None = None,
+    eval_episodes: int = 100, **extra: object,
+) -> float:  # fmt: skip
+    """Train ``steps`` with the FAST settings (``extra`` overrides them); the final evaluation's return."""
     job = TrainSpec(
         env=env,
         algo=algo,
         steps=steps,
         out=tmp_path / f"{algo}_{env.replace(':', '_')}",
         overrides={**FAST[algo], **extra},
+        env_options=env_options or {},
         eval_every=steps,
-        eval_episodes=100,
+        eval_episodes=eval_episodes,
         tensorboard=False,
         progress=False,
     )
@@ -269,20 +274,9 @@ def test_continuous_only_algorithms_refuse_discrete_envs(tmp_path: Path) -> None
 
 @pytest.mark.parametrize("n", [6, 10, 20])
 def test_maddpg_trains_and_evaluates_at_swarm_sizes(tmp_path: Path, n: int) -> None:
-    job = TrainSpec(
-        env="toy:signal",
-        algo="maddpg",
-        steps=120,
-        out=tmp_path / f"n{n}",
-        overrides={"batch_size": 32, "hidden": [32, 32], "learning_starts": 60, "buffer_size": 1000},
-        env_options={"num_agents": n},
-        eval_every=120,
-        eval_episodes=3,
-        tensorboard=False,
-        progress=False,
-    )
-    out = train(job)
-    assert out["eval_return"] is not None and np.isfinite(out["eval_return"])
+    ret = _fit(tmp_path, "maddpg", "toy:signal", 120, env_options={"num_agents": n}, eval_episodes=3,
+               batch_size=32, hidden=[32, 32], learning_starts=60, buffer_size=1000)  # fmt: skip
+    assert np.isfinite(ret)
 
 
 @pytest.mark.parametrize("critic", ["heads", "shared"])
@@ -384,21 +378,10 @@ def test_maddpg_pooled_critic_is_one_function_of_own_input_and_the_others_mean()
 
 def test_maddpg_pooled_critic_trains_on_procedural_p2d_worlds(tmp_path: Path) -> None:
     """One MADDPG run with the pooled critic on worlds of 6 to 20 UAVs (a fixed-N critic cannot)."""
-    job = TrainSpec(
-        env="p2d",
-        algo="maddpg",
-        steps=300,
-        out=tmp_path / "pooled",
-        overrides={"batch_size": 16, "hidden": [32, 32], "learning_starts": 100, "buffer_size": 2000,
-                   "critic": "pooled", "num_envs": 2},  # fmt: skip
-        env_options={"worlds": "procedural"},
-        eval_every=300,
-        eval_episodes=1,
-        tensorboard=False,
-        progress=False,
-    )
-    out = train(job)
-    assert out["eval_return"] is not None and np.isfinite(out["eval_return"])
+    ret = _fit(tmp_path, "maddpg", "p2d", 300, env_options={"worlds": "procedural"}, eval_episodes=1,
+               batch_size=16, hidden=[32, 32], learning_starts=100, buffer_size=2000, critic="pooled",
+               num_envs=2)  # fmt: skip
+    assert np.isfinite(ret)
 
 
 @pytest.mark.parametrize("ent_coef", [0.0, 0.01])

@@ -34,7 +34,8 @@ larger world extent), ``speed_fwd``, ``speed_right`` (= [speed / max speed, 0]),
   centre to the nearest obstacle (obstacle cells, the world's edge, and the other UAVs still
   flying, which are moving obstacles) divided by ``obs_range_m`` and clipped to [0, 1]. Cells whose
   centre lies more than fov_deg/2 off the heading read 1. Static distances come from a table at
-  1/8 of a map cell (error < 0.09 map cells); distances to UAVs are exact.
+  1/8 of a map cell (error < 0.09 map cells); distances to UAVs are exact (with ``grid_uav_inflate``
+  less safe_dist_uav_m - safe_dist_obstacle_m, floored at 0, and the names are ``igrid_rR_cC``).
 - ``target_north``, ``target_east``: goal minus position, divided by the world's north and east
   extents (so in [-1, 1]).
 - ``vel_north``, ``vel_east``: velocity divided by the maximum speed (max_speed_m_s with the speed
@@ -764,10 +765,9 @@ class _Engine:
             off = np.broadcast_to(self.offsets_m, (*pos.shape[:2], *self.offsets_m.shape))
         # static obstacles from the table, then the other UAVs still flying (moving obstacles); UAVs
         # farther than pair_reach_m cannot bring any cell below obs_range (they would read 1 anyway)
-        others = active if self.N > 1 else np.zeros_like(active)
         fr = self.frame
         inflate = p.safe_dist_uav_m - p.safe_dist_obstacle_m if p.grid_uav_inflate else 0.0
-        dist = local_grid(self.table, np.arange(self.B)[idx], pos, off, others, fr.north_max_m, fr.east_min_m,
+        dist = local_grid(self.table, np.arange(self.B)[idx], pos, off, active, fr.north_max_m, fr.east_min_m,
                           fr.cell_m, self.pad, _TABLE_PER_CELL, self.pair_reach_m + inflate, inflate)  # fmt: skip
         grid = np.clip(dist / p.obs_range_m, 0.0, 1.0)
         if p.fov_deg < 360.0:
@@ -868,13 +868,11 @@ class _Engine:
         self.outcome[idx] = FLYING
         pos = self.pos[idx]
         self.phi[idx] = self.potential_m(pos, idx)
-        self.clear[idx] = self._clearance_norm(pos, self.active[idx], idx)
-        self.sep[idx] = self._separation_norm(self._uav_nearest_m(pos, self.active[idx]))
+        d_uav = self._uav_nearest_m(pos, self.active[idx])
+        d_near = np.minimum(self.clearance_m(pos, idx), d_uav)
+        self.clear[idx] = np.minimum(d_near, p.clearance_cap_m) / p.clearance_cap_m
+        self.sep[idx] = self._separation_norm(d_uav)
         self.obs[idx] = self.observe(idx)
-
-    def _clearance_norm(self, pos: F64, others: NDArray[np.bool_], idx: NDArray[np.int64] | slice) -> F64:
-        d = np.minimum(self.clearance_m(pos, idx), self._uav_nearest_m(pos, others))
-        return np.asarray(np.minimum(d, self.p.clearance_cap_m) / self.p.clearance_cap_m)
 
     def _separation_norm(self, d_uav_m: F64) -> F64:
         """(B, N) separation potential from the distance to the nearest other UAV (inf: none -> 1)."""
@@ -1061,7 +1059,7 @@ def env_options_for(spec: Mapping[str, Any] | SpaceSpec) -> dict[str, Any]:
     """The P2D options that give a policy's spec (a SpaceSpec or its dict, e.g. a sidecar's "spec").
 
     ``{"discrete", "n_choices" (discrete only), "speed_action", "obs_route", "obs_body_frame",
-    "obs_neighbours"}``: a policy whose actions are [heading change, speed change] flies the speed
+    "obs_neighbours", "grid_uav_inflate"}``: a policy whose actions are [heading change, speed change] flies the speed
     action, one with a heading change only the heading-only form (the map-1 policies shipped before
     issue 15); one whose observation names include ``route_north`` / ``route_fwd`` observes the
     route, ``target_fwd`` the UAV's frame, ``nbr{i}_seen`` for i < K its K nearest neighbours, and
