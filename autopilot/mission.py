@@ -16,10 +16,15 @@ the client's next transfer) when nothing came from the client for PROTOCOL_TIMEO
 MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT, 5 s). A duplicated item
 is ignored; so is a stale one, an answer to one of our requests that crossed a re-sent request or
 MISSION_COUNT (any seq up to the highest we requested in this upload); an item we never asked for is
-a protocol error (INVALID_SEQUENCE). A repeated MISSION_COUNT restarts the transfer from item 0 (the
-client's retry when our request was lost, or a new upload). After an upload completed, the last item
-again is ACKed again (the client lost our ACK) and an earlier item of it is a stale duplicate, ignored
-(PX4 answers that with MAV_MISSION_ERROR, which fails a client whose re-sent request crossed ours).
+a protocol error (INVALID_SEQUENCE). An item older than the one before the expected one means the
+client went back: MAVSDK answers a stale (duplicated or reordered) request for an earlier item by
+re-sending it and then waits for a request of the item after it, ignoring ours for the expected one
+until it gives up (measured: 1 in 30 uploads at 20 % loss), so the upload continues from the item
+after the one re-sent (items already received come again, unchanged). A repeated MISSION_COUNT
+restarts the transfer from item 0 (the client's retry when our request was lost, or a new upload).
+After an upload completed, the last item again is ACKed again (the client lost our ACK) and an
+earlier item of it is a stale duplicate, ignored (PX4 answers that with MAV_MISSION_ERROR, which
+fails a client whose re-sent request crossed ours).
 A client that has shown a lossy link (we had to re-request an item, or got a duplicate, a stale item or
 a repeated count from it) gets the final ACCEPTED again every RETRY_S, ACK_REPEATS times, until it sends
 a mission message other than an item (a re-sent item of that upload is a duplicate): MAVSDK does not
@@ -365,6 +370,13 @@ class MissionProtocol:
             expected = len(self._upload)
             if peer == self._upload_peer:
                 self._last_recv_s = time.monotonic()
+            if 0 <= msg.seq < expected - 1:
+                # the client went back: it answered a stale request of ours for this item and now waits
+                # for a request of the one after it, ignoring ours (MAVSDK) -> follow it (module docstring)
+                self._lossy.add(peer)
+                del self._upload[msg.seq + 1 :]
+                self._request()
+                return True
             if msg.seq != expected and 0 <= msg.seq <= self._max_requested:
                 self._lossy.add(peer)
                 return True  # a duplicate, or an answer to a request that crossed a re-sent one (module docstring)

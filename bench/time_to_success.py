@@ -1,6 +1,6 @@
 """Wall-clock to a working swarm policy: ours against the library a user would pick instead.
 
-    .venv/bin/python bench/time_to_success.py [--env p2d|course3d] [--algos ppo,sac,ddpg,trpo]
+    .venv/bin/python bench/time_to_success.py [--env p2d|course3d] [--algos ppo,sac,ddpg,trpo,maddpg,mappo]
         [--budget-s 1800] [--eval-every 20000] [--eval-episodes 5] [--seed 0] [--out DIR]
 
 For each algorithm, two trainings run one after the other on the same task, each in its own
@@ -28,8 +28,12 @@ succeeded within ``--budget-s`` reports the budget and ``reached: false``.
 
 Prints one JSON object ``{algo: {ours_s, peer_s, ratio, reached_ours, reached_peer, ...}}``
 (ratio = peer_s / ours_s: how many times faster ours is) as its last line, and with ``--out``
-writes it there as ``time_to_success.json`` with the machine it ran on. MADDPG and MAPPO peers
-(BenchMARL / TorchRL) are not measured yet: ``--algos maddpg`` is refused with a message.
+writes it there as ``time_to_success.json`` with the machine it ran on.
+
+MADDPG's and MAPPO's peers are BenchMARL's (``--algos maddpg,mappo``; MAPPO is timed against our
+parameter-shared PPO): the same env through TorchRL's PettingZoo wrapper (bench/_benchmarl.py), our
+preset's values where BenchMARL has the setting (see :func:`run_benchmarl_peer`), scored by the same
+``evaluate_policy``.
 """
 
 from __future__ import annotations
@@ -59,7 +63,10 @@ SCENARIOS = {"p2d": ROOT / "scenarios" / "p2d" / "map01_n6.toml", "course3d": RO
 THRESHOLD = {"p2d": 0.8, "course3d": 4.0 / 6.0 - 1e-9}
 """Success rate (share of agents at their goal) that counts as a working policy, per env."""
 PEERS = {"ppo": "stable_baselines3.PPO", "sac": "stable_baselines3.SAC", "ddpg": "stable_baselines3.DDPG",
-         "trpo": "sb3_contrib.TRPO"}  # fmt: skip
+         "trpo": "sb3_contrib.TRPO", "maddpg": "benchmarl.MADDPG", "mappo": "benchmarl.MAPPO"}  # fmt: skip
+OURS = {"mappo": "ppo"}
+"""Our algorithm timed against a peer's, where the names differ (BenchMARL's MAPPO against our PPO,
+parameter-shared; the other peers are the same algorithm)."""
 EVAL_SEED = 1_000_003
 """Evaluation seed offset, as policies.train uses (seed + this)."""
 
@@ -79,6 +86,7 @@ def run_ours(env_name: str, algo: str, seed: int, eval_every: int, eval_episodes
     """Train with policies.train (the run folder in ``out``) and echo each evaluation as it is logged."""
     from policies.train import TrainSpec, train
 
+    algo = OURS.get(algo, algo)
     job = TrainSpec(env=env_name, algo=algo, steps=10**10, out=out, seed=seed, scenario=str(SCENARIOS[env_name]),
                     eval_every=eval_every, eval_episodes=eval_episodes, checkpoint_every=10**10,
                     tensorboard=False, progress=False,
@@ -180,6 +188,65 @@ def run_peer(env_name: str, algo: str, seed: int, eval_every: int, eval_episodes
     model.learn(total_timesteps=10**12, callback=Evaluate())
 
 
+def run_benchmarl_peer(env_name: str, algo: str, seed: int, eval_every: int, eval_episodes: int, out: Path) -> None:
+    """Train BenchMARL's MADDPG or MAPPO on the same task (bench/_benchmarl.py) and echo each evaluation.
+
+    Our preset's values go where BenchMARL has the setting: gamma, tau, buffer, batch (joint
+    transitions, as BenchMARL's frames), warm-up, the exploration noise (constant: BenchMARL's
+    annealing from 0.2 to 0.2), rollout size, epochs, minibatch (our agent rows / the swarm size), clip
+    range, GAE lambda, entropy bonus, hidden widths and activation; one learning rate for actor and
+    critic (BenchMARL has one: our critic's, as the SB3 peers get). Collection and updates alternate
+    as ours: an update per step of the ``num_envs`` copies (off-policy, in rounds of 50 steps);
+    MAPPO takes one rollout of our size per update. Not carried: our observation normalisation and
+    PPO's KL stop (BenchMARL has neither).
+    """
+    import torch
+    from _benchmarl import EvaluateEvery, SwarmTask
+    from benchmarl.algorithms import MaddpgConfig, MappoConfig
+    from benchmarl.experiment import Experiment, ExperimentConfig
+    from benchmarl.models.mlp import MlpConfig
+
+    from flightsim import envs
+    from policies.base import algo_module
+    from policies.config import load_config
+
+    torch.set_num_threads(1)
+    ours = OURS.get(algo, algo)
+    cfg, _ = load_config(algo_module(ours).Config, env_name, ours, {})
+    scenario = str(SCENARIOS[env_name])
+    n_agents = len(envs.make(env_name, scenario=scenario).possible_agents)
+    ex = ExperimentConfig.get_from_yaml()
+    ex.loggers, ex.evaluation, ex.render, ex.create_json = [], False, False, False
+    ex.save_folder, ex.checkpoint_interval, ex.checkpoint_at_end = str(out), 0, False
+    ex.max_n_frames, ex.gamma, ex.sampling_device, ex.train_device = 10**12, cfg.gamma, "cpu", "cpu"
+    if algo == "maddpg":
+        rounds = 50
+        ex.lr, ex.polyak_tau = cfg.critic_lr, cfg.tau
+        ex.off_policy_n_envs_per_worker = cfg.num_envs
+        ex.off_policy_collected_frames_per_batch = cfg.num_envs * cfg.train_freq * rounds
+        ex.off_policy_n_optimizer_steps = cfg.gradient_steps * rounds
+        ex.off_policy_train_batch_size, ex.off_policy_memory_size = cfg.batch_size, cfg.buffer_size
+        ex.off_policy_init_random_frames = cfg.learning_starts
+        ex.exploration_eps_init = ex.exploration_eps_end = cfg.noise_std
+        alg: Any = MaddpgConfig.get_from_yaml()
+        activation = torch.nn.ReLU
+    else:  # mappo
+        ex.lr = cfg.lr
+        ex.on_policy_n_envs_per_worker = cfg.num_envs
+        ex.on_policy_collected_frames_per_batch = max(cfg.rollout_size // n_agents, cfg.num_envs)
+        ex.on_policy_n_minibatch_iters = cfg.n_epochs
+        ex.on_policy_minibatch_size = max(cfg.minibatch_size // n_agents, 1)
+        alg = MappoConfig.get_from_yaml()
+        alg.clip_epsilon, alg.lmbda, alg.entropy_coef = cfg.clip_range, cfg.gae_lambda, cfg.ent_coef
+        activation = torch.nn.Tanh if cfg.activation == "tanh" else torch.nn.ReLU
+    model = MlpConfig(num_cells=list(cfg.hidden), layer_class=torch.nn.Linear, activation_class=activation)
+    task = SwarmTask(env_name, {"scenario": scenario})
+    exp = Experiment(task=task, algorithm_config=alg, model_config=model, critic_model_config=model, seed=seed,
+                     config=ex, callbacks=[EvaluateEvery(env_name, scenario, eval_every, eval_episodes,
+                                                         seed + EVAL_SEED)])  # fmt: skip
+    exp.run()
+
+
 # --- the parent: run each side under the budget, stop it at its first success ----------------------
 
 
@@ -237,7 +304,12 @@ def machine() -> dict[str, Any]:
 def parse(argv: list[str]) -> argparse.Namespace:
     ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--env", default="p2d", help="p2d (map 1, 6 UAVs) or course3d (the shipped course)")
-    ap.add_argument("--algos", default="ppo,sac,ddpg,trpo", help="comma-separated: ppo, sac, ddpg, trpo")
+    ap.add_argument(
+        "--algos",
+        default="ppo,sac,ddpg,trpo",
+        help="comma-separated: ppo, sac, ddpg, trpo (SB3 peers), maddpg, mappo "
+        "(BenchMARL peers; mappo: against our PPO)",
+    )
     ap.add_argument("--budget-s", type=float, default=1800.0, help="wall seconds per side and algorithm")
     ap.add_argument("--eval-every", type=int, default=20_000, help="env steps (summed over copies) between evals")
     ap.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation")
@@ -251,9 +323,6 @@ def parse(argv: list[str]) -> argparse.Namespace:
         raise BenchError(f"--env: expected p2d or course3d, got {args.env!r}")
     args.algo_list = [a.strip() for a in args.algos.split(",") if a.strip()]
     for a in args.algo_list:
-        if a == "maddpg":
-            raise BenchError("--algos: maddpg has no peer measured yet (BenchMARL / TorchRL); choose from "
-                             + ", ".join(PEERS))  # fmt: skip
         if a not in PEERS:
             raise BenchError(f"--algos: unknown algorithm {a!r}; expected some of {', '.join(PEERS)}")
     args.side_list = [s.strip() for s in args.sides.split(",") if s.strip()]
@@ -274,6 +343,8 @@ def main(argv: list[str]) -> int:
         algo = args.algo_list[0]
         if args.child == "ours":
             run_ours(args.env, algo, args.seed, args.eval_every, args.eval_episodes, args.run_dir)
+        elif PEERS[algo].startswith("benchmarl."):
+            run_benchmarl_peer(args.env, algo, args.seed, args.eval_every, args.eval_episodes, args.run_dir)
         else:
             run_peer(args.env, algo, args.seed, args.eval_every, args.eval_episodes)
         return 0

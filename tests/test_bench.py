@@ -81,10 +81,12 @@ CASES: dict[str, tuple[list[str], list[dict[str, Any]]]] = {
             }
         ],
     ),
-    # one algorithm, a few seconds a side: both sides train, are evaluated and report (neither reaches 0.8)
+    # an SB3 and a BenchMARL peer, a few seconds a side: both sides train, are evaluated and report
+    # (neither reaches 0.8)
     "time_to_success.py": (
-        ["--algos", "ppo", "--budget-s", "6", "--eval-every", "400", "--eval-episodes", "1"],
-        [{"ppo.ours_s": POS, "ppo.peer_s": POS, "ppo.ratio": POS, "ppo.reached_ours": ANY, "ppo.reached_peer": ANY}],
+        ["--algos", "ppo,maddpg", "--budget-s", "6", "--eval-every", "400", "--eval-episodes", "1"],
+        [{"ppo.ours_s": POS, "ppo.peer_s": POS, "ppo.ratio": POS, "ppo.reached_ours": ANY, "ppo.reached_peer": ANY,
+          "maddpg.ours_s": POS, "maddpg.peer_s": POS, "maddpg.ratio": POS}],
     ),
 }  # fmt: skip
 

@@ -188,7 +188,7 @@ def test_reaching_a_checkpoint_gives_its_reward_in_that_step_and_the_goal_ends_t
     # 50 m to the 10 m sphere at 23 m/s: reached after ~2.2 s
     assert 18 <= k_cp <= 26
     assert rewards[k_cp] == pytest.approx(0.5 - TP)
-    assert infos[-1]["outcome"] == "goal" and te["uav0"] and env.agents == []
+    assert env.outcome_names[infos[-1]["outcome"]] == "goal" and te["uav0"] and env.agents == []
     assert rewards[-1] == pytest.approx(0.5 - TP)
     others = [r for i, r in enumerate(rewards) if i not in (k_cp, len(rewards) - 1)]
     np.testing.assert_allclose(others, -TP)  # no obstacles, ground 200 m down the lowest rays
@@ -208,7 +208,8 @@ def test_hitting_an_obstacle_gives_minus_one_and_ends_the_uav_with_near_misses_b
         expected.append(-TP - (rew.near_miss_scale_m * (1 / max(d, 1.0) - 1 / 50.0) if d < 50.0 else 0.0))
         if te["uav0"] or tr["uav0"]:
             break
-    assert te["uav0"] and not tr["uav0"] and info["uav0"]["outcome"] == "collision" and env.agents == []
+    assert te["uav0"] and not tr["uav0"] and env.agents == []
+    assert env.outcome_names[info["uav0"]["outcome"]] == "collision"
     assert rewards[-1] == pytest.approx(-1.0 - TP)
     np.testing.assert_allclose(rewards[:-1], expected[:-1], rtol=1e-9)
     near = [r for r in rewards[:-1] if r < -TP - 1e-12]
@@ -224,7 +225,7 @@ def test_checkpoint_timeout_gives_minus_half_and_truncates() -> None:
         _, r, te, tr, info = env.step({"uav0": np.zeros(2)})
         if tr["uav0"]:
             break
-    assert tr["uav0"] and not te["uav0"] and info["uav0"]["outcome"] == "timeout"
+    assert tr["uav0"] and not te["uav0"] and env.outcome_names[info["uav0"]["outcome"]] == "timeout"
     assert r["uav0"] == pytest.approx(-0.5 - TP)
 
 

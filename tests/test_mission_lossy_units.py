@@ -88,6 +88,53 @@ def test_after_the_upload_the_last_item_is_acked_again_and_an_earlier_one_ignore
     assert _kinds(sent) == [f"ACK{M.MAV_MISSION_ACCEPTED}"]
 
 
+class _GoesBackClient:
+    """A client's upload side as MAVSDK's (MavlinkMissionTransferClient::UploadWorkItem, to 3.x): a request
+    for an item it already sent re-sends that item and makes the one after it the next expected; a
+    request beyond that is ignored ("sequence incorrect")."""
+
+    def __init__(self) -> None:
+        self.next_seq = 0
+
+    def answer(self, request: Any) -> Any | None:
+        if request.seq > self.next_seq:
+            return None
+        self.next_seq = request.seq + 1
+        return _item(request.seq)
+
+
+def test_a_client_that_went_back_to_an_earlier_item_is_followed(clock: Clock) -> None:
+    # 20 % loss measured this (1 upload in 30 with MAVSDK): a duplicated request for item 2 reached the
+    # client after it had sent item 3; it re-sent item 2 and then ignored our requests for item 4
+    proto, store = _proto()
+    client = _GoesBackClient()
+    sent: list[Any] = []
+    proto.handle(_count(6), sent.append)
+    for _ in range(4):  # items 0-3 as asked
+        proto.handle(client.answer(sent[-1]), sent.append)
+    assert _kinds(sent) == ["REQ0", "REQ1", "REQ2", "REQ3", "REQ4"]
+    stale = client.answer(_from(M.MAVLink_mission_request_int_message(1, 1, 2, 0)))  # the duplicated REQ2
+    assert client.answer(sent[-1]) is None  # the client now ignores our REQ4
+    proto.handle(stale, sent.append)
+    assert _kinds(sent)[-1] == "REQ3"  # we follow it
+    for _ in range(3):
+        reply = client.answer(sent[-1])
+        assert reply is not None
+        proto.handle(reply, sent.append)
+    assert _kinds(sent)[-3:] == ["REQ4", "REQ5", f"ACK{M.MAV_MISSION_ACCEPTED}"]
+    assert [i.seq for i in store] == list(range(6))
+
+
+def test_a_duplicate_of_the_previous_item_asks_nothing_again(clock: Clock) -> None:
+    proto, _ = _proto()
+    sent: list[Any] = []
+    proto.handle(_count(4), sent.append)
+    proto.handle(_item(0), sent.append)
+    proto.handle(_item(1), sent.append)
+    proto.handle(_item(1), sent.append)  # a duplicated datagram: the client is where we are
+    assert _kinds(sent) == ["REQ0", "REQ1", "REQ2"]
+
+
 def test_an_item_never_asked_for_is_still_an_invalid_sequence(clock: Clock) -> None:
     proto, store = _proto()
     sent: list[Any] = []

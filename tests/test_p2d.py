@@ -233,7 +233,7 @@ def test_route_observation_leads_round_a_wall() -> None:
         a = max(-1.0, min(1.0, err / math.radians(env.params.max_turn_deg)))
         obs, _, term, trunc, info = env.step({"uav_0": np.array([a, 0.0], np.float32)})
         if term["uav_0"] or trunc["uav_0"]:
-            outcome = info["uav_0"]["outcome"]
+            outcome = env.outcome_names[info["uav_0"]["outcome"]]
             break
     assert outcome == "done"
 
@@ -341,7 +341,7 @@ def test_reward_reach_target() -> None:
     assert rew["uav_0"] == pytest.approx(p.reward_step) and not term["uav_0"]
     _, rew, term, trunc, info = env.step(act(env))  # 0.7 m left
     assert rew["uav_0"] == pytest.approx(p.reward_step + p.reward_target)
-    assert term["uav_0"] and not trunc["uav_0"] and info["uav_0"]["outcome"] == "done"
+    assert term["uav_0"] and not trunc["uav_0"] and env.outcome_names[info["uav_0"]["outcome"]] == "done"
     assert env.agents == []
     assert env.trajectories()[0].outcome == "done"
 
@@ -354,14 +354,14 @@ def test_reward_collision_with_an_obstacle() -> None:
     env.reset(seed=0)
     _, rew, term, _, info = env.step(act(env))  # ends on the obstacle's face
     assert rew["uav_0"] == pytest.approx(env.params.reward_step + env.params.reward_collision)
-    assert term["uav_0"] and info["uav_0"]["outcome"] == "crashed" and env.agents == []
+    assert term["uav_0"] and env.outcome_names[info["uav_0"]["outcome"]] == "crashed" and env.agents == []
 
 
 def test_collision_with_the_world_edge_and_between_uavs() -> None:
     env = P2DParallelEnv(tiny(OPEN9, [(8.6, 4.5, 0.0)], [(0.5, 0.5)]), **ONLY_TERMINAL)
     env.reset(seed=0)
     _, _, term, _, info = env.step(act(env))
-    assert term["uav_0"] and info["uav_0"]["outcome"] == "crashed"
+    assert term["uav_0"] and env.outcome_names[info["uav_0"]["outcome"]] == "crashed"
     # head-on, 4.2 m apart, closing 1 m per step: the safe distance (1 m) is broken in step 4
     scn = tiny(OPEN9, [(4.5, 2.4, 90.0), (4.5, 6.6, -90.0)], [(0.5, 8.5), (0.5, 0.5)])
     env = P2DParallelEnv(scn, **ONLY_TERMINAL)
@@ -370,7 +370,7 @@ def test_collision_with_the_world_edge_and_between_uavs() -> None:
         _, rew, term, _, info = env.step(act(env))
         assert term["uav_0"] == term["uav_1"] == (k == 4)
     assert rew["uav_0"] == rew["uav_1"] == pytest.approx(env.params.reward_step + env.params.reward_collision)
-    assert info["uav_1"]["outcome"] == "crashed"
+    assert env.outcome_names[info["uav_1"]["outcome"]] == "crashed"
 
 
 def test_time_limit_truncates() -> None:
@@ -379,7 +379,7 @@ def test_time_limit_truncates() -> None:
     for k in range(5):
         assert env.agents == ["uav_0"], f"ended early, at step {k}"
         _, _, term, trunc, info = env.step(act(env, 1.0))  # circles in place
-    assert trunc["uav_0"] and not term["uav_0"] and info["uav_0"]["outcome"] == "timeout"
+    assert trunc["uav_0"] and not term["uav_0"] and env.outcome_names[info["uav_0"]["outcome"]] == "timeout"
     assert env.agents == []
 
 

@@ -441,6 +441,8 @@ class Course3DParallelEnv(ParallelEnv):  # type: ignore[misc]
     """PettingZoo ParallelEnv of Course3D; see the module docstring for the options."""
 
     metadata = {"name": "course3d_v0", "render_modes": [], "is_parallelizable": True}
+    outcome_names = OUTCOME_NAMES
+    """Name of each ``info["outcome"]`` code (numbers only in the infos, as in P2D's env)."""
 
     def __init__(
         self,
@@ -514,10 +516,15 @@ class Course3DParallelEnv(ParallelEnv):  # type: ignore[misc]
         self.agents = [x for x, i in zip(live, idx, strict=True) if not (term[i] or trunc[i])]
         return out
 
+    @property
+    def max_steps(self) -> int:
+        """The episode limit, control steps."""
+        return int(self.core.max_steps)
+
     def _info(self, i: int) -> dict[str, Any]:
         return {
             "next_checkpoint": int(self.core.course.next_index[i]),
-            "outcome": OUTCOME_NAMES[int(self.core.outcome[i])],
+            "outcome": int(self.core.outcome[i]),
         }
 
     def state(self) -> NDArray[np.float32]:

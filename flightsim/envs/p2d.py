@@ -1170,6 +1170,9 @@ class P2DParallelEnv(ParallelEnv):  # type: ignore[misc]
     """
 
     metadata: dict[str, Any] = {"name": "p2d_v0", "render_modes": []}
+    outcome_names = OUTCOME_NAMES
+    """Name of each ``info["outcome"]`` code: the infos hold numbers only, so that wrappers which make
+    tensors of every info value (TorchRL's PettingZooWrapper, and so BenchMARL) take them."""
 
     def __init__(
         self,
@@ -1232,7 +1235,12 @@ class P2DParallelEnv(ParallelEnv):  # type: ignore[misc]
         self._rec = EpisodeRecorder(e.N)
         self._rec.record(0.0, e.pos[0].copy(), e.rays_m(0) if self.record else None, np.zeros(e.N, np.int64))
         obs = self._engine.obs[0]
-        return {a: obs[self._index[a]].copy() for a in self.agents}, {a: {"outcome": "running"} for a in self.agents}
+        return {a: obs[self._index[a]].copy() for a in self.agents}, {a: {"outcome": FLYING} for a in self.agents}
+
+    @property
+    def max_steps(self) -> int:
+        """The episode limit, steps (the current world's: procedural worlds size it by their route)."""
+        return int(self._engine.max_steps)
 
     def step(
         self, actions: dict[str, Any]
@@ -1269,7 +1277,7 @@ class P2DParallelEnv(ParallelEnv):  # type: ignore[misc]
         rew = {a: float(reward[0, self._index[a]]) for a in live}
         terminated = {a: bool(term[0, self._index[a]]) for a in live}
         truncated = {a: bool(trunc[0, self._index[a]]) for a in live}
-        infos = {a: {"outcome": OUTCOME_NAMES[int(e.outcome[0, self._index[a]])]} for a in live}
+        infos = {a: {"outcome": int(e.outcome[0, self._index[a]])} for a in live}
         self.agents = [a for a in live if e.active[0, self._index[a]]]
         return obs, rew, terminated, truncated, infos
 
