@@ -14,8 +14,9 @@ SAC/DDPG, one 2048-step rollout and its update for PPO/TRPO), each side continui
 even when it drifts. Prints one JSON object: steps/s per algorithm for ours and SB3 (total steps over total
 time of each side) and the ratio ours/SB3, plus the per-round ratios. ``--breakdown`` adds our
 microseconds per env step spent in act / env.step / observe (store) / update. Then, when
-``flightsim.envs.p2d`` exists, agent-transitions/s of each algorithm (and MADDPG) on P2D with 6 and
-20 UAVs (``--p2d-counts``; skipped with a message otherwise).
+``flightsim.envs.p2d`` exists, agent-transitions/s of each algorithm (and MADDPG) training on P2D
+with its P2D preset (``policies/presets/p2d/``), 6 and 20 UAVs (``--p2d-counts``; skipped with a
+message otherwise).
 
 The JSON object is printed on one line of stdout (progress goes to stderr). The smallest run
 (tests/test_bench.py): ``--algos ddpg --off-steps 10 --off-chunk 10 --p2d-counts 6 --p2d-warmup 4
@@ -45,7 +46,7 @@ from _cli import Parser, emit, note, positive_int  # noqa: E402
 
 from policies.base import algo_module, from_env_actions  # noqa: E402
 from policies.buffers import copies_reset, true_next_obs  # noqa: E402
-from policies.config import build_config  # noqa: E402
+from policies.config import build_config, load_config  # noqa: E402
 
 WARMUP = 100
 OURS = {
@@ -185,8 +186,9 @@ def breakdown(algo: str, steps: int) -> dict[str, float]:
 
 
 def p2d_section(algos: list[str], steps: int, counts: list[int], warmup: int = 400) -> dict[str, Any]:
-    """Agent-transitions/s of each algorithm (and MADDPG) training on P2D, 4 copies, per fleet size
-    in ``counts``: ``warmup`` then ``steps`` env transitions per copy-batch (multiples of 4)."""
+    """Agent-transitions/s of each algorithm (and MADDPG) training on P2D with its P2D preset
+    (policies/presets/p2d/), 4 copies, per fleet size in ``counts``: ``warmup`` then ``steps`` env
+    transitions per copy-batch (multiples of 4)."""
     if importlib.util.find_spec("flightsim.envs.p2d") is None:
         note("p2d: flightsim.envs.p2d does not exist yet; skipping the P2D agent-transitions/s section")
         return {"skipped": "flightsim.envs.p2d not available"}
@@ -204,8 +206,8 @@ def p2d_section(algos: list[str], steps: int, counts: list[int], warmup: int = 4
         row: dict[str, Any] = {"scenario": str(Path(files[0]).relative_to(ROOT))}
         for algo in [*algos, "maddpg"]:
             env = envs.make_batched("p2d", scenario=files[0], num_envs=4)
-            cfg_values = {k: v for k, v in OURS.get(algo, OURS["ddpg"]).items()}
-            cfg = build_config(algo_module(algo).Config, {**cfg_values, "num_envs": 4})
+            # the P2D preset, as `swarm train --env p2d` trains (batch sizes, update ratio, critic)
+            cfg, _ = load_config(algo_module(algo).Config, "p2d", algo, {"num_envs": 4})
             agent = algo_module(algo).Agent(env.spec, env.num_envs, env.num_agents, cfg, 0)
             _loop(agent, env, warmup)
             t = time.perf_counter()

@@ -4,7 +4,7 @@ with 20 % loss (bursts), 10 % duplicates, 10 % reordering and 5-25 ms delay in b
 * pymavlink: N of N mission uploads succeed (each read back item by item), then the whole parameter
   list downloads (autopilot.testing's lossy_* clients retry as MAVSDK / QGC do);
 * MAVSDK (the native ``mavsdk`` binding, its own retries): mission uploads within UPLOAD_CALLS
-  upload_mission calls, each read back on the vehicle's clean GCS link: at least 90 % (98 % of 100 in
+  upload_mission calls, each read back on the vehicle's clean GCS link: at least 90 % (all 100 in
   the slow tier), at least 80 % at the first call; MAVSDK's own downloads through the proxy are counted
   too. MAVSDK's 5 sends per item bound both, whatever the vehicle does (docs/sitl.md).
 
@@ -209,10 +209,11 @@ def test_mavsdk_missions_over_a_lossy_link(sitl: Any) -> None:
     print(f"loss {LOSS:.0%}: MAVSDK {up}/{UPLOADS} uploads ({first} at the first call), {down}/{UPLOADS} "
           f"downloads; proxy {r['proxy']}; {r['failures']}")
     assert r["proxy"]["dropped"] > 0
-    # MAVSDK gives an item up after 5 sends, so a burst of losses of one item fails a transfer whatever the
-    # vehicle does (measured at 20 %: 99/100 within 3 calls, 94-96/100 at the first call, twice); before the
-    # vehicle repeated its final ACK to lossy clients, half failed (MAVSDK waits silently for that ACK)
-    assert up >= (0.98 if SLOW else 0.9) * UPLOADS, f"{up} of {UPLOADS} MAVSDK uploads at {LOSS:.0%}: {r['failures']}"
+    # MAVSDK gives an item up after 5 sends (a 0.5 s wait for a request counts as one), so a burst of losses
+    # on one item fails that call whatever the vehicle does (measured at 20 %: 100/100 within 2 calls, 93 at
+    # the first, twice); before the vehicle repeated its final ACK to lossy clients, half failed (MAVSDK
+    # waits silently for that ACK)
+    assert up >= (1.0 if SLOW else 0.9) * UPLOADS, f"{up} of {UPLOADS} MAVSDK uploads at {LOSS:.0%}: {r['failures']}"
     assert first >= 0.8 * UPLOADS, f"{first} of {UPLOADS} at MAVSDK's first call: {r['failures']}"
     # MAVSDK's download is its own (5 tries per item, ~4 % of 7-message downloads fail at 20 % loss each way)
     assert down >= 0.7 * UPLOADS, f"{down} of {UPLOADS} MAVSDK mission downloads: {r['failures']}"
