@@ -1,5 +1,6 @@
 """swarm compare with ``train_worlds = "procedural"``: P2D policies train on procedural worlds (as
-``swarm train --worlds procedural``), MADDPG once per flown swarm size, and fly the maps; a tiny budget."""
+``swarm train --worlds procedural``), MADDPG with a joint-input critic once per flown swarm size (the
+pooled one, the preset's, once), and fly the maps; a tiny budget."""
 
 from __future__ import annotations
 
@@ -42,6 +43,7 @@ n_epochs = 1
 [p2d.overrides.maddpg]
 learning_starts = 50
 batch_size = 16
+critic = "shared"
 """
 
 
@@ -91,11 +93,13 @@ def test_a_pooled_maddpg_critic_trains_once_for_every_swarm_size(tmp_path: Path)
     from experiments.study.planning import plan
     from experiments.study.schema import load_preset
 
-    def trainings(extra: str) -> list[tuple[str, int]]:
-        text = PRESET.replace('swarm_sizes = [6]', 'swarm_sizes = [6, 20]') + extra
-        path = tmp_path / f"p{len(extra)}.toml"
+    def trainings(critic_line: str) -> list[tuple[str, int]]:
+        text = PRESET.replace('swarm_sizes = [6]', 'swarm_sizes = [6, 20]').replace('critic = "shared"\n', critic_line)
+        path = tmp_path / f"p{len(critic_line)}.toml"
         path.write_text(text)
         return sorted((u.algo, u.size) for u in plan(load_preset(str(path))) if u.kind == "train")
 
-    assert trainings("") == [("maddpg", 6), ("maddpg", 20), ("ppo", 0)]
+    assert trainings('critic = "shared"\n') == [("maddpg", 6), ("maddpg", 20), ("ppo", 0)]
+    assert trainings('critic = "heads"\n') == [("maddpg", 6), ("maddpg", 20), ("ppo", 0)]
     assert trainings('critic = "pooled"\n') == [("maddpg", 0), ("ppo", 0)]
+    assert trainings("") == [("maddpg", 0), ("ppo", 0)]  # the P2D preset's critic: pooled

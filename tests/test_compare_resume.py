@@ -61,8 +61,8 @@ def test_shipped_presets_expand_into_the_study() -> None:
     trains = {u.key: u for u in units if u.kind == "train"}
     # P2D: maps 1-10 with 6 UAVs plus map 1 with 10 and 20 = 12 (map, size) pairs; Course3D one cell
     assert len(evals) == (12 + 1) * 5 * 6 and len(scripted) == (12 + 1) * 6
-    # procedural worlds: one P2D training per algorithm, MADDPG one per flown size (6, 10, 20)
-    assert len(trains) == (4 + 3 + 5) * 6
+    # procedural worlds: one P2D training per algorithm (MADDPG's pooled critic too), one Course3D each
+    assert len(trains) == (5 + 5) * 6
     assert len({u.key for u in units}) == len(units)
     assert all(u.depends in trains for u in evals)
     assert all(u.kind == "eval" and not u.depends and not u.policy_file for u in scripted)
@@ -72,9 +72,9 @@ def test_shipped_presets_expand_into_the_study() -> None:
     p2d_trains = [u for u in trains.values() if u.env == "p2d"]
     assert all(u.scenario == "" and u.options["env"]["worlds"] == "procedural" for u in p2d_trains)
     sizes = sorted(u.options["env"].get("swarm_sizes", [0])[0] for u in p2d_trains if u.seed == 0)
-    assert sizes == [0, 0, 0, 0, 6, 10, 20]
+    assert sizes == [0, 0, 0, 0, 0]
     keys = {u.key for u in p2d_trains if u.seed == 0}
-    assert {"train/p2d/ddpg/procedural/seed0", "train/p2d/maddpg/procedural_n20/seed0"} <= keys
+    assert {"train/p2d/ddpg/procedural/seed0", "train/p2d/maddpg/procedural/seed0"} <= keys
     assert len({u.options["policy"] for u in evals}) == len(trains)
     quick = load_preset("quick")
     assert quick.p2d is not None and quick.p2d.train_worlds == "procedural" and quick.seeds == 2
