@@ -111,9 +111,6 @@ class AvoidanceConfig:
     """Weight of the change from the heading the UAV is turning to now, per (1 - cos): its bank
     angle (read from the rays' attitude in the observation) shows the last decision, which keeps a
     detour on one side instead of dithering between two."""
-    right_of_way_weight: float = 0.1
-    """While an obstacle lies on some candidate's line, a left candidate costs this much per sin of
-    its angle off the nose: the detour goes right unless left is clearly better (rules of the air)."""
     bank_limit_deg: float = 45.0
     """The command mapping's bank limit (a full yaw command banks this much), degrees."""
     full_yaw_deg: float = 25.0
@@ -143,8 +140,7 @@ class AvoidanceConfig:
         if not 0.0 < self.candidate_span_deg <= 180.0:
             raise ValueError(f"candidate_span_deg must be in (0, 180], got {self.candidate_span_deg!r}")
         for name in ("goal_weight", "turn_weight", "obstacle_weight", "commit_weight", "memory_s",
-                     "right_of_way_weight", "vertical_window_m", "vertical_window_slope", "floor_clearance_m",
-                     "climb_per_m"):  # fmt: skip
+                     "vertical_window_m", "vertical_window_slope", "floor_clearance_m", "climb_per_m"):  # fmt: skip
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
 
@@ -327,10 +323,6 @@ class AvoidancePilot:
             near = (along < c.lookahead_m) & (d < c.clearance_m)
         closeness = np.sqrt(np.clip(1.0 - np.nan_to_num(along, nan=c.lookahead_m) / c.lookahead_m, 0.0, 1.0))
         pen = np.where(near, (1.0 - np.nan_to_num(d) / c.clearance_m) * closeness, 0.0).max(axis=1)  # (M, C)
-        # a detour goes right unless left is clearly better: the rules of the air (ICAO Annex 2, 3.2.2),
-        # so that UAVs abreast that detour one obstacle move the same way, not into each other
-        detour = (pen > 0.0).any(axis=1, keepdims=True)
-        cost = cost + np.where(detour, c.right_of_way_weight * np.maximum(-np.sin(cand), 0.0), 0.0)
         return np.asarray(cost + c.obstacle_weight * pen)
 
     def _path_distances(self, p: FloatArray) -> tuple[FloatArray, FloatArray]:
