@@ -196,7 +196,8 @@ def run_benchmarl_peer(env_name: str, algo: str, seed: int, eval_every: int, eva
     annealing from 0.2 to 0.2), rollout size, epochs, minibatch (our agent rows / the swarm size), clip
     range, GAE lambda, entropy bonus, hidden widths and activation; one learning rate for actor and
     critic (BenchMARL has one: our critic's, as the SB3 peers get). Collection and updates alternate
-    as ours: an update per step of the ``num_envs`` copies (off-policy, in rounds of 50 steps);
+    as ours: an update per ``train_freq`` steps of the ``num_envs`` copies (off-policy, in rounds of 50
+    updates);
     MAPPO takes one rollout of our size per update. Not carried: our observation normalisation and
     PPO's KL stop (BenchMARL has neither).
     """
