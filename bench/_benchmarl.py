@@ -132,7 +132,6 @@ class EvaluateEvery(Callback):  # type: ignore[misc]
         self.env_name, self.scenario, self.every, self.episodes, self.seed = env_name, scenario, every, episodes, seed
         self.next_eval = every
         self.t0 = 0.0
-        self.history: list[tuple[float, float, int]] = []
 
     def on_setup(self) -> None:
         import time
@@ -152,5 +151,4 @@ class EvaluateEvery(Callback):  # type: ignore[misc]
         env = make_env(self.env_name, 1, self.scenario)
         row = evaluate_policy(policy_act(self.experiment.policy), env.spec, env, self.episodes, self.seed)
         t_s, success = time.perf_counter() - self.t0, float(row.get("eval/success_rate", 0.0))
-        self.history.append((t_s, success, frames))
         print(f"EVAL {t_s:.3f} {success:.6f} {frames}", flush=True)

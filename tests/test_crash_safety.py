@@ -58,6 +58,19 @@ def _two_runs_from_one(tmp_path: Path, seed: int, common: list[str]) -> tuple[Pa
     return a, b, cmd
 
 
+def _signal_at_second_eval(proc: subprocess.Popen[str], run: Path, sig: int) -> int | None:
+    """Send ``sig`` to the training ``proc`` once ``run`` has logged its evaluation at K_STEPS + 400;
+    the step logged then, or None when it ended first (the 300 s only turn a hang into a failure)."""
+    end = time.monotonic() + 300
+    while time.monotonic() < end and proc.poll() is None:
+        step = _last_logged_step(run)
+        if step >= K_STEPS + 400:
+            proc.send_signal(sig)
+            return step
+        time.sleep(0.01)
+    return None
+
+
 def test_kill_9_mid_train_then_resume_matches_uninterrupted(tmp_path: Path) -> None:
     # a: continues to TOTAL_STEPS without interruption; b: the same continuation in a subprocess,
     # killed with SIGKILL once it has checkpointed at least once
@@ -66,14 +79,8 @@ def test_kill_9_mid_train_then_resume_matches_uninterrupted(tmp_path: Path) -> N
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     killed_at = None
     try:
-        end = time.monotonic() + 300
-        while time.monotonic() < end and proc.poll() is None:
-            step = _last_logged_step(b)
-            if step >= K_STEPS + 400:  # the evaluation at 800: past the checkpoint at 600, not yet finished
-                proc.send_signal(signal.SIGKILL)
-                killed_at = step
-                break
-            time.sleep(0.01)
+        # the evaluation at 800: past the checkpoint at 600, not yet finished
+        killed_at = _signal_at_second_eval(proc, b, signal.SIGKILL)
     finally:
         if proc.poll() is None and killed_at is None:
             proc.kill()
@@ -106,15 +113,8 @@ def test_sigterm_mid_train_checkpoints_where_it_stopped_and_resumes_exactly(tmp_
     a, b, cmd = _two_runs_from_one(tmp_path, 6, common)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    sent = False
     try:
-        end = time.monotonic() + 300
-        while time.monotonic() < end and proc.poll() is None:
-            if _last_logged_step(b) >= K_STEPS + 400:  # the evaluation at 800
-                proc.send_signal(signal.SIGTERM)
-                sent = True
-                break
-            time.sleep(0.01)
+        sent = _signal_at_second_eval(proc, b, signal.SIGTERM) is not None  # the evaluation at 800
         out, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
