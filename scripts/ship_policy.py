@@ -36,6 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 SHIPPED = ROOT / "policies" / "shipped"
 CURVE_KEYS = ("eval/", "train/episode_return", "train/success_rate")
+PLATEAU_EVALS = 5  # evaluations compared in the README's convergence column
 
 
 def swarm(*argv: str) -> None:
@@ -178,6 +179,7 @@ def write_table(dest: Path) -> None:
 
         cells = [
             r["env"], r["algo"], f"{r.get('steps_trained', r['steps']):,} of {r['steps']:,}",
+            _plateau(rec_path.with_name(f"{r['algo']}.curves.csv")),
             str(r["seed"]), f"{r['checkpoint']} @ {r['checkpoint_step']:,}",
             str(r["evaluation"]["episodes"]), f"{m('completed', '.2f')} / {r['num_agents']}",
             m("collision_rate", ".1%"), m("return", ".2f"),
@@ -189,17 +191,32 @@ def write_table(dest: Path) -> None:
         "of each are in `<algo>.record.json`, the learning curves in `<algo>.curves.csv`), and evaluated there\n"
         "with `swarm evaluate` over the episodes listed (seeds 0..K-1). `swarm compare --reuse` and `make demo`\n"
         "fly these.\n\n"
-        "| env | algo | steps trained of --steps | seed | weights | episodes | UAVs completed | collision rate "
-        "| return per UAV |\n"
-        "|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
+        "The training evaluation's success rate over its last "
+        f"{PLATEAU_EVALS} evaluations against the {PLATEAU_EVALS} before them shows where a run stopped on a "
+        "plateau (the\nrun's own periodic evaluation: procedural worlds for P2D, the training course for Course3D).\n\n"
+        f"| env | algo | steps trained of --steps | eval success, last {PLATEAU_EVALS} vs {PLATEAU_EVALS} before "
+        "| seed | weights | episodes | UAVs completed | collision rate | return per UAV |\n"
+        "|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
     )
-    if (dest / "p2d" / "heldout.md").is_file():
-        text += (
-            "\nThe P2D policies on maps they never saw (the paper's ten and ten held-out maps, 5 episodes each;\n"
-            "tables per map and the learning bars, with the commands): [p2d/heldout.md](p2d/heldout.md)\n"
-            "(`scripts/p2d_heldout.py`).\n"
-        )
+    heldout = dest / "p2d" / "heldout.md"
+    if heldout.is_file():
+        # the page's own title becomes this section's; its sections one level down
+        body = heldout.read_text().split("\n", 1)[1]
+        body = "\n".join("#" + line if line.startswith("#") else line for line in body.split("\n"))
+        text += "\n## P2D on maps training never saw ([p2d/heldout.md](p2d/heldout.md))\n" + body.rstrip() + "\n"
     (dest / "README.md").write_text(text)
+
+
+def _plateau(curves: Path) -> str:
+    """Mean eval/success_rate of the last PLATEAU_EVALS evaluations and of the PLATEAU_EVALS before ('–' with fewer)."""
+    if not curves.is_file():
+        return "–"
+    with curves.open(newline="") as f:
+        values = [float(row["value"]) for row in csv.DictReader(f) if row["key"] == "eval/success_rate"]
+    if len(values) < 2 * PLATEAU_EVALS:
+        return "–"
+    last, before = values[-PLATEAU_EVALS:], values[-2 * PLATEAU_EVALS : -PLATEAU_EVALS]
+    return f"{sum(last) / PLATEAU_EVALS:.2f} vs {sum(before) / PLATEAU_EVALS:.2f}"
 
 
 def _train_command(meta: dict) -> str:
