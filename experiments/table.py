@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments.evaluation import Evaluation, Policy, evaluate
+from experiments.stats import summarize
 from flightsim.formatting import fmt
 
 
@@ -111,6 +112,30 @@ class Table:
             lines.append("")
         return "\n".join(lines)
 
+    def intervals_markdown(self, level: float = 0.95) -> str:
+        """One Markdown table: per policy and figure, the mean over the scenarios with its t confidence interval.
+
+        The scenarios are the samples (n = the policy's cells with a value), so the interval says how much
+        the figure varies from one map to another, not within a map's episodes.
+        """
+        keys = list(FIGURES)
+        lines = ["| policy | n | " + " | ".join(FIGURES[k][0] for k in keys) + " |", "|---|---|" + "---|" * len(keys)]
+        for pol in self.policies:
+            cells = [c for c in self.cells if c.policy == pol]
+            row = []
+            for k in keys:
+                sm = summarize((getattr(c, k) for c in cells), level)
+                unit = FIGURES[k][1]
+                mean = _show(sm.mean, unit, 1)
+                if sm.ci_low is None or sm.ci_high is None:
+                    row.append(mean)
+                else:
+                    # a share's interval is cut to the shares that can be (0..1)
+                    lo, hi = (max(sm.ci_low, 0.0), min(sm.ci_high, 1.0)) if unit == "%" else (sm.ci_low, sm.ci_high)
+                    row.append(f"{mean} [{_show(lo, unit, 1)}, {_show(hi, unit, 1)}]")
+            lines.append(f"| {pol} | {len(cells)} | " + " | ".join(row) + " |")
+        return "\n".join(lines) + f"\n\n*Mean over the maps [{level:.0%} t interval over the maps].*\n"
+
     def to_json(self) -> dict[str, Any]:
         return {
             "episodes": self.episodes,
@@ -134,11 +159,11 @@ class Table:
         return md, js
 
 
-def _show(v: float | None, unit: str) -> str:
+def _show(v: float | None, unit: str, pct_digits: int = 0) -> str:
     if v is None or not math.isfinite(v):
         return fmt(None, "")
     if unit == "%":
-        return f"{100.0 * v:.0f} %"
+        return f"{100.0 * v:.{pct_digits}f} %"
     return f"{v:.2f}"
 
 

@@ -107,6 +107,9 @@ def main(argv: list[str] | None = None) -> int:
             "## 6 UAVs",
             "",
             n6.markdown(),
+            f"### Over the {len(n6.scenarios)} maps",
+            "",
+            n6.intervals_markdown(),
         ]
         if n20 is not None:
             page += ["## 20 UAVs", "", n20.markdown()]

@@ -62,3 +62,14 @@ def test_a_written_table_reads_back_equal(tmp_path: Path) -> None:
     assert [(b.name, b.policy, b.value) for b in check_p2d_bars(back)] == [
         (b.name, b.policy, b.value) for b in check_p2d_bars(t)
     ]
+
+
+def test_the_intervals_over_the_maps_are_t_intervals_of_the_map_means() -> None:
+    # at target 0.6, 0.8, 1.0 on three maps: mean 0.8, s 0.2, t(0.975, 2) = 4.3027 -> half 0.4969,
+    # the upper end cut to 100 %
+    t = Table(cells=[cell("ppo", m, at, 0.0, None, 0.5) for m, at in (("a", 0.6), ("b", 0.8), ("c", 1.0))])
+    lines = t.intervals_markdown().splitlines()
+    header = "| policy | n | UAVs at target | collision rate | path / A* (arrivals) | average velocity (m/s) |"
+    assert lines[0] == header
+    # no arrivals' path anywhere: no value; the same velocity everywhere: a zero-width interval
+    assert lines[2] == "| ppo | 3 | 80.0 % [30.3 %, 100.0 %] | 0.0 % [0.0 %, 0.0 %] | – | 0.50 [0.50, 0.50] |"
