@@ -191,10 +191,10 @@ def write_table(dest: Path) -> None:
         "of each are in `<algo>.record.json`, the learning curves in `<algo>.curves.csv`), and evaluated there\n"
         "with `swarm evaluate` over the episodes listed (seeds 0..K-1). `swarm compare --reuse` and `make demo`\n"
         "fly these.\n\n"
-        "The training evaluation's success rate over its last "
-        f"{PLATEAU_EVALS} evaluations against the {PLATEAU_EVALS} before them shows where a run stopped on a "
-        "plateau (the\nrun's own periodic evaluation: procedural worlds for P2D, the training course for Course3D).\n\n"
-        f"| env | algo | steps trained of --steps | eval success, last {PLATEAU_EVALS} vs {PLATEAU_EVALS} before "
+        f"The training evaluation's success rate over its last k evaluations (k <= {PLATEAU_EVALS}) against the k "
+        "before them shows where\na run stopped on a plateau (the run's own periodic evaluation: procedural worlds "
+        "for P2D, the training course\nfor Course3D).\n\n"
+        "| env | algo | steps trained of --steps | eval success, last k vs k before "
         "| seed | weights | episodes | UAVs completed | collision rate | return per UAV |\n"
         "|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
     )
@@ -208,15 +208,17 @@ def write_table(dest: Path) -> None:
 
 
 def _plateau(curves: Path) -> str:
-    """Mean eval/success_rate of the last PLATEAU_EVALS evaluations and of the PLATEAU_EVALS before ('–' with fewer)."""
+    """Mean eval/success_rate of the last k evaluations and of the k before, k = min(PLATEAU_EVALS, n // 2),
+    as 'last vs before (k + k)' ('–' with fewer than 4 evaluations)."""
     if not curves.is_file():
         return "–"
     with curves.open(newline="") as f:
         values = [float(row["value"]) for row in csv.DictReader(f) if row["key"] == "eval/success_rate"]
-    if len(values) < 2 * PLATEAU_EVALS:
+    k = min(PLATEAU_EVALS, len(values) // 2)
+    if k < 2:
         return "–"
-    last, before = values[-PLATEAU_EVALS:], values[-2 * PLATEAU_EVALS : -PLATEAU_EVALS]
-    return f"{sum(last) / PLATEAU_EVALS:.2f} vs {sum(before) / PLATEAU_EVALS:.2f}"
+    last, before = values[-k:], values[-2 * k : -k]
+    return f"{sum(last) / k:.2f} vs {sum(before) / k:.2f} ({k} + {k})"
 
 
 def _train_command(meta: dict) -> str:
