@@ -96,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
         "scenario": scenario,
         "seed": meta["seed"],
         "steps": meta["steps"],
-        "steps_trained": _steps_trained(args.run_dir),
+        # the log's last row can be a little before the step a stopped run checkpointed
+        "steps_trained": max(_steps_trained(args.run_dir), sidecar["checkpoint_step"]),
         "num_envs": meta["num_envs"],
         "num_agents": meta["num_agents"],
         "train_worlds": meta.get("env_options", {}).get("worlds", "scenario"),
@@ -130,7 +131,10 @@ def evaluate(onnx: Path, scenario: str, episodes: int) -> dict:
         swarm("evaluate", "--policy", str(onnx), "--scenario", scenario, "--episodes", str(episodes),
               "--seed", "0", "--out", str(ev_dir), "--quiet")  # fmt: skip
         ev = json.loads((ev_dir / "metrics.json").read_text())
+    from flightsim.scenario import load_scenario
+
     return {
+        "uavs": load_scenario(scenario).fleet.count,
         "command": f"swarm evaluate --policy {onnx.relative_to(ROOT) if onnx.is_relative_to(ROOT) else onnx} "
         f"--scenario {scenario} --episodes {episodes} --seed 0",
         "episodes": episodes,
@@ -181,7 +185,8 @@ def write_table(dest: Path) -> None:
             r["env"], r["algo"], f"{r.get('steps_trained', r['steps']):,} of {r['steps']:,}",
             _plateau(rec_path.with_name(f"{r['algo']}.curves.csv")),
             str(r["seed"]), f"{r['checkpoint']} @ {r['checkpoint_step']:,}",
-            str(r["evaluation"]["episodes"]), f"{m('completed', '.2f')} / {r['num_agents']}",
+            str(r["evaluation"]["episodes"]),
+            f"{m('completed', '.2f')} / {r['evaluation'].get('uavs', r['num_agents'])}",
             m("collision_rate", ".1%"), m("return", ".2f"),
         ]
         rows.append("| " + " | ".join(cells) + " |")

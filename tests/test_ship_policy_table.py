@@ -28,7 +28,10 @@ def test_the_table_shows_the_plateau_and_inlines_the_heldout_page(tmp_path: Path
     (dest / "p2d" / "ppo.curves.csv").write_text("\n".join(rows) + "\n")
     # seven evaluations: the last three against the three before; three: too few to judge a plateau
     for algo, values in (("sac", [0.1, 0.2, 0.3, 0.6, 0.9, 0.8, 0.7]), ("td3", [0.9, 0.9, 0.9])):
-        (dest / "p2d" / f"{algo}.record.json").write_text(json.dumps(_record("p2d", algo)))
+        # trained on swarms up to 20, evaluated with 6: the table counts the evaluation's UAVs
+        rec = _record("p2d", algo) | {"num_agents": 20}
+        rec["evaluation"]["uavs"] = 6
+        (dest / "p2d" / f"{algo}.record.json").write_text(json.dumps(rec))
         rows = ["step,time_s,key,value"] + [f"{i},1.0,eval/success_rate,{v}" for i, v in enumerate(values)]
         (dest / "p2d" / f"{algo}.curves.csv").write_text("\n".join(rows) + "\n")
     (dest / "p2d" / "heldout.md").write_text("# Title\n\nintro\n\n## 6 UAVs\n\n| a |\n")
@@ -38,7 +41,7 @@ def test_the_table_shows_the_plateau_and_inlines_the_heldout_page(tmp_path: Path
     text = (dest / "README.md").read_text()
     row = "| p2d | ppo | 750,000 of 1,000,000 | 0.80 vs 0.50 (5 + 5) | 0 | last @ 750,000 | 20 | 5.50 / 6 | 5.0% |"
     assert row in text
-    assert "| p2d | sac | 750,000 of 1,000,000 | 0.80 vs 0.37 (3 + 3) |" in text
+    assert "| p2d | sac | 750,000 of 1,000,000 | 0.80 vs 0.37 (3 + 3) | 0 | last @ 750,000 | 20 | 5.50 / 6 |" in text
     assert "| p2d | td3 | 750,000 of 1,000,000 | – |" in text
     # the page follows the table, its sections one level down, its own title replaced
     tail = text.split("## P2D on maps training never saw", 1)[1]

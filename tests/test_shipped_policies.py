@@ -48,7 +48,9 @@ def test_every_algorithm_is_shipped_with_its_record_and_loads_for_its_env(env: s
     with (SHIPPED / env / f"{algo}.curves.csv").open(newline="") as f:
         rows = [r for r in csv.DictReader(f) if r["key"] == "eval/return"]
     steps = [int(r["step"]) for r in rows]
-    assert steps and steps == sorted(steps) and rec["checkpoint_step"] in steps
+    assert steps and steps == sorted(steps)
+    # the best weights are those of an evaluation; the last, those of the step the run stopped at
+    assert rec["checkpoint_step"] in steps if rec["checkpoint"] == "best" else rec["checkpoint_step"] >= steps[-1]
     assert rec["checkpoint_step"] <= rec["steps_trained"] <= rec["steps"]
 
 
