@@ -59,6 +59,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--eval-scenario", metavar="FILE", default=None,
                    help="scenario of the record's evaluation for a run without one (procedural P2D worlds; "
                    "default scenarios/p2d/map01_n6.toml)")  # fmt: skip
+    p.add_argument("--note", default="", help="what the record's command does not say (a resume with a new --steps, "
+                   "say): kept in the record, listed under the README's table")  # fmt: skip
     args = p.parse_args(argv)
     if args.table:
         write_table(args.dest)
@@ -108,6 +110,7 @@ def main(argv: list[str] | None = None) -> int:
         "checkpoint_step": sidecar["checkpoint_step"],
         "checkpoint_eval": sidecar.get("checkpoint_eval"),
         "evaluation": evaluation,
+        **({"note": args.note} if args.note else {}),
     }
     (dest / f"{algo}.record.json").write_text(json.dumps(record, indent=2) + "\n")
     curves = dest / f"{algo}.curves.csv"
@@ -173,7 +176,8 @@ def _steps_trained(run_dir: Path) -> int:
 def write_table(dest: Path) -> None:
     """policies/shipped/README.md: what is shipped, how it was trained and how it flies."""
     rows = []
-    for rec_path in sorted(dest.glob("*/*.record.json")):
+    records = sorted(dest.glob("*/*.record.json"))
+    for rec_path in records:
         r = json.loads(rec_path.read_text())
         s = r["evaluation"]["summary"]
 
@@ -203,6 +207,9 @@ def write_table(dest: Path) -> None:
         "| seed | weights | episodes | UAVs completed | collision rate | return per UAV |\n"
         "|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
     )
+    notes = [(r["env"], r["algo"], r["note"]) for r in map(json.loads, map(Path.read_text, records)) if r.get("note")]
+    if notes:
+        text += "\n" + "".join(f"- {env} {algo}: {note}\n" for env, algo, note in notes)
     heldout = dest / "p2d" / "heldout.md"
     if heldout.is_file():
         # the page's own title becomes this section's; its sections one level down

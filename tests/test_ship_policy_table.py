@@ -20,7 +20,7 @@ def _record(env: str, algo: str) -> dict:
 def test_the_table_shows_the_plateau_and_inlines_the_heldout_page(tmp_path: Path) -> None:
     dest = tmp_path / "shipped"
     (dest / "p2d").mkdir(parents=True)
-    (dest / "p2d" / "ppo.record.json").write_text(json.dumps(_record("p2d", "ppo")))
+    (dest / "p2d" / "ppo.record.json").write_text(json.dumps(_record("p2d", "ppo") | {"note": "resumed at 1.5M"}))
     # 12 evaluations: the last five average 0.8, the five before 0.5 (the first two are not compared)
     values = [0.0, 0.1] + [0.5] * 5 + [0.7, 0.9, 0.8, 0.8, 0.8]
     rows = ["step,time_s,key,value"] + [f"{i},1.0,train/success_rate,0.1" for i in range(3)]
@@ -43,6 +43,7 @@ def test_the_table_shows_the_plateau_and_inlines_the_heldout_page(tmp_path: Path
     assert row in text
     assert "| p2d | sac | 750,000 of 1,000,000 | 0.80 vs 0.37 (3 + 3) | 0 | last @ 750,000 | 20 | 5.50 / 6 |" in text
     assert "| p2d | td3 | 750,000 of 1,000,000 | – |" in text
+    assert "\n- p2d ppo: resumed at 1.5M\n" in text
     # the page follows the table, its sections one level down, its own title replaced
     tail = text.split("## P2D on maps training never saw", 1)[1]
     assert "intro" in tail and "\n### 6 UAVs\n" in tail and "# Title" not in text
