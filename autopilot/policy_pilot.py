@@ -20,6 +20,8 @@ airspeed              VFR_HUD (m/s; the coordinated-turn relation of the command
 ray hits              DISTANCE_SENSOR per ray: id = ray index, direction = quaternion applied to
                       body x, distance cm -> m, max_distance = the ray range (the obs divisor)
 next checkpoint       the mission item MISSION_CURRENT names (downloaded with MISSION_REQUEST_LIST)
+traffic (a policy     ADSB_VEHICLE per other aircraft (:class:`autopilot.traffic.TrafficTable`:
+with uses_traffic)    moved on along its velocity to the decision's time; 2 s without a report: gone)
 ===================== ======================================================================
 
 The checkpoint comes from the vehicle's current mission item, so any ground station that uploads
@@ -68,6 +70,7 @@ from pymavlink.dialects.v20 import common as M  # noqa: E402
 
 from autopilot.geo import LocalGeodetic  # noqa: E402
 from autopilot.modes import FlightMode, mode_from_custom_mode  # noqa: E402
+from autopilot.traffic import ICAO_BASE, TrafficTable  # noqa: E402
 from deploy.onnx_policy import load_policy  # noqa: E402
 from flightsim.geodesy import GeodeticOrigin  # noqa: E402
 from flightsim.policy_io import (  # noqa: E402
@@ -80,6 +83,7 @@ from flightsim.policy_io import (  # noqa: E402
     obs_dim,
     observation_names,
     ray_hits_body_m,
+    traffic_in_heading_frame,
 )
 from flightsim.presets import COURSE3D_PRESET, load_sections  # noqa: E402
 
@@ -215,6 +219,8 @@ class Telemetry:
     in_air: bool = False
     mission_seq: int = -1
     mission_total: int = -1
+    traffic: TrafficTable = field(default_factory=TrafficTable)
+    """The other aircraft heard of (ADSB_VEHICLE), stamped with the newest pose reading's time."""
 
     def __post_init__(self) -> None:
         self.ray_dist_m = np.full(self.n_rays, np.nan)
@@ -253,6 +259,8 @@ class Telemetry:
             self.in_air = int(msg.landed_state) == M.MAV_LANDED_STATE_IN_AIR
         elif t == "MISSION_CURRENT":
             self.mission_seq, self.mission_total = int(msg.seq), int(msg.total)
+        elif t == "ADSB_VEHICLE":
+            self.traffic.update(msg, self.time_s)
 
     def complete(self) -> bool:
         """True once pose, velocity, attitude and every ray have a reading."""
@@ -326,7 +334,7 @@ class PolicyPilot:
         self.conn = connection or mavutil.mavlink_connection(
             f"udpin:{config.host}:{port}", source_system=self.sysid, source_component=COMPANION_COMPID
         )
-        self.tel = Telemetry(config.n_rays)
+        self.tel = Telemetry(config.n_rays, traffic=TrafficTable(own_icao=ICAO_BASE + self.sysid))
         self.commander = AttitudeCommander(config.command, 1)
         self.phase = Phase.CONNECTING
         self.items_ned_m: list[FloatArray] = []
@@ -363,7 +371,8 @@ class PolicyPilot:
 
     def _request_streams(self) -> None:
         interval_us = 1e6 / self.cfg.decision_hz
-        for mid in _STREAMS:
+        traffic = (M.MAVLINK_MSG_ID_ADSB_VEHICLE,) if getattr(self.policy, "uses_traffic", False) else ()
+        for mid in (*_STREAMS, *traffic):
             self._command(M.MAV_CMD_SET_MESSAGE_INTERVAL, mid, interval_us)
         self._command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
 
@@ -555,7 +564,10 @@ class PolicyPilot:
         if tel.ray_range_m is not None and obs_cfg.ray_range_m != tel.ray_range_m:
             obs_cfg = dataclasses.replace(obs_cfg, ray_range_m=tel.ray_range_m)
         obs = observation_from_telemetry(tel, cp, obs_cfg)
-        a = np.asarray(self.policy(obs[None]), dtype=float).reshape(-1)
+        # a pilot that flies around the other aircraft (the scripted one) gets what ADS-B In heard
+        policy: Any = self.policy
+        tr = {"traffic": self._traffic()} if getattr(policy, "uses_traffic", False) else {}
+        a = np.asarray(policy(obs[None], **tr), dtype=float).reshape(-1)
         cmd = discrete_to_command(a.astype(np.int64)) if cfg.discrete else np.clip(a, -1.0, 1.0)
         dt = 1.0 / cfg.decision_hz
         self._sp = self.commander.update(
@@ -566,6 +578,13 @@ class PolicyPilot:
         # the next decision on the simulated-time grid (no drift when telemetry arrives late)
         self._next_decision_s = max(self._next_decision_s + dt, tel.time_s + 0.5 * dt)
         self._send_setpoint(now)
+
+    def _traffic(self) -> FloatArray:
+        """(1, K, 6) the aircraft heard of, in this UAV's heading frame (:func:`traffic_in_heading_frame`)."""
+        tel = self.tel
+        assert tel.pos_ned_m is not None and tel.euler_rad is not None
+        pos, vel = tel.traffic.states_ned(tel.time_s, lambda lat, lon, alt: self._item_ned(lat, lon, alt, 0))
+        return traffic_in_heading_frame(tel.pos_ned_m[None], tel.euler_rad[None], pos[None], vel[None])
 
     def _send_setpoint(self, now: float) -> None:
         q = self._sp.quaternion_wxyz()[0]

@@ -57,12 +57,13 @@ from pymavlink.dialects.v20 import common as M
 from autopilot.node import Ports, VehicleNode
 from autopilot.ray_frame import RayFrame, ray_quaternions
 from autopilot.signing import LinkSigning, key_for
+from autopilot.traffic import TrafficReport
 from autopilot.transport import RX_DATAGRAMS_PER_TICK, bind_udp
 from autopilot.vehicle import SensorSample, TruthSample, Vehicle
 from flightsim.aircraft import Aircraft
 from flightsim.scenario import Scenario, start_poses, to3
 from flightsim.sensors import SwarmSensors
-from flightsim.swarm import Swarm, SwarmStep
+from flightsim.swarm import Swarm, SwarmStep, SwarmTruth
 
 log = logging.getLogger(__name__)
 
@@ -165,6 +166,7 @@ class Sitl:
             self.swarm.sensors = SwarmSensors(scn.sensors, self.count, self.swarm.seed)
             self.last: SwarmStep = self.swarm._finish_step([], [])
             tr = self.last.truth
+            self._set_traffic(tr)
             for i, v in enumerate(self.vehicles):
                 # the rays of time 0 (DISTANCE_SENSOR before the first step: an air start's first decision)
                 v.rays = RayFrame(self.last.rays.distance_m[i], self._ray_quats, self.swarm.rays.layout.range_m)
@@ -233,6 +235,17 @@ class Sitl:
         sw.alive[i] = True
         self._refresh_poses()
 
+    def _set_traffic(self, truth: SwarmTruth) -> None:
+        """Every vehicle's ADS-B In: the other aircraft not crashed (parked ones too, at rest on their pads),
+        as their transponders report them."""
+        reports = [
+            TrafficReport(v.sysid, truth.pos_ned_m[i].copy(), truth.vel_ned_m_s[i].copy())
+            for i, v in enumerate(self.vehicles)
+            if not v.crashed
+        ]
+        for v in self.vehicles:
+            v.traffic = [r for r in reports if r.sysid != v.sysid]
+
     # --- one control step ---------------------------------------------------------------------
 
     def step(self) -> None:
@@ -281,6 +294,7 @@ class Sitl:
                 v.on_collision(ev.detail)
             else:
                 v.on_out_of_bounds(ev.detail)
+        self._set_traffic(self.last.truth)
         t_now = self.swarm.time_s
         for k, n in enumerate(self.nodes):
             n.v.time_s = t_now

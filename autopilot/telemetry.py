@@ -21,6 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.traffic import FLAGS as ADSB_FLAGS
+from autopilot.traffic import ICAO_BASE
 from autopilot.wire import Encoded, packer, truncate
 from flightsim.constants import G_M_S2
 
@@ -289,6 +291,26 @@ def distance_sensors(v: Vehicle) -> list[Encoded]:
     ]
 
 
+def adsb_vehicles(v: Vehicle) -> list[Any]:
+    """One ADSB_VEHICLE per aircraft the vehicle's ADS-B In receiver hears (v.traffic; autopilot.traffic)."""
+    out = []
+    for r in v.traffic:
+        lat, lon, alt = v.ned_to_lla(r.pos_ned_m)
+        vn, ve, vd = (float(x) for x in r.vel_ned_m_s)
+        track_cdeg = int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000
+        out.append(
+            M.MAVLink_adsb_vehicle_message(
+                ICAO_address=ICAO_BASE + r.sysid, lat=int(round(lat * 1e7)), lon=int(round(lon * 1e7)),
+                altitude_type=M.ADSB_ALTITUDE_TYPE_GEOMETRIC, altitude=int(round(alt * 1000)), heading=track_cdeg,
+                hor_velocity=min(int(round(math.hypot(vn, ve) * 100)), 0xFFFF),
+                ver_velocity=max(-0x7FFF, min(int(round(-vd * 100)), 0x7FFF)),
+                callsign=f"UAV{r.sysid}".encode(), emitter_type=M.ADSB_EMITTER_TYPE_UAV, tslc=0, flags=ADSB_FLAGS,
+                squawk=0,
+            )  # fmt: skip
+        )
+    return out
+
+
 def autopilot_version(v: Vehicle) -> Any:
     return M.MAVLink_autopilot_version_message(
         capabilities=CAPABILITIES, flight_sw_version=(1 << 24) | (15 << 16) | (0 << 8) | 255,
@@ -334,6 +356,7 @@ BUILDERS: dict[int, Builder] = {
     M.MAVLINK_MSG_ID_MISSION_CURRENT: mission_current,
     M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: hil_state_quaternion,
     M.MAVLINK_MSG_ID_DISTANCE_SENSOR: distance_sensors,
+    M.MAVLINK_MSG_ID_ADSB_VEHICLE: adsb_vehicles,
 }
 """Streamable messages (a builder may return a list or None)."""
 
@@ -358,11 +381,13 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     M.MAVLINK_MSG_ID_ALTITUDE: 5.0,
     M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
     M.MAVLINK_MSG_ID_DISTANCE_SENSOR: 2.0,
+    M.MAVLINK_MSG_ID_ADSB_VEHICLE: 10.0,
 }
-"""Default stream rates of the API link (simulation-time Hz); HIL_STATE_QUATERNION is off by default."""
+"""Default stream rates of the API link (simulation-time Hz); HIL_STATE_QUATERNION is off by default.
+ADSB_VEHICLE at the policy autopilot's decision rate: one report per other aircraft each 0.1 s."""
 
 GCS_DEFAULT_RATES_HZ: dict[int, float] = {
-    **DEFAULT_RATES_HZ,
+    **{k: v for k, v in DEFAULT_RATES_HZ.items() if k != M.MAVLINK_MSG_ID_ADSB_VEHICLE},
     M.MAVLINK_MSG_ID_ATTITUDE: 4.0,
     M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 1.0,
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 4.0,
@@ -373,7 +398,8 @@ GCS_DEFAULT_RATES_HZ: dict[int, float] = {
     M.MAVLINK_MSG_ID_DISTANCE_SENSOR: 0.5,
 }
 """Default rates of the GCS link: what a ground station displays, at map / HUD refresh rates (as PX4's
-"normal" link mode is lower than its "onboard" API link). A swarm's GCS link is shared by all vehicles."""
+"normal" link mode is lower than its "onboard" API link). A swarm's GCS link is shared by all vehicles, so
+ADSB_VEHICLE (the others, which it shows already) is off there unless a ground station asks for it."""
 
 
 class Streams:

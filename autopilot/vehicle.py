@@ -41,6 +41,7 @@ from autopilot.mission import LOITER_COMMANDS, POSITION_COMMANDS, MissionItem
 from autopilot.modes import FlightMode
 from autopilot.params import ParamStore
 from autopilot.ray_frame import RayFrame
+from autopilot.traffic import TrafficReport
 from flightsim.constants import G_M_S2
 from flightsim.geodesy import GeodeticOrigin
 
@@ -266,6 +267,8 @@ class Vehicle:
         """The true state at the last step (debug stream only; the controller never reads it unless SIM_EST_TRUTH)."""
         self.rays: RayFrame | None = None
         """The latest ray distances (set by the sim)."""
+        self.traffic: list[TrafficReport] = []
+        """The other aircraft its ADS-B In receiver hears now (set by the sim; streamed as ADSB_VEHICLE)."""
         self.last_gps: tuple[FloatArray, FloatArray] | None = None
         """The latest raw GPS fix (pos NED m, vel NED m/s)."""
         self._armed_s = 0.0

@@ -245,6 +245,8 @@ def _course3d_runner(
     spec = _spec_of(policy)
     core = Course3DCore(scn, count=count, discrete=bool(spec.get("discrete", False)), episode_limit_s=episode_limit_s)
     _check_policy(policy, core.spec, scn.name)
+    # a pilot that flies around the other aircraft gets them as ADS-B In would: every other UAV in the air
+    traffic_aware = bool(getattr(policy, "uses_traffic", False))
 
     def run(s: int) -> EpisodeRecord:
         obs = core.reset(seed=s)
@@ -255,7 +257,8 @@ def _course3d_runner(
         rec = EpisodeRecorder(core.n)
         rec.record(st.truth.time_s, st.truth.pos_ned_m, st.rays.distance_m, core.course.next_index)
         while not core.done:
-            obs, _, term, trunc, active = core.step(np.asarray(policy(obs)))
+            tr = {"traffic": _traffic(core.last_step.truth)} if traffic_aware else {}
+            obs, _, term, trunc, active = core.step(np.asarray(policy(obs, **tr)))
             st = core.last_step
             rec.record(st.truth.time_s, st.truth.pos_ned_m, st.rays.distance_m, core.course.next_index)
             rec.count_collisions(st.events, active)
@@ -273,6 +276,18 @@ def _scripted_runner(scn: Any, count: int | None, episode_limit_s: float | None)
     from flightsim.avoidance import AvoidancePilot
 
     return _course3d_runner(scn, AvoidancePilot.for_scenario(scn), count, episode_limit_s)
+
+
+def _traffic(truth: Any) -> FloatArray:
+    """(N, N, 6) the traffic each UAV knows of: every other UAV not crashed, in its heading frame (NaN rows: itself
+    and the crashed), :func:`flightsim.policy_io.traffic_in_heading_frame`."""
+    from flightsim.policy_io import traffic_in_heading_frame
+
+    n = len(truth.pos_ned_m)
+    known = np.asarray(truth.alive, dtype=bool)[None, :] & ~np.eye(n, dtype=bool)  # (N, N)
+    pos = np.where(known[..., None], truth.pos_ned_m[None, :, :], np.nan)
+    vel = np.where(known[..., None], truth.vel_ned_m_s[None, :, :], np.nan)
+    return traffic_in_heading_frame(truth.pos_ned_m, truth.euler_rad, pos, vel)
 
 
 # --- files ------------------------------------------------------------------------------------------

@@ -129,10 +129,22 @@ class AvoidanceConfig:
     """A down ray's hit less than this below the UAV commands the full climb, metres."""
     pitch_gain: float = 2.5
     """pitch_cmd per unit of (sin(gamma_cmd) - sin(gamma))."""
+    separation_m: float = 25.0
+    """Traffic: a candidate heading whose straight flight brings another aircraft within this
+    horizontal distance is penalised, metres (the Aerosonde's 2.9 m span many times over: the
+    others' turns and the turbulence move both within the horizon)."""
+    traffic_vertical_m: float = 8.0
+    """Traffic this far above or below at the closest approach is not in the way, metres (less than
+    the altitude layers' spacing, so two UAVs on neighbouring layers pass each other)."""
+    traffic_horizon_s: float = 8.0
+    """Traffic conflicts are looked for this far ahead, seconds (both flying straight on)."""
+    traffic_weight: float = 6.0
+    """Weight of the worst traffic conflict of a candidate (as obstacle_weight for obstacles)."""
 
     def __post_init__(self) -> None:
         for name in ("clearance_m", "lookahead_m", "decision_dt_s", "candidate_step_deg", "full_yaw_deg",
-                     "turn_radius_m", "max_climb_deg", "pitch_gain", "altitude_lead_m"):  # fmt: skip
+                     "turn_radius_m", "max_climb_deg", "pitch_gain", "altitude_lead_m", "separation_m",
+                     "traffic_vertical_m", "traffic_horizon_s"):  # fmt: skip
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if self.memory_every < 0:
@@ -140,7 +152,8 @@ class AvoidanceConfig:
         if not 0.0 < self.candidate_span_deg <= 180.0:
             raise ValueError(f"candidate_span_deg must be in (0, 180], got {self.candidate_span_deg!r}")
         for name in ("goal_weight", "turn_weight", "obstacle_weight", "commit_weight", "memory_s",
-                     "vertical_window_m", "vertical_window_slope", "floor_clearance_m", "climb_per_m"):  # fmt: skip
+                     "vertical_window_m", "vertical_window_slope", "floor_clearance_m", "climb_per_m",
+                     "traffic_weight"):  # fmt: skip
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
 
@@ -200,18 +213,30 @@ class AvoidancePilot:
         """A fresh pilot of the same configuration (one per vehicle where each flies its own calls)."""
         return AvoidancePilot(self.config, self.n_rays, self.ray_dirs_body)
 
-    def __call__(self, obs: NDArray[Any]) -> NDArray[np.float32]:
+    uses_traffic = True
+    """Callers that know the other aircraft pass them as ``traffic`` (the evaluation, the policy autopilot)."""
+
+    def __call__(self, obs: NDArray[Any], traffic: ArrayLike | None = None) -> NDArray[np.float32]:
         """Actions (M, 2) for observations (M, obs_dim) of the same M UAVs as the last call (or (2,) for one row).
 
-        A call with another number of rows than the last starts a new memory.
+        traffic: (M, K, 6) the other aircraft each UAV knows of (:func:`flightsim.policy_io.
+        traffic_in_heading_frame`: relative position and own velocity in its heading frame, m and
+        m/s; NaN rows none), or None (the rays alone). A call with another number of rows than the
+        last starts a new memory.
         """
         x = np.asarray(obs, dtype=np.float64)
         single = x.ndim == 1
         x = np.atleast_2d(x)
         if x.ndim != 2 or x.shape[-1] != self.spec["obs_dim"]:
             raise ValueError(f"expected observations of {self.spec['obs_dim']} values, got shape {x.shape}")
+        tr = None
+        if traffic is not None:
+            tr = np.asarray(traffic, dtype=np.float64).reshape(len(x), -1, 6) if np.size(traffic) else None
         memory = self._remember(x)
-        yaw = self._cand_rad[np.argmin(self.heading_costs(x, memory), axis=1)]
+        costs = self.heading_costs(x, memory)
+        if tr is not None:
+            costs = costs + self.config.traffic_weight * self.traffic_penalty(x, tr)
+        yaw = self._cand_rad[np.argmin(costs, axis=1)]
         yaw_cmd = np.clip(yaw / math.radians(self.config.full_yaw_deg), -1.0, 1.0)
         out = np.stack([yaw_cmd, self.pitch_cmd(x)], axis=-1).astype(np.float32)
         return out[0] if single else out
@@ -354,6 +379,29 @@ class AvoidancePilot:
             along = np.where(d == d_arc, r * ang, r * span + np.maximum(s, 0.0))
             along = np.where((qx <= 0.0) & (s <= 0.0), np.inf, along)
         return np.asarray(d), np.asarray(along)
+
+    def traffic_penalty(self, x: FloatArray, traffic: FloatArray) -> FloatArray:
+        """(M, C) worst traffic conflict of each candidate heading, 0..1 (0: none).
+
+        Each candidate is flown straight on at the UAV's horizontal speed, each aircraft of traffic
+        (M, K, 6) goes on at its velocity; their closest horizontal approach d within
+        traffic_horizon_s, at time t, is a conflict when d < separation_m and the height between
+        them then is below traffic_vertical_m: (1 - d / separation_m) * (1 - t / horizon)^0.5.
+        """
+        c = self.config
+        vel, _, _, _ = self._parts(x)
+        speed = np.hypot(vel[:, 0], vel[:, 1])  # (M,)
+        p = traffic[:, :, None, 0:2]  # (M, K, 1, 2)
+        own = speed[:, None, None, None] * self._cand_u[None, None, :, :]  # (M, 1, C, 2) each candidate's velocity
+        w = traffic[:, :, None, 3:5] - own  # (M, K, C, 2) relative velocity
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ww = np.maximum((w * w).sum(-1), 1e-9)
+            t = np.clip(-(p * w).sum(-1) / ww, 0.0, c.traffic_horizon_s)  # (M, K, C)
+            d = np.hypot(p[..., 0] + w[..., 0] * t, p[..., 1] + w[..., 1] * t)
+            dz = np.abs(traffic[:, :, None, 2] + (traffic[:, :, None, 5] - vel[:, None, None, 2]) * t)
+            conflict = (d < c.separation_m) & (dz < c.traffic_vertical_m)
+            pen = np.where(conflict, (1.0 - d / c.separation_m) * np.sqrt(1.0 - t / c.traffic_horizon_s), 0.0)
+        return np.asarray(np.nan_to_num(pen).max(axis=1, initial=0.0))
 
     @property
     def candidates_deg(self) -> FloatArray:

@@ -113,6 +113,25 @@ def rotation_ned_from_obs(euler_rad: ArrayLike, frame: ObsFrame = "heading") -> 
     return rotations_ned_from_body(np.stack([zero, zero, yaw], axis=-1))
 
 
+def traffic_in_heading_frame(
+    pos_ned_m: ArrayLike, euler_rad: ArrayLike, traffic_pos_ned_m: ArrayLike, traffic_vel_ned_m_s: ArrayLike
+) -> FloatArray:
+    """Other aircraft (traffic, as ADS-B In reports it) relative to each UAV, in its heading frame.
+
+    pos_ned_m: (M, 3) the UAVs' positions, NED m; euler_rad: (M, 3) their roll, pitch, yaw, rad.
+    traffic_pos_ned_m, traffic_vel_ned_m_s: (M, K, 3) the K aircraft each UAV knows of, NED m and
+    m/s (NaN rows: no aircraft). Returns (M, K, 6): position relative to the UAV, then the
+    aircraft's own ground velocity, both in the UAV's heading frame (x the nose's horizontal
+    direction, y right, z down; the observation's ``heading`` frame), m and m/s; NaN rows stay NaN.
+    """
+    r_no = rotation_ned_from_obs(euler_rad, "heading")  # (M, 3, 3); its transpose takes NED to the frame
+    rel = np.asarray(traffic_pos_ned_m, dtype=float) - np.asarray(pos_ned_m, dtype=float)[:, None, :]
+    vel = np.asarray(traffic_vel_ned_m_s, dtype=float)
+    return np.concatenate(
+        [np.einsum("mji,mkj->mki", r_no, rel), np.einsum("mji,mkj->mki", r_no, vel)], axis=-1
+    )
+
+
 def rotation_obs_from_body(euler_rad: ArrayLike, frame: ObsFrame = "heading") -> FloatArray:
     """(..., 3, 3) rotations taking body-frame vectors to the observation frame (identity for 'body')."""
     e = np.asarray(euler_rad, dtype=float)
@@ -382,6 +401,7 @@ __all__ = [
     "CommandConfig",
     "ObservationConfig",
     "build_observations",
+    "traffic_in_heading_frame",
     "coordinated_bank_rad",
     "discrete_to_command",
     "max_yaw_rate_rad_s",

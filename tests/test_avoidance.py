@@ -124,3 +124,48 @@ def test_flies_around_a_tower_that_the_blind_guidance_hits() -> None:
         outcomes[name] = (OUTCOME_NAMES[int(core.outcome[0])], closest)
     assert outcomes["blind"][0] == "collision"
     assert outcomes["avoidance"][0] == "goal" and outcomes["avoidance"][1] > 12.0 + 4.0  # measured 7 m clear
+
+
+def test_traffic_is_given_in_each_uavs_heading_frame() -> None:
+    from flightsim.policy_io import traffic_in_heading_frame
+
+    # a UAV heading east (yaw 90 deg), banked and pitched (the heading frame ignores both); an aircraft
+    # 100 m east of it and 10 m above flying west at 20 m/s: 100 m ahead, 10 m up, coming at it
+    own_pos = np.array([[10.0, 20.0, -100.0]])
+    own_euler = np.radians([[20.0, 5.0, 90.0]])
+    tr = traffic_in_heading_frame(own_pos, own_euler, [[[10.0, 120.0, -110.0], [np.nan] * 3]],
+                                  [[[0.0, -20.0, 0.0], [np.nan] * 3]])  # fmt: skip
+    assert tr.shape == (1, 2, 6)
+    np.testing.assert_allclose(tr[0, 0], [100.0, 0.0, -10.0, -20.0, 0.0, 0.0], atol=1e-9)
+    assert np.isnan(tr[0, 1]).all()
+
+
+def test_traffic_penalty_is_the_closest_approach_of_each_candidate() -> None:
+    pilot = AvoidancePilot()
+    x = np.atleast_2d(observe()).astype(np.float64)  # heading north at 23 m/s
+    cand = pilot.candidates_deg
+    # head-on, 100 m ahead at 20 m/s: straight on they meet (d = 0) after 100 / 43 s
+    head_on = np.array([[[100.0, 0.0, 0.0, -20.0, 0.0, 0.0]]])
+    pen = pilot.traffic_penalty(x, head_on)[0]
+    t = 100.0 / 43.0
+    assert pen[cand == 0.0][0] == pytest.approx(math.sqrt(1.0 - t / 8.0))
+    # turning 90 deg right: closest approach |(100, 0) + (-20, -23) t*| with t* = 2000 / 929
+    ts = 2000.0 / (20.0**2 + 23.0**2)
+    d = math.hypot(100.0 - 20.0 * ts, -23.0 * ts)
+    assert d > 25.0 and pen[cand == 90.0][0] == 0.0
+    # the same aircraft 10 m above, an empty row, or one flying away: no conflict
+    above = head_on.copy()
+    above[0, 0, 2] = -10.0
+    away = np.array([[[100.0, 0.0, 0.0, 30.0, 0.0, 0.0]]])
+    empty = np.full((1, 1, 6), np.nan)
+    for tr in (above, away, empty):
+        assert not pilot.traffic_penalty(x, tr).any()
+
+
+def test_turns_off_the_line_of_an_aircraft_coming_head_on() -> None:
+    straight = AvoidancePilot()(observe())
+    head_on = AvoidancePilot()(observe(), traffic=[[[150.0, 0.0, 0.0, -23.0, 0.0, 0.0]]])
+    assert straight[0] == 0.0 and abs(head_on[0]) >= 0.2
+    # the same aircraft passing 60 m to the side changes nothing
+    beside = AvoidancePilot()(observe(), traffic=[[[150.0, 60.0, 0.0, -23.0, 0.0, 0.0]]])
+    assert beside[0] == 0.0

@@ -148,3 +148,33 @@ def test_fly_bad_input_is_one_line_exit_2(tmp_path: Path, case: str) -> None:
     assert r.returncode == 2, r.stderr
     assert r.stderr.count("\n") == 1 and r.stderr.startswith("swarm: error:"), r.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_the_pilots_traffic_from_adsb_equals_the_in_process_traffic() -> None:
+    """Truth of a Course3D core -> the SITL's ADSB_VEHICLE encodings -> the pilot's traffic = the evaluation's."""
+    from autopilot.policy_pilot import PilotConfig, PolicyPilot
+    from autopilot.telemetry import adsb_vehicles
+    from autopilot.traffic import TrafficReport
+    from autopilot.vehicle import Vehicle
+    from experiments.evaluation import _traffic
+    from flightsim.avoidance import AvoidancePilot
+    from flightsim.envs.course3d import Course3DCore
+
+    core = Course3DCore(count=3, seed=3)
+    for _ in range(15):
+        core.step(np.array([[0.6, 0.3], [-0.4, -0.2], [0.0, 0.5]]))
+    t = core.last_step.truth
+    expected = _traffic(t)  # (3, 3, 6); each UAV's own row NaN
+    origin = core.scenario.origin
+    enc, dec = M.MAVLink(None, 1, 1), M.MAVLink(None, 255, 190)
+    v = Vehicle(0, origin, np.zeros(3), 0.0, 0.0)
+    v.traffic = [TrafficReport(j + 1, t.pos_ned_m[j], t.vel_ned_m_s[j]) for j in range(3) if j != 0]
+    pilot = PolicyPilot(AvoidancePilot(), PilotConfig(index=0, origin=origin), connection=object())
+    att = M.MAVLink_attitude_message(1500, *t.euler_rad[0], 0.0, 0.0, 0.0)
+    pos = M.MAVLink_local_position_ned_message(1500, *t.pos_ned_m[0], *t.vel_ned_m_s[0])
+    for m in [att, pos, *adsb_vehicles(v)]:
+        pilot.tel.update(dec.parse_buffer(m.pack(enc))[0], 0.0)
+    got = pilot._traffic()
+    assert got.shape == (1, 2, 6)
+    # through the wire: 1e-7 deg (~1 cm), mm, cm/s, a track in cdeg (speed x 1e-4 rad), float32 pose
+    np.testing.assert_allclose(got[0], expected[0, 1:], atol=0.05)

@@ -7,6 +7,7 @@ import time
 from collections.abc import Iterator
 from typing import Any
 
+import numpy as np
 import pytest
 
 os.environ["MAVLINK20"] = "1"
@@ -283,3 +284,28 @@ def test_mission_with_change_speed_and_rtl_items_is_flown(sitl: Any) -> None:
         assert hb is not None
     finally:
         conn.close()
+
+
+def test_adsb_vehicle_reports_the_other_uav_where_it_is(sitl: Any, tmp_path: Any) -> None:
+    from autopilot.geo import LocalGeodetic
+    from autopilot.sitl import PAD_HEIGHT_M
+    from autopilot.traffic import ICAO_BASE
+    from flightsim.scenario import load_scenario, start_poses, to3
+
+    # vehicle 1 hears vehicle 2 (parked on its pad below its start pose) and never itself
+    scn = load_scenario(open_scenario(tmp_path / "open.toml"))
+    p = to3(start_poses(scn)[1].pos_ned_m)
+    ground = scn.ground.alt_m if scn.ground.enabled else 0.0
+    lat, lon, alt = LocalGeodetic(scn.origin).ned_to_lla(np.array([p[0], p[1], -(ground + PAD_HEIGHT_M)]))
+    seen: dict[int, Any] = {}
+    end = time.monotonic() + 10
+    while time.monotonic() < end and len(seen) < 1:
+        m = sitl.recv_match(type="ADSB_VEHICLE", blocking=True, timeout=0.5)
+        if m is not None and m.get_srcSystem() == 1:
+            seen[m.ICAO_address] = m
+    assert list(seen) == [ICAO_BASE + 2]
+    m = seen[ICAO_BASE + 2]
+    assert m.callsign == "UAV2" and m.emitter_type == M.ADSB_EMITTER_TYPE_UAV
+    # the airframe rests on its pad: within a metre of it, still
+    assert abs(m.lat * 1e-7 - lat) * 111_320 < 1.0 and abs(m.lon * 1e-7 - lon) * 111_320 * np.cos(np.radians(lat)) < 1.0
+    assert m.altitude / 1000.0 == pytest.approx(alt, abs=1.0) and m.hor_velocity < 50
