@@ -12,7 +12,7 @@ z down; metres, m/s):
 1. *Obstacle points*: each ray that hit something (distance below the ray range) gives the point
    it hit (another UAV's airframe too, which gives the separation). Points more than
    ``vertical_window_m`` (+ ``vertical_window_slope`` per metre ahead) above or below the UAV are
-   not in the way of level flight and are left to step 4.
+   not in the way of level flight and are left to step 5.
 2. *Memory*: every ``memory_every`` decisions the points are stored and kept for ``memory_s``,
    carried along with the UAV's own motion (its velocity, and the heading change read from how the
    checkpoint vector turned, or from the bank). The rays are 35 deg apart: a tower seen straight
@@ -29,19 +29,30 @@ z down; metres, m/s):
    stands for the obstacle's unseen extent beyond the hit point plus a margin. The goal term is
    dropped while the checkpoint lies inside a turn circle of ``turn_radius_m`` abeam (fly on
    straight to open the turn instead of orbiting it).
-4. *Climb*: the flight-path angle is driven to the checkpoint's elevation (limited to
+4. *Traffic* (when the caller knows the other aircraft: ``traffic``, as ADS-B In reports them;
+   the evaluation passes every other UAV from truth, the policy autopilot what ADSB_VEHICLE said):
+   each candidate is flown straight on at the UAV's speed and each aircraft at its velocity; a
+   closest approach d below ``separation_m`` within ``traffic_horizon_s``, at time t, with less
+   than ``traffic_vertical_m`` of height between them then, adds ``traffic_weight * (1 - d /
+   separation_m) * (1 - t / horizon)^0.5`` (the worst aircraft). The rays see another UAV only
+   within +-70 deg of the nose; two UAVs side by side, one detouring into the other, need this.
+5. *Climb*: the flight-path angle is driven to the checkpoint's elevation (limited to
    +-``max_climb_deg``); a hit within ``floor_clearance_m`` below (the ground, a roof) commands
    the full climb, one within that above (a balloon's underside) the full descent.
    ``pitch_cmd = pitch_gain * (sin(gamma_cmd) - sin(gamma))`` (clipped), as the pitch target
    integrates it.
 
 Measured (``swarm evaluate --policy scripted``, turbulence seeds 0-19 on ``scenarios/course3d.toml``,
-5 episodes on each test course; tuned on training-seed courses only): shipped course 5.90/6
-through all checkpoints (118 of 120; 19 of 20 episodes 6/6), 2 collisions, both in seed 16, UAVs 3
-and 4 touching 8 s after the start while climbing side by side to their layers; test courses
-01-04: 5.4, 6.0, 6.0, 5.8 of 6 (3, 0, 0, 1 collisions of 30); training courses (training_seed
-0-9): 56 of 60. Reading the checkpoint's exact bearing instead of the 5 deg grid in free flight
-measured worse on the shipped course (5.65/6, 7 collisions) and was left out.
+5 episodes on each test course; tuned on training-seed courses only). With traffic (the default
+now, traffic_weight 3): shipped course 117 of 120 UAVs through all checkpoints, 3 collisions, all
+with towers or balloons (seeds 2, 13, 17), none between UAVs; test courses 01-04: 30, 28, 29, 30 of
+30; training courses (training_seed 0-9): 57 of 60. Without traffic (the rays alone): shipped
+course 118 of 120 (2 collisions, both in seed 16, UAVs 3 and 4 touching 8 s after the start while
+climbing side by side to their layers), test courses 27, 30, 30, 29 of 30, training courses 54 of
+60. Over the 300 UAVs, 9 collisions with traffic against 12 without: within the noise of one
+turbulence seed to the next, but the UAV-UAV collisions are gone. Reading the checkpoint's exact
+bearing instead of the 5 deg grid in free flight measured worse on the shipped course (5.65/6, 7
+collisions) and was left out.
 
 State: the memory, per row of the observation batch. One instance flies one fixed set of UAVs
 (the rows of every call, in the same order); call :meth:`AvoidancePilot.reset` at a new episode,
@@ -138,8 +149,10 @@ class AvoidanceConfig:
     the altitude layers' spacing, so two UAVs on neighbouring layers pass each other)."""
     traffic_horizon_s: float = 8.0
     """Traffic conflicts are looked for this far ahead, seconds (both flying straight on)."""
-    traffic_weight: float = 6.0
-    """Weight of the worst traffic conflict of a candidate (as obstacle_weight for obstacles)."""
+    traffic_weight: float = 3.0
+    """Weight of the worst traffic conflict of a candidate: half obstacle_weight, as the other aircraft
+    gives way too (and a UAV never trades a tower for a neighbour; measured on training courses 0-9:
+    57 of 60 UAVs through at 3, 54 without traffic, 3 collisions in 3 courses at 6)."""
 
     def __post_init__(self) -> None:
         for name in ("clearance_m", "lookahead_m", "decision_dt_s", "candidate_step_deg", "full_yaw_deg",
