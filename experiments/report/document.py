@@ -28,6 +28,17 @@ from experiments.study import StudyPreset, StudyRun, Unit
 
 # --- the report ---------------------------------------------------------------------------------------
 
+_ROOT = Path(__file__).resolve().parents[2]
+
+
+def _shown(path: Any) -> str:
+    """A path as the report shows it: relative to the repository when inside it (the report is shareable)."""
+    p = Path(str(path))
+    try:
+        return str(p.resolve().relative_to(_ROOT))
+    except ValueError:
+        return str(p)
+
 
 def build_report(
     out: Path, preset: StudyPreset, units: list[Unit], run: StudyRun | None = None, reuse: Path | None = None
@@ -45,7 +56,8 @@ def build_report(
         "",
         f"{preset.description}" if preset.description else "",
         "",
-        f"Preset `{preset.source}`; algorithms {', '.join(a.upper() for a in preset.algos)}; {preset.seeds} seed(s); "
+        f"Preset `{_shown(preset.source)}`; algorithms {', '.join(a.upper() for a in preset.algos)}; "
+        f"{preset.seeds} seed(s); "
         f"{len(data.cells)} of {n_eval} evaluation cells and {len(data.trains)} of {len(units) - n_eval} "
         "training runs done"
         + (
@@ -55,7 +67,7 @@ def build_report(
             else ""
         )
         + (
-            f". Policies reused from `{reuse}` (no training: the spread over seeds is evaluation noise only)"
+            f". Policies reused from `{_shown(reuse)}` (no training: the spread over seeds is evaluation noise only)"
             if reuse
             else ""
         )
