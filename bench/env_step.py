@@ -6,9 +6,11 @@ copies of an N-agent swarm is B * N agent-steps. The cases:
 * ``p2d``: ``flightsim.envs.make_batched("p2d", scenario=S, num_envs=B)`` for each scenario S of
   ``--p2d-scenarios`` (default scenarios/p2d/map01_n6.toml: 6 UAVs) and each B of ``--batch-sizes``
   (default 1 16 64 256); actions (B, N, 1).
-* ``course3d``: ``make_batched("course3d", num_envs=B, count=N)``, JSBSim aircraft over the shipped
-  course, N in ``--course3d-counts`` (default 6, the shipped fleet and the most it takes), B in
-  ``--course3d-envs`` (default 1 4: its copies are stepped one after another); actions (B, N, 2).
+* ``course3d``: ``make_batched("course3d", num_envs=B, count=N, workers=W)``, JSBSim aircraft over the
+  shipped course, N in ``--course3d-counts`` (default 6, the shipped fleet and the most it takes), B in
+  ``--course3d-envs`` (default 1 4), W in ``--course3d-workers`` (default 1 2, where W <= B): the copies
+  are stepped one after another in each of W processes, the processes at the same time
+  (:mod:`flightsim.envs.subproc`); actions (B, N, 2).
 
 Actions are uniform in [-1, 1], drawn before the timing (a pool of 16 batches, cycled). Copies
 whose agents have all ended reset inside ``step`` (the batched API's auto-reset), so resets are
@@ -31,7 +33,8 @@ baseline_steps, baseline_agent_steps_per_s, ratio_over_baseline (ours / baseline
 faster), seconds (wall seconds of our side), baseline_seconds.
 
 Usage: ``python bench/env_step.py [--seconds S] [--batch-sizes B ...] [--baseline vmas|numpy]``;
-``--quick`` is the smallest run (tests/test_bench.py: 0.05 s per side, B = 1 and 4).
+``--quick`` is the smallest run (tests/test_bench.py: 0.05 s per side, P2D B = 1 and 4, Course3D B = 2 in
+one and in two processes).
 """
 
 from __future__ import annotations
@@ -56,10 +59,11 @@ POOL = 16
 
 FULL: dict[str, Any] = {
     "seconds": 3.0, "batch_sizes": [1, 16, 64, 256], "course3d_counts": [6], "course3d_envs": [1, 4],
-    "slices": 10, "warmup": 5,
+    "course3d_workers": [1, 2], "slices": 10, "warmup": 5,
 }  # fmt: skip
 QUICK: dict[str, Any] = {
-    "seconds": 0.05, "batch_sizes": [1, 4], "course3d_counts": [6], "course3d_envs": [1], "slices": 2, "warmup": 1,
+    "seconds": 0.05, "batch_sizes": [1, 4], "course3d_counts": [6], "course3d_envs": [2], "course3d_workers": [1, 2],
+    "slices": 2, "warmup": 1,
 }  # fmt: skip
 
 
@@ -226,6 +230,8 @@ def main() -> int:
     )  # fmt: skip
     ap.add_argument("--course3d-counts", type=non_negative_int, nargs="+", help="Course3D UAVs (default 6; 0: skip)")
     ap.add_argument("--course3d-envs", type=positive_int, nargs="+", help="Course3D copies B (default 1 4)")
+    ap.add_argument("--course3d-workers", type=positive_int, nargs="+",
+                    help="Course3D processes W stepping the copies (default 1 2; W > B skipped)")  # fmt: skip
     ap.add_argument("--slices", type=positive_int, help="alternating chunks per side per case (default 10)")
     ap.add_argument("--warmup", type=non_negative_int, help="untimed batched steps per side first (default 5)")
     ap.add_argument("--baseline", choices=["vmas", "numpy"], default="vmas", help="what the ratio is against")
@@ -267,9 +273,12 @@ def main() -> int:
         if n == 0:
             continue
         for b in args.course3d_envs:
-            note(f"course3d: {n} UAVs x {b} copies")
-            env = envs.make_batched("course3d", num_envs=b, count=n)
-            emit(measure("course3d", env, "scenarios/course3d.toml", int(env.cores[0].max_steps), args.baseline, args))
+            for w in (w for w in args.course3d_workers if w <= b):
+                note(f"course3d: {n} UAVs x {b} copies in {w} process(es)")
+                env = envs.make_batched("course3d", num_envs=b, count=n, workers=w)
+                line = measure("course3d", env, "scenarios/course3d.toml", int(env.cores[0].max_steps), args.baseline,
+                               args)  # fmt: skip
+                emit({**line, "workers": w})
     return 0
 
 

@@ -70,7 +70,8 @@ def export_run(run_dir: Path, out: Path, checkpoint: str = "last") -> dict[str, 
         "env": meta["env"],
         "algo": meta["algo"],
         "scenario": meta.get("scenario"),
-        "env_options": meta.get("env_options", {}),  # e.g. worlds: procedural (where the policy trained)
+        # e.g. worlds: procedural (where the policy trained); not how many processes stepped it
+        "env_options": {k: v for k, v in meta.get("env_options", {}).items() if k != "workers"},
         "run_dir": str(Path(run_dir).resolve()),
         "seed": meta["seed"],
         "num_agents": meta["num_agents"],

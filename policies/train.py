@@ -349,7 +349,8 @@ def train(job: TrainSpec) -> dict[str, Any]:
     if not job.allow_test_map:
         check_not_test_map(job.env, job.scenario)
     env = make_env(job.env, cfg.num_envs, job.scenario, job.env_options)
-    eval_env = make_env(job.env, 1, job.scenario, job.env_options)
+    # one copy for the evaluation, in this process (the training env's worker processes are its own)
+    eval_env = make_env(job.env, 1, job.scenario, {k: v for k, v in job.env_options.items() if k != "workers"})
     spec: SpaceSpec = env.spec
     b, n = env.num_envs, env.num_agents
     agent = build_agent(job.algo, spec, b, n, cfg, job.seed)

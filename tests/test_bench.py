@@ -67,9 +67,10 @@ CASES: dict[str, tuple[list[str], list[dict[str, Any]]]] = {
             {
                 "env": env, "agents": 6, "num_envs": b, "steps": POS, "agent_steps_per_s": POS, "resets": NONNEG,
                 "baseline": "vmas.navigation", "baseline_steps": POS, "baseline_agent_steps_per_s": POS,
-                "ratio_over_baseline": POS,
+                "ratio_over_baseline": POS, **extra,
             }
-            for env, b in (("p2d", 1), ("p2d", 4), ("course3d", 1))
+            for env, b, extra in (("p2d", 1, {}), ("p2d", 4, {}), ("course3d", 2, {"workers": 1}),
+                                  ("course3d", 2, {"workers": 2}))  # fmt: skip
         ],
     ),
     "course3d_reset.py": (

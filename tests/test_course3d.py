@@ -161,6 +161,31 @@ def test_batched_copies_reset_by_themselves_at_the_episode_limit() -> None:
     assert all(OUTCOME_NAMES[c] == "episode_limit" for c in step.info["outcome"].ravel())
 
 
+def test_copies_in_worker_processes_step_as_the_in_process_copies() -> None:
+    """workers = 2: copies 2..3 in a worker process give what all four give in one process, resets included."""
+    kw: dict[str, Any] = dict(num_envs=4, count=2, seed=3, episode_limit_s=1.0, preset=PAPER, worlds="procedural")
+    here, split_env = Course3DBatched(**kw), Course3DBatched(**kw, workers=2)
+    try:
+        assert len(split_env.cores) == 2 and split_env.num_envs == 4
+        np.testing.assert_array_equal(split_env.reset(), here.reset())
+        acts = np.random.default_rng(0).uniform(-1.0, 1.0, (12, 4, 2, 2)).astype(np.float32)
+        resets = 0
+        for a in acts:  # 12 steps of 0.1 s: every copy ends at 1 s and restarts
+            x, y = here.step(a), split_env.step(a)
+            for f in ("obs", "rewards", "terminated", "truncated", "active"):
+                np.testing.assert_array_equal(getattr(y, f), getattr(x, f))
+            assert x.info.keys() == y.info.keys()
+            for key in x.info:
+                np.testing.assert_array_equal(y.info[key], x.info[key])
+            resets += int(x.info["reset"].sum())
+        assert resets == 4
+    finally:
+        split_env.close()
+        split_env.close()  # twice is harmless
+    with pytest.raises(ValueError, match="workers must be in 1..num_envs"):
+        Course3DBatched(num_envs=2, count=2, workers=3)
+
+
 def test_batched_discrete_actions_shape() -> None:
     batched = Course3DBatched(num_envs=1, count=2, discrete=True)
     batched.reset()

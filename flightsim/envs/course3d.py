@@ -55,6 +55,7 @@ from flightsim.course import CourseProgress
 from flightsim.course_gen import CourseGenParams, generate_course, resolve_params, training_seed
 from flightsim.envs.api import BatchStep, SpaceSpec
 from flightsim.envs.course3d_kernels import commander_post, commander_pre, observe_kernel
+from flightsim.envs.subproc import RemoteBatched, split
 from flightsim.episode import Outcome
 from flightsim.hold_bank import AttitudeSpeedHolds
 from flightsim.policy_io import (
@@ -566,17 +567,31 @@ class Course3DBatched:
         episode_limit_s: float | None = None,
         worlds: Worlds = "scenario",
         world_params: str | Path | CourseGenParams | None = None,
+        workers: int = 1,
     ) -> None:
+        """workers: processes stepping the copies (1: all here; W > 1: the first group here and W - 1
+        worker processes with the others, stepped at the same time: :mod:`flightsim.envs.subproc`)."""
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        groups = split(num_envs, workers)
         scn = _resolve_scenario(scenario)
         pre = _resolve_preset(preset)
         prm = resolve_params(world_params) if worlds == "procedural" else world_params
         base = scn.seed if seed is None else int(seed)
         self.cores = [
             Course3DCore(scn, count, base + b, discrete, obs_source, pre, episode_limit_s, worlds, prm)
-            for b in range(num_envs)
+            for b in range(groups[0][1])
         ]
+        self._remote: list[tuple[int, int, RemoteBatched]] = []
+        try:
+            for g, (start, k) in enumerate(groups[1:], start=1):
+                args = dict(scenario=scn, num_envs=k, count=count, seed=base + start, discrete=discrete,
+                            obs_source=obs_source, preset=pre, episode_limit_s=episode_limit_s, worlds=worlds,
+                            world_params=prm)  # fmt: skip
+                self._remote.append((start, k, RemoteBatched(Course3DBatched, args, f"course3d worker {g}")))
+        except BaseException:
+            self.close()
+            raise
         self.num_envs = num_envs
         self.num_agents = self.cores[0].n
         self.spec = self.cores[0].spec
@@ -585,7 +600,10 @@ class Course3DBatched:
 
     def reset(self, seed: int | None = None) -> NDArray[np.float32]:
         """Reset every copy (copy b with seed + b when a seed is given); returns obs (B, N, obs_dim)."""
-        return np.stack([c.reset(None if seed is None else seed + b) for b, c in enumerate(self.cores)])
+        for start, _, r in self._remote:
+            r.reset_async(None if seed is None else seed + start)
+        own = [c.reset(None if seed is None else seed + b) for b, c in enumerate(self.cores)]
+        return np.concatenate([np.stack(own), *(r.wait() for _, _, r in self._remote)])
 
     def step(self, actions: NDArray[Any]) -> BatchStep:
         """Step every copy with actions (B, N, 2); copies whose agents have all ended reset themselves."""
@@ -601,6 +619,8 @@ class Course3DBatched:
         reset = np.zeros(b_, dtype=bool)
         next_cp = np.empty((b_, n), dtype=np.int64)
         info: dict[str, Any] = {"reset": reset, "next_checkpoint": next_cp}
+        for start, k, worker in self._remote:  # the workers step their copies while this process steps its own
+            worker.step_async(a[start : start + k])
         for b, core in enumerate(self.cores):
             o, r, te, tr, ac = core.step(a[b])
             rew[b], term[b], trunc[b], active[b] = r, te, tr, ac
@@ -618,10 +638,27 @@ class Course3DBatched:
                 o = core.reset()
             obs[b] = o
             next_cp[b] = core.course.next_index
+        for start, k, worker in self._remote:
+            st: BatchStep = worker.wait()
+            sl = slice(start, start + k)
+            obs[sl], rew[sl], term[sl] = st.obs, st.rewards, st.terminated
+            trunc[sl], active[sl] = st.truncated, st.active
+            reset[sl], next_cp[sl] = st.info["reset"], st.info["next_checkpoint"]
+            if "final_obs" in st.info:
+                if "final_obs" not in info:
+                    info["final_obs"] = np.zeros((b_, n, d), dtype=np.float32)
+                    info["episode_return"] = np.zeros((b_, n), dtype=np.float32)
+                    info["episode_length"] = np.zeros((b_, n), dtype=np.int64)
+                    info["outcome"] = np.zeros((b_, n), dtype=np.int8)
+                for key in ("final_obs", "episode_return", "episode_length", "outcome"):
+                    info[key][sl] = st.info[key]
         return BatchStep(obs=obs, rewards=rew, terminated=term, truncated=trunc, active=active, info=info)
 
     def close(self) -> None:
-        return None
+        """Stop the worker processes (none with workers = 1)."""
+        for _, _, r in getattr(self, "_remote", []):
+            r.close()
+        self._remote = []
 
 
 __all__ = [
