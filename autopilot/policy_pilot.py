@@ -583,7 +583,8 @@ class PolicyPilot:
         """(1, K, 6) the aircraft heard of, in this UAV's heading frame (:func:`traffic_in_heading_frame`)."""
         tel = self.tel
         assert tel.pos_ned_m is not None and tel.euler_rad is not None
-        pos, vel = tel.traffic.states_ned(tel.time_s, lambda lat, lon, alt: self._item_ned(lat, lon, alt, 0))
+        amsl = M.MAV_FRAME_GLOBAL  # ADSB_VEHICLE's geometric altitude: above mean sea level
+        pos, vel = tel.traffic.states_ned(tel.time_s, lambda lat, lon, alt: self._item_ned(lat, lon, alt, amsl))
         return traffic_in_heading_frame(tel.pos_ned_m[None], tel.euler_rad[None], pos[None], vel[None])
 
     def _send_setpoint(self, now: float) -> None:

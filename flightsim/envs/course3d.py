@@ -625,11 +625,7 @@ class Course3DBatched:
             o, r, te, tr, ac = core.step(a[b])
             rew[b], term[b], trunc[b], active[b] = r, te, tr, ac
             if core.done:
-                if not reset.any():
-                    info["final_obs"] = np.zeros((b_, n, d), dtype=np.float32)
-                    info["episode_return"] = np.zeros((b_, n), dtype=np.float32)
-                    info["episode_length"] = np.zeros((b_, n), dtype=np.int64)
-                    info["outcome"] = np.zeros((b_, n), dtype=np.int8)
+                _ensure_final(info, b_, n, d)
                 reset[b] = True
                 info["final_obs"][b] = o
                 info["episode_return"][b] = core.episode_return
@@ -645,11 +641,7 @@ class Course3DBatched:
             trunc[sl], active[sl] = st.truncated, st.active
             reset[sl], next_cp[sl] = st.info["reset"], st.info["next_checkpoint"]
             if "final_obs" in st.info:
-                if "final_obs" not in info:
-                    info["final_obs"] = np.zeros((b_, n, d), dtype=np.float32)
-                    info["episode_return"] = np.zeros((b_, n), dtype=np.float32)
-                    info["episode_length"] = np.zeros((b_, n), dtype=np.int64)
-                    info["outcome"] = np.zeros((b_, n), dtype=np.int8)
+                _ensure_final(info, b_, n, d)
                 for key in ("final_obs", "episode_return", "episode_length", "outcome"):
                     info[key][sl] = st.info[key]
         return BatchStep(obs=obs, rewards=rew, terminated=term, truncated=trunc, active=active, info=info)
@@ -659,6 +651,16 @@ class Course3DBatched:
         for _, _, r in getattr(self, "_remote", []):
             r.close()
         self._remote = []
+
+
+def _ensure_final(info: dict[str, Any], b: int, n: int, d: int) -> None:
+    """The ended episodes' arrays of a batched step's info, made at its first reset (rows of copies
+    that did not reset stay zero)."""
+    if "final_obs" not in info:
+        info["final_obs"] = np.zeros((b, n, d), dtype=np.float32)
+        info["episode_return"] = np.zeros((b, n), dtype=np.float32)
+        info["episode_length"] = np.zeros((b, n), dtype=np.int64)
+        info["outcome"] = np.zeros((b, n), dtype=np.int8)
 
 
 __all__ = [
