@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import csv
 import json
-import shutil
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -21,12 +21,22 @@ MAX_FIGURES = 3
 
 
 def write_evaluation(ev: Evaluation, out: Path, scenario_file: str | Path, policy_file: str, seed: int,
-                     sidecar: dict[str, Any]) -> Path:  # fmt: skip
-    """Write the run folder ``out`` of one evaluation (seeds ``seed``, ``seed + 1``, ...); returns report.md."""
+                     sidecar: dict[str, Any], overrides: Sequence[str] = ()) -> Path:  # fmt: skip
+    """Write the run folder ``out`` of one evaluation (seeds ``seed``, ``seed + 1``, ...); returns report.md.
+
+    overrides: the KEY.PATH=VALUE assignments the scenario was flown with (flightsim.scenario.
+    apply_overrides): kept in metrics.json and atop the scenario.toml copy.
+    """
     out.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(scenario_file, out / "scenario.toml")
+    text = Path(scenario_file).read_text()
+    if overrides:
+        text = "".join(f"# flown with the override {o} (swarm evaluate --scenario-set)\n" for o in overrides) + text
+    (out / "scenario.toml").write_text(text)
     policy_info = {k: sidecar.get(k) for k in ("algo", "env", "scenario", "run_dir", "seed", "checkpoint_step")}
-    doc = metrics_document(ev, {"policy_file": str(policy_file), "policy_meta": policy_info, "seed": seed})
+    extra: dict[str, Any] = {"policy_file": str(policy_file), "policy_meta": policy_info, "seed": seed}
+    if overrides:
+        extra["scenario_overrides"] = list(overrides)
+    doc = metrics_document(ev, extra)
     (out / "metrics.json").write_text(json.dumps(doc, indent=2, default=float) + "\n")
     with open(out / "metrics.csv", "w", newline="") as fh:
         w = csv.writer(fh)

@@ -13,9 +13,11 @@ attribute docstring; ``swarm scenario schema`` prints the resulting JSON schema 
 
 from __future__ import annotations
 
+import copy
 import difflib
 import math
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -791,8 +793,55 @@ def parse_scenario(data: dict[str, Any], file: str | Path = "<scenario>") -> Sce
     return scn
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario TOML file; raises :class:`ScenarioError` with one clear line."""
+def apply_overrides(
+    data: dict[str, Any], assignments: Sequence[str], file: str | Path = "<scenario>"
+) -> dict[str, Any]:
+    """A copy of a parsed scenario table with ``KEY.PATH=VALUE`` assignments applied (before validation).
+
+    KEY.PATH names a table entry with dots (``wind.turbulence_severity``; a list element by its
+    index from 0: ``obstacles.3.radius_m``); VALUE is a TOML value (``4``, ``2.5``, ``true``,
+    ``[1.0, 2.0, -100.0]``, ``"text"``; a bare word is a string). Tables the file leaves out are
+    created (validation then says whether the names are known); a list element must exist. Raises
+    :class:`ScenarioError` naming the assignment.
+    """
+    out = copy.deepcopy(data)
+    for text in assignments:
+        key, sep, raw = text.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ScenarioError(file, "", f"override {text!r}: expected KEY.PATH=VALUE")
+        try:
+            value = tomllib.loads(f"v = {raw.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw.strip()
+        *parents, last = key.split(".")
+        node: Any = out
+        for i, part in enumerate(parents):
+            node = _override_child(node, part, ".".join(parents[: i + 1]), file, text)
+        if isinstance(node, list):
+            _override_child(node, last, key, file, text)
+            node[int(last)] = value
+        elif isinstance(node, dict):
+            node[last] = value
+        else:
+            raise ScenarioError(file, key, f"override {text!r}: {'.'.join(parents)!r} is not a table")
+    return out
+
+
+def _override_child(node: Any, part: str, where: str, file: str | Path, text: str) -> Any:
+    """The entry ``part`` of a table (created when missing) or list on an override's path, or a ScenarioError."""
+    if isinstance(node, dict):
+        return node.setdefault(part, {})  # a table the file leaves out (validation checks the name)
+    if isinstance(node, list):
+        if not part.isdigit() or int(part) >= len(node):
+            raise ScenarioError(file, where, f"override {text!r}: expected an index 0..{len(node) - 1}")
+        return node[int(part)]
+    raise ScenarioError(file, where, f"override {text!r}: {where!r} is not a table")
+
+
+def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
+    """Read and validate a scenario TOML file, with :func:`apply_overrides` assignments (KEY.PATH=VALUE)
+    applied first; raises :class:`ScenarioError` with one clear line."""
     p = Path(path)
     if not p.exists():
         raise ScenarioError(p, "", "no such file")
@@ -808,4 +857,6 @@ def load_scenario(path: str | Path) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(p, "", f"not valid TOML: {exc}") from None
+    if overrides:
+        data = apply_overrides(data, overrides, p)
     return parse_scenario(data, p)

@@ -66,6 +66,14 @@ def add_parser(sub: Any) -> None:
         default=None,
         help="run folder (default runs/<scenario>__eval-<algo>__<seed>__<time>/)",
     )
+    p.add_argument(
+        "--scenario-set",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        help="override an entry of every scenario before it is flown, as a dotted TOML path and a TOML value "
+        "(e.g. wind.turbulence_severity=4, fleet.count=3, obstacles.0.radius_m=20); repeat for several",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -113,7 +121,7 @@ def run_table(args: argparse.Namespace, policies: list[str], scenarios: list[str
             if pol not in labels:  # the algorithm, or the file's stem when two files share one
                 labels[pol] = ev.policy_name if ev.policy_name not in labels.values() else Path(pol).stem
             cell_args.out = out / f"{labels[pol]}__{Path(scn_path).stem}"
-            write_evaluation(ev, cell_args.out, scn_path, pol, args.seed, sidecar)
+            write_evaluation(ev, cell_args.out, scn_path, pol, args.seed, sidecar, args.scenario_set)
             c = cell_of(labels[pol], ev)
             table.cells.append(c)
             print(f"{labels[pol]} on {ev.scenario.name}: {100 * c.at_target:.0f} % at target, "
@@ -129,7 +137,7 @@ def run_one(args: argparse.Namespace) -> int:
     ev, sidecar = _evaluate_one(args)
     algo = ev.policy_name
     out = args.out if args.out is not None else new_run_dir(ev.scenario.name, f"eval-{algo}", args.seed)
-    report = write_evaluation(ev, out, args.scenario, args.policy, args.seed, sidecar)
+    report = write_evaluation(ev, out, args.scenario, args.policy, args.seed, sidecar, args.scenario_set)
     s = ev.summary()
     done = s["completed"].mean or 0.0
     print(
@@ -152,7 +160,7 @@ def _evaluate_one(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     if args.max_time is not None and args.max_time <= 0:
         raise UserError(f"--max-time: expected a positive number of seconds, got {args.max_time}")
     try:
-        scn = load_scenario(args.scenario)
+        scn = load_scenario(args.scenario, args.scenario_set)
     except ScenarioError as exc:
         raise UserError(str(exc)) from None
     env, policy, algo, sidecar = _load(args, scn)

@@ -122,6 +122,18 @@ def test_evaluate_scripted_pilot_on_p2d(tmp_path: Path) -> None:
     assert (out / "episode0.png").stat().st_size > 0
 
 
+def test_evaluate_with_scenario_overrides_flies_and_records_them(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    argv = ["evaluate", "--policy", "scripted", "--scenario", str(COURSE), "--max-time", "2", "--quiet"]
+    sets = ["--scenario-set", "fleet.count=2", "--scenario-set", "wind.turbulence_severity=4"]
+    assert main([*argv, *sets, "--out", str(out)]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["uavs"] == 2  # the override changed what was flown
+    assert m["scenario_overrides"] == ["fleet.count=2", "wind.turbulence_severity=4"]
+    head = (out / "scenario.toml").read_text().splitlines()[:2]
+    assert head == [f"# flown with the override {o} (swarm evaluate --scenario-set)" for o in m["scenario_overrides"]]
+
+
 def test_evaluate_table_of_policies_by_scenarios(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     held = ROOT / "scenarios" / "p2d" / "heldout" / "held01_n6.toml"
     pol = make_policy(tmp_path / "lin.onnx", "p2d")
@@ -174,7 +186,11 @@ def _bad_cases(tmp: Path, p2d_policy: Path) -> list[tuple[list[str], str]]:
         (["evaluate", "--policy", str(p2d_policy), "--scenario", str(COURSE)], "is 3D but a p2d policy needs a 2D"),
         (["evaluate", "--policy", "scripted", "--scenario", str(MAP1), "--count", "7"], "--count: expected 1..6"),
         (["evaluate", "--policy", str(p2d_policy), "--scenario", str(tmp / "none.toml")], "none.toml: no such file"),
-    ]
+        ([*base, "--policy", "scripted", "--scenario-set", "wind.turbulence_severty=4"],
+         "wind.turbulence_severty: unknown key"),
+        ([*base, "--policy", "scripted", "--scenario-set", "fleet.count"], "override 'fleet.count': expected KEY"),
+        ([*base, "--policy", "scripted", "--scenario-set", "fleet.count=seven"], "map01_n6.toml: fleet.count: "),
+    ]  # fmt: skip
 
 
 def test_evaluate_bad_input_is_one_line_exit_2(

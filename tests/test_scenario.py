@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from flightsim.scenario import ScenarioError, coverage, load_scenario, parse_scenario, start_poses
+from flightsim.scenario import ScenarioError, apply_overrides, coverage, load_scenario, parse_scenario, start_poses
 from swarmcli.main import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -417,3 +417,34 @@ def test_every_field_is_documented() -> None:
     for m in models:
         for key, field in m.model_fields.items():
             assert field.description, f"{m.__name__}.{key} has no docstring"
+
+
+def test_overrides_set_dotted_entries_with_toml_values() -> None:
+    base = _base()
+    out = apply_overrides(base, ["wind.turbulence_severity=4", "obstacles.0.radius_m = 20.5",
+                                 "fleet.spawn.center_ned_m=[0.0, 0.0, -120.0]", "name=renamed"])  # fmt: skip
+    assert out["wind"]["turbulence_severity"] == 4 and out["obstacles"][0]["radius_m"] == 20.5
+    assert out["fleet"]["spawn"]["center_ned_m"] == [0.0, 0.0, -120.0] and out["name"] == "renamed"
+    assert base["wind"]["turbulence_severity"] == 2 and base["obstacles"][0]["radius_m"] == 12.0  # a copy
+    scn = load_scenario(ROOT / "scenarios" / "course3d.toml", ["wind.turbulence_severity=4"])
+    assert scn.wind.turbulence_severity == 4
+    # a table the file leaves out is created: a P2D map without [wind] gets one
+    map1 = load_scenario(ROOT / "scenarios" / "p2d" / "map01_n6.toml", ["wind.turbulence_severity=3"])
+    assert map1.wind.turbulence_severity == 3
+
+
+@pytest.mark.parametrize(
+    ("assignment", "text"),
+    [
+        ("wind.severity=4", "wind.severity: unknown key"),  # validation names a key the model lacks
+        ("wind.turbulence_severity=\"four\"", "wind.turbulence_severity"),
+        ("winds.turbulence_severity=4", "winds: unknown key"),
+        ("obstacles.x.radius_m=3", "expected an index 0.."),
+        ("name.first=3", "'name' is not a table"),
+        ("=3", "expected KEY.PATH=VALUE"),
+    ],
+)
+def test_bad_overrides_name_the_assignment(assignment: str, text: str) -> None:
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(ROOT / "scenarios" / "course3d.toml", [assignment])
+    assert text in str(info.value) and "course3d.toml" in str(info.value)
