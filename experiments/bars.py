@@ -1,10 +1,13 @@
-"""Learning bars: does a set of policies meet issue 15's P2D bars on maps they never saw?
+"""Learning bars: does a set of policies meet the bars of issue 15 (P2D) or 16 (Course3D) on cases they never saw?
 
-The bars live in ``experiments/presets/p2d_bars.toml`` (:class:`P2DBars`). :func:`check_p2d_bars`
+P2D: the bars live in ``experiments/presets/p2d_bars.toml`` (:class:`P2DBars`). :func:`check_p2d_bars`
 takes the policies x test-maps :class:`experiments.table.Table` of the 6-UAV maps and, for the best
 algorithm, the table of the 20-UAV scenarios, and returns one :class:`Bar` per bar and policy.
-Policies named in ``baselines`` (the scripted pilot) are shown, not judged. Shares are 0..1,
-pooled over each policy's cells as the table's means are (every cell has the same UAV count).
+Course3D: ``experiments/presets/course3d_bars.toml`` (:class:`Course3DBars`), :func:`check_course3d_bars`
+over the tables of the shipped course, the test courses and the shipped course at a higher turbulence
+severity. Policies named in ``baselines`` (the scripted pilot) are not judged as algorithms; Course3D
+has bars of its own for the baseline. Shares are 0..1, pooled over each policy's cells as the
+table's means are (every cell has the same UAV count).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from experiments.table import Table
 from flightsim.presets import load_sections
 
 BARS_PATH = Path(__file__).resolve().parent / "presets" / "p2d_bars.toml"
+COURSE3D_BARS_PATH = Path(__file__).resolve().parent / "presets" / "course3d_bars.toml"
 
 
 @dataclass(frozen=True)
@@ -117,4 +121,98 @@ def check_p2d_bars(
     avs = [v for p in algos if (v := n6.mean(p, "av_m_s")) is not None]
     if len(avs) >= 2:
         at_least("speed.av_spread", "all", max(avs) - min(avs), b.speed.av_spread_min_m_s)
+    return out
+
+
+@dataclass(frozen=True)
+class _C3Each:
+    at_target_min: float
+    """Every algorithm on the shipped course: at least this share of UAVs through all checkpoints."""
+    collision_max: float
+    """Every algorithm on the shipped course: at most this share crashed."""
+
+
+@dataclass(frozen=True)
+class _C3Many:
+    count: int
+    """At least this many algorithms ..."""
+    at_target_min: float
+    """... with at least this share through on the shipped course."""
+
+
+@dataclass(frozen=True)
+class _C3Best:
+    test_at_target_min: float
+    """The best algorithm: at least this share through on every test course."""
+    severe_at_target_min: float
+    """The best algorithm: at least this share through on the shipped course at the higher turbulence severity."""
+
+
+@dataclass(frozen=True)
+class _C3Baseline:
+    at_target_min: float
+    """The scripted pilot on the shipped course: at least this share through."""
+    collision_max: float
+    """The scripted pilot on the shipped course: at most this share crashed."""
+
+
+@dataclass(frozen=True)
+class Course3DBars:
+    """The Course3D bars (``experiments/presets/course3d_bars.toml``)."""
+
+    each: _C3Each
+    many: _C3Many
+    best: _C3Best
+    baseline: _C3Baseline
+
+    @classmethod
+    def load(cls, path: str | Path = COURSE3D_BARS_PATH) -> Course3DBars:
+        """Read a bars file (PresetError naming the file and key on bad input)."""
+        sections = {"each": _C3Each, "many": _C3Many, "best": _C3Best, "baseline": _C3Baseline}
+        return cls(**load_sections(path, sections))
+
+
+def check_course3d_bars(
+    shipped: Table,
+    tests: Table,
+    severe: Table | None = None,
+    bars: Course3DBars | None = None,
+    baselines: tuple[str, ...] = ("scripted",),
+) -> list[Bar]:
+    """Every bar of ``bars`` (default: the preset): ``shipped`` the policies on the shipped course (one
+    cell each), ``tests`` on the test courses, ``severe`` the shipped course at the higher turbulence
+    severity (the best algorithm's cell is judged; a bar on a missing figure fails). The best algorithm
+    is the one with the most UAVs through over the shipped course and the test courses (the mean over
+    those cells; fewer collisions breaks a tie)."""
+    b = bars if bars is not None else Course3DBars.load()
+    out: list[Bar] = []
+
+    def at_least(name: str, pol: str, v: float | None, t: float) -> None:
+        out.append(Bar(name, pol, v, t, v is not None and v >= t - 1e-12, True))
+
+    def at_most(name: str, pol: str, v: float | None, t: float) -> None:
+        out.append(Bar(name, pol, v, t, v is not None and v <= t + 1e-12, False))
+
+    algos = [p for p in shipped.policies if p not in baselines]
+    for p in algos:
+        at_least("each.at_target", p, shipped.mean(p, "at_target"), b.each.at_target_min)
+        at_most("each.collision", p, shipped.mean(p, "collision_rate"), b.each.collision_max)
+    if algos:
+        n = sum((shipped.mean(p, "at_target") or 0.0) >= b.many.at_target_min - 1e-12 for p in algos)
+        out.append(Bar(f"many.at_target (algorithms >= {b.many.at_target_min:g})", "all", float(n),
+                       float(b.many.count), n >= b.many.count, True))  # fmt: skip
+        both = Table(cells=shipped.cells + tests.cells)
+        best = best_policy(both, baselines)
+        assert best is not None
+        for s in tests.scenarios:
+            try:
+                v: float | None = tests.cell(best, s).at_target
+            except KeyError:
+                v = None
+            at_least(f"best.test_at_target {s}", best, v, b.best.test_at_target_min)
+        sv = severe.mean(best, "at_target") if severe is not None else None
+        at_least("best.severe_at_target", best, sv, b.best.severe_at_target_min)
+    for p in (p for p in shipped.policies if p in baselines):
+        at_least("baseline.at_target", p, shipped.mean(p, "at_target"), b.baseline.at_target_min)
+        at_most("baseline.collision", p, shipped.mean(p, "collision_rate"), b.baseline.collision_max)
     return out

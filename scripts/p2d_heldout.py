@@ -29,19 +29,30 @@ N6 = [f"scenarios/p2d/{k}" for i in range(1, 11) for k in (f"map{i:02d}_n6.toml"
 N20 = ["scenarios/p2d/map01_n20.toml", "scenarios/p2d/map07_n20.toml"]
 
 
-def command(policies: list[str], scenarios: list[str], episodes: int, seed: int, out: Path) -> list[str]:
-    """``swarm evaluate`` arguments: every policy on every scenario into ``out``."""
+def command(
+    policies: list[str], scenarios: list[str], episodes: int, seed: int, out: Path, extra: tuple[str, ...] = ()
+) -> list[str]:
+    """``swarm evaluate`` arguments: every policy on every scenario into ``out`` (``extra``: more arguments)."""
     argv = ["evaluate"] + [a for p in policies for a in ("--policy", p)]
     argv += [a for s in scenarios for a in ("--scenario", s)]
-    return argv + ["--episodes", str(episodes), "--seed", str(seed), "--out", str(out), "--quiet"]
+    return argv + ["--episodes", str(episodes), "--seed", str(seed), "--out", str(out), "--quiet", *extra]
 
 
-def run_table(policies: list[str], scenarios: list[str], episodes: int, seed: int, out: Path, jobs: int) -> str:
+def run_table(
+    policies: list[str],
+    scenarios: list[str],
+    episodes: int,
+    seed: int,
+    out: Path,
+    jobs: int,
+    extra: tuple[str, ...] = (),
+) -> str:
     """The policies x scenarios table in ``out`` (table.json): one ``swarm evaluate`` per policy, ``jobs``
-    at a time (each in out/part<k>/), merged in the given order; returns the one-command equivalent."""
+    at a time (each in out/part<k>/), merged in the given order; returns the one-command equivalent.
+    extra: more ``swarm evaluate`` arguments (``--scenario-set ...``)."""
     from experiments.table import Table
 
-    parts = [command([p], scenarios, episodes, seed, out / f"part{k}") for k, p in enumerate(policies)]
+    parts = [command([p], scenarios, episodes, seed, out / f"part{k}", extra) for k, p in enumerate(policies)]
 
     def run(argv: list[str]) -> int:
         print("$ swarm " + " ".join(shlex.quote(a) for a in argv), flush=True)
@@ -58,7 +69,7 @@ def run_table(policies: list[str], scenarios: list[str], episodes: int, seed: in
             cells = [dataclasses.replace(c, policy=Path(pol).stem) for c in cells]
         merged.cells += cells
     merged.write(out)
-    return "swarm " + " ".join(shlex.quote(a) for a in command(policies, scenarios, episodes, seed, out))
+    return "swarm " + " ".join(shlex.quote(a) for a in command(policies, scenarios, episodes, seed, out, extra))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -3,7 +3,8 @@
 Several ``--policy`` and/or ``--scenario`` options fly every policy on every scenario (the same
 seeds for each) into one sub-folder per cell, and write ``table.md`` and ``table.json`` (policies x
 scenarios: UAVs at target, collision rate, path over A* for arrivals, average velocity:
-:mod:`experiments.table`) in the run folder.
+:mod:`experiments.table`) in the run folder; one policy on one scenario writes them too, as a table of
+one cell, so scripts read every evaluation the same way.
 
 The environment comes from the policy's sidecar (``env``: p2d or course3d) and the scenario file;
 a policy whose observation/action spec does not fit that environment is refused in one line. The
@@ -33,7 +34,8 @@ def add_parser(sub: Any) -> None:
         "baseline: on a Course3D scenario checkpoint guidance with reactive avoidance from the same 15 rays, on a "
         "P2D map the A* pilot with reactive avoidance of the other UAVs (and the speed action). Several --policy "
         "and --scenario options fly every policy on every scenario and add table.md / table.json (policies x "
-        "scenarios: UAVs at target, collision rate, path over A* for arrivals, average velocity).",
+        "scenarios: UAVs at target, collision rate, path over A* for arrivals, average velocity; one cell for one "
+        "policy on one scenario).",
     )
     p.add_argument(
         "--policy",
@@ -138,6 +140,9 @@ def run_one(args: argparse.Namespace) -> int:
     algo = ev.policy_name
     out = args.out if args.out is not None else new_run_dir(ev.scenario.name, f"eval-{algo}", args.seed)
     report = write_evaluation(ev, out, args.scenario, args.policy, args.seed, sidecar, args.scenario_set)
+    from experiments.table import Table, cell_of
+
+    Table(cells=[cell_of(algo, ev)], episodes=args.episodes, seed=args.seed).write(out)  # as a table's one cell
     s = ev.summary()
     done = s["completed"].mean or 0.0
     print(

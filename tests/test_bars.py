@@ -1,4 +1,4 @@
-"""experiments.bars: issue 15's P2D bars on hand-built tables (known answers)."""
+"""experiments.bars: issue 15's P2D bars and issue 16's Course3D bars on hand-built tables (known answers)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from experiments.bars import P2DBars, best_policy, check_p2d_bars
+from experiments.bars import Course3DBars, P2DBars, best_policy, check_course3d_bars, check_p2d_bars
 from experiments.table import Cell, Table
 from flightsim.presets import PresetError
 
@@ -73,3 +73,31 @@ def test_the_intervals_over_the_maps_are_t_intervals_of_the_map_means() -> None:
     assert lines[0] == header
     # no arrivals' path anywhere: no value; the same velocity everywhere: a zero-width interval
     assert lines[2] == "| ppo | 3 | 80.0 % [30.3 %, 100.0 %] | 0.0 % [0.0 %, 0.0 %] | – | 0.50 [0.50, 0.50] |"
+
+
+def test_course3d_bars_on_hand_built_tables() -> None:
+    # shipped course: ppo 5/6 through, sac 4/6 (exactly: passes >= 4/6), ddpg 3/6, trpo 6/6, scripted 5/6 with a crash
+    shipped = Table(cells=[
+        cell("ppo", "course3d", 5 / 6, 1 / 12, None, 23.0), cell("sac", "course3d", 4 / 6, 0.1, None, 23.0),
+        cell("ddpg", "course3d", 3 / 6, 0.3, None, 23.0), cell("trpo", "course3d", 1.0, 0.0, None, 23.0),
+        cell("scripted", "course3d", 5 / 6, 1 / 120, None, 23.0),
+    ], episodes=20)  # fmt: skip
+    # tests: trpo is the best over both tables; it falls below 4/6 on test_02
+    tests = Table(cells=[
+        cell("ppo", "test_01", 0.8, 0.1, None, 23.0), cell("ppo", "test_02", 0.8, 0.1, None, 23.0),
+        cell("trpo", "test_01", 1.0, 0.0, None, 23.0), cell("trpo", "test_02", 0.5, 0.4, None, 23.0),
+    ], episodes=5)  # fmt: skip
+    severe = Table(cells=[cell("trpo", "course3d", 0.7, 0.2, None, 23.0)])
+    got = {(b.name, b.policy): b for b in check_course3d_bars(shipped, tests, severe)}
+    assert got[("each.at_target", "sac")].passed and not got[("each.at_target", "ddpg")].passed
+    assert got[("each.collision", "sac")].passed and not got[("each.collision", "ddpg")].passed
+    # ppo (0.833...) and trpo reach 5/6: 2 of the 3 needed
+    many = got[("many.at_target (algorithms >= 0.8333)", "all")]
+    assert many.value == 2 and not many.passed
+    assert got[("best.test_at_target test_01", "trpo")].passed
+    assert not got[("best.test_at_target test_02", "trpo")].passed
+    assert got[("best.severe_at_target", "trpo")].value == pytest.approx(0.7)
+    assert got[("baseline.at_target", "scripted")].passed and not got[("baseline.collision", "scripted")].passed
+    # without the severe table the best algorithm's severity bar fails (a missing figure)
+    assert not {b.name: b for b in check_course3d_bars(shipped, tests)}["best.severe_at_target"].passed
+    assert Course3DBars.load().many.count == 3
