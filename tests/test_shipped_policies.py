@@ -32,7 +32,9 @@ def test_every_algorithm_is_shipped_with_its_record_and_loads_for_its_env(env: s
     rec = record(env, algo)
     assert (rec["env"], rec["algo"], rec["scenario"]) == (env, algo, SCENARIOS[env])
     if rec.get("train_worlds") == "procedural":  # trained on procedural worlds, recorded on the test map
-        assert rec["train_command"].startswith(f"swarm train --env {env} --algo {algo} --worlds procedural")
+        # (Course3D's procedural courses keep --scenario as the template of the fleet, sensors and timing)
+        template = f" --scenario {SCENARIOS[env]}" if env == "course3d" else ""
+        assert rec["train_command"].startswith(f"swarm train --env {env} --algo {algo}{template} --worlds procedural")
         assert rec["num_agents"] >= 6 and rec["steps"] > 0  # the largest swarm drawn
     else:
         assert rec["train_command"].startswith(f"swarm train --env {env} --algo {algo} --scenario {SCENARIOS[env]}")
