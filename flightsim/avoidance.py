@@ -7,52 +7,69 @@ Course3D environment) and ``swarm fly --policy scripted`` (the MAVLink policy au
 implementation. Numpy only.
 
 Every decision, in the observation's heading frame (x the nose's horizontal direction, y right,
-z down; metres, m/s):
+z down; metres, m/s), with the candidate headings taken about the ground track (``track_frame``):
 
 1. *Obstacle points*: each ray that hit something (distance below the ray range) gives the point
    it hit (another UAV's airframe too, which gives the separation). Points more than
-   ``vertical_window_m`` (+ ``vertical_window_slope`` per metre ahead) above or below the UAV are
-   not in the way of level flight and are left to step 5.
-2. *Memory*: every ``memory_every`` decisions the points are stored and kept for ``memory_s``,
-   carried along with the UAV's own motion (its velocity, and the heading change read from how the
-   checkpoint vector turned, or from the bank). The rays are 35 deg apart: a tower seen straight
-   ahead falls between two rays as soon as the UAV turns away, and a memoryless pilot turns back
-   into it (measured: 75 % of the UAVs through 6 training courses without memory, 94 % with it).
+   ``vertical_window_m`` + ``vertical_window_slope`` per metre ahead below the UAV (the ground), or
+   ``vertical_window_m`` + ``above_window_slope`` per metre ahead above it, are not in the way of
+   level flight and are left to step 5. The window above is the wider: an up ray's hit may be a
+   tower's side 50 m up, and the tower reaches down to the UAV's height.
+2. *Memory*: each ray's latest hit over every ``memory_every`` decisions fills one slot, kept for
+   ``memory_s`` and carried along with the UAV's own motion (its velocity, and the heading change
+   read from how the checkpoint vector turned, or from the bank). The rays are 35 deg apart: a
+   tower seen straight ahead falls between two rays as soon as the UAV turns away, and a
+   memoryless pilot turns back into it (measured: 75 % of the UAVs through 6 training courses
+   without memory, 94 % with it); a balloon can show in one decision only.
 3. *Heading*: candidate headings every ``candidate_step_deg`` within +-``candidate_span_deg`` of the
-   nose are scored by ``goal_weight * (1 - cos(candidate - checkpoint bearing))``, plus
+   track are scored by ``goal_weight * (1 - cos(candidate - checkpoint bearing))``, plus
    ``turn_weight * (1 - cos(candidate))``, plus ``commit_weight * (1 - cos(candidate - turning))``
    where ``turning`` is the heading the UAV's bank (read from the rays' attitude) says it turns to
    (it keeps a detour on the side it started), plus, for the worst point ahead of the candidate's
-   straight line (along-track s in (0, lookahead_m)) passing within ``clearance_m`` of it
-   (cross-track c), ``obstacle_weight * (1 - c / clearance_m) * (1 - s / lookahead_m)^0.5``; the
-   best candidate is flown with ``yaw_cmd = candidate / full_yaw_deg`` (clipped). The clearance
-   stands for the obstacle's unseen extent beyond the hit point plus a margin. The goal term is
-   dropped while the checkpoint lies inside a turn circle of ``turn_radius_m`` abeam (fly on
-   straight to open the turn instead of orbiting it).
+   path (a turn of ``turn_radius_m`` onto it, then straight; along-track s in (0, lookahead_m))
+   passing within ``clearance_m`` of it (cross-track c), ``obstacle_weight * (1 - c / clearance_m)
+   * (1 - s / lookahead_m)^0.5``; the best candidate is flown with ``yaw_cmd = candidate /
+   full_yaw_deg`` (clipped). The clearance stands for the obstacle's unseen extent beyond the hit
+   point plus a margin. The goal term is dropped while the checkpoint lies inside a turn circle of
+   ``turn_radius_m`` abeam (fly on straight to open the turn instead of orbiting it). About the
+   track rather than the nose: a hard reversal swings the nose 5-10 deg per decision, and every
+   point and the checkpoint with it, which made a UAV dither left-right into a tower dead ahead.
 4. *Traffic* (when the caller knows the other aircraft: ``traffic``, as ADS-B In reports them;
    the evaluation passes every other UAV from truth, the policy autopilot what ADSB_VEHICLE said):
-   each candidate is flown straight on at the UAV's speed and each aircraft at its velocity; a
-   closest approach d below ``separation_m`` within ``traffic_horizon_s``, at time t, with less
-   than ``traffic_vertical_m`` of height between them then, adds ``traffic_weight * (1 - d /
+   each candidate is flown straight on at the UAV's speed and each aircraft along the turn it was
+   seen flying (its velocity's turn since the last decision, held ``traffic_turn_s``, then straight
+   on); a closest approach d below ``separation_m`` within ``traffic_horizon_s``, at time t, with
+   less than ``traffic_vertical_m`` of height between them then, adds ``traffic_weight * (1 - d /
    separation_m) * (1 - t / horizon)^0.5`` (the worst aircraft). The rays see another UAV only
-   within +-70 deg of the nose; two UAVs side by side, one detouring into the other, need this.
-5. *Climb*: the flight-path angle is driven to the checkpoint's elevation (limited to
+   within +-70 deg of the nose; two UAVs side by side, one detouring into the other, need this; and
+   two side by side before a building, each turning round it towards the other, need the turn.
+5. *Scan*: while no obstacle point is in the way within ``lookahead_m``, the chosen heading is
+   swung by ``scan_amplitude_deg`` * sin(2 pi t / ``scan_period_s``) (each UAV at its own phase),
+   unless the heading swung to costs more than ``scan_margin`` above the best (traffic that way).
+   A 12 m tower midway between two level rays 35 deg apart shows only within ~40 m, too late to
+   turn; the swing sweeps the gaps.
+6. *Climb*: the flight-path angle is driven to the checkpoint's elevation (limited to
    +-``max_climb_deg``); a hit within ``floor_clearance_m`` below (the ground, a roof) commands
    the full climb, one within that above (a balloon's underside) the full descent.
    ``pitch_cmd = pitch_gain * (sin(gamma_cmd) - sin(gamma))`` (clipped), as the pitch target
    integrates it.
 
-Measured (``swarm evaluate --policy scripted``, turbulence seeds 0-19 on ``scenarios/course3d.toml``,
-5 episodes on each test course; tuned on training-seed courses only). With traffic (the default
-now, traffic_weight 3): shipped course 117 of 120 UAVs through all checkpoints, 3 collisions, all
-with towers or balloons (seeds 2, 13, 17), none between UAVs; test courses 01-04: 30, 28, 29, 30 of
-30; training courses (training_seed 0-9): 57 of 60. Without traffic (the rays alone): shipped
-course 118 of 120 (2 collisions, both in seed 16, UAVs 3 and 4 touching 8 s after the start while
-climbing side by side to their layers), test courses 27, 30, 30, 29 of 30, training courses 54 of
-60. Over the 300 UAVs, 9 collisions with traffic against 12 without: within the noise of one
-turbulence seed to the next, but the UAV-UAV collisions are gone. Reading the checkpoint's exact
-bearing instead of the 5 deg grid in free flight measured worse on the shipped course (5.65/6, 7
-collisions) and was left out.
+Measured (tuned on training-seed courses only: ``generate_course(training_seed(k))``, one episode each,
+6 UAVs, UAVs through all checkpoints / UAVs crashed; then ``swarm evaluate --policy scripted`` once on the
+paper's course, turbulence seeds 0-19):
+
+| pilot | training courses 0-19 | paper's course |
+|---|---|---|
+| before this version (nose frame, snapshot memory, traffic flying straight) | 0-9: 55 / 5 of 60 | 117 / 3 of 120 |
+| + headings about the track, every hit in the memory | 111 / 9 of 120 | -- |
+| + the wider window above | 114 / 6 | -- |
+| + the scan | 116 / 4 (two UAV pairs) | -- |
+| + traffic predicted along its turn (the defaults) | 120 / 0 (0-25: 156 / 0 of 156) | **120 / 0** |
+
+With the first four, every collision left on the training courses was between two UAVs (two side by
+side at the start, turning round one building towards each other; two orbiting a missed checkpoint);
+predicting each along its turn removed them. On the paper's course all 120 UAVs pass every checkpoint
+with no collision: the baseline's bar (>= 5 of 6 through, none crashed).
 
 State: the memory, per row of the observation batch. One instance flies one fixed set of UAVs
 (the rows of every call, in the same order); call :meth:`AvoidancePilot.reset` at a new episode,
@@ -108,10 +125,27 @@ class AvoidanceConfig:
     ahead) are in the way of level flight, metres."""
     vertical_window_slope: float = 0.1
     """See vertical_window_m: growth of the window per metre ahead (the climb a detour may bring)."""
+    above_window_slope: float = 0.7
+    """Growth of the window above the UAV per metre ahead (vertical_window_slope below it): an up ray's
+    hit may be a tower's side, which reaches down to the UAV's height, or a balloon's, which does not."""
     candidate_span_deg: float = 100.0
     """Candidate headings cover +-this about the nose, degrees."""
     candidate_step_deg: float = 5.0
     """Spacing of the candidate headings, degrees."""
+    track_frame: bool = True
+    """Candidate headings, the path arcs and the traffic geometry are taken about the ground track
+    (the velocity's direction) instead of the nose: the turn starts along the velocity, and a nose
+    that swings 5-10 deg per decision with the yaw transients of a hard reversal turned every
+    obstacle point with it (measured: UAVs dithering left-right into a tower dead ahead)."""
+    scan_amplitude_deg: float = 25.0
+    """While no obstacle point is in the way within lookahead_m, the chosen heading is swung by
+    +-this, degrees (0: off): the level rays are 35 deg apart, and a 12 m tower midway between two of
+    them shows only within ~40 m; the swing sweeps the gaps."""
+    scan_period_s: float = 6.0
+    """Period of the swing, seconds."""
+    scan_margin: float = 0.25
+    """The swing is left out where the heading it swings to costs more than this above the best (the
+    goal term of a 25 deg swing costs ~0.12; traffic that way costs more)."""
     goal_weight: float = 1.0
     """Weight of the heading error to the checkpoint, per (1 - cos)."""
     turn_weight: float = 0.15
@@ -149,6 +183,9 @@ class AvoidanceConfig:
     the altitude layers' spacing, so two UAVs on neighbouring layers pass each other)."""
     traffic_horizon_s: float = 8.0
     """Traffic conflicts are looked for this far ahead, seconds (both flying straight on)."""
+    traffic_turn_s: float = 3.0
+    """Traffic seen turning (its velocity's direction changing between two decisions) is predicted to
+    hold that turn rate this long, then fly straight on, seconds (0: straight from now)."""
     traffic_weight: float = 3.0
     """Weight of the worst traffic conflict of a candidate: half obstacle_weight, as the other aircraft
     gives way too (and a UAV never trades a tower for a neighbour; measured on training courses 0-9:
@@ -157,16 +194,16 @@ class AvoidanceConfig:
     def __post_init__(self) -> None:
         for name in ("clearance_m", "lookahead_m", "decision_dt_s", "candidate_step_deg", "full_yaw_deg",
                      "turn_radius_m", "max_climb_deg", "pitch_gain", "altitude_lead_m", "separation_m",
-                     "traffic_vertical_m", "traffic_horizon_s"):  # fmt: skip
+                     "traffic_vertical_m", "traffic_horizon_s", "scan_period_s"):  # fmt: skip
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if self.memory_every < 0:
             raise ValueError(f"memory_every must be >= 0, got {self.memory_every!r}")
         if not 0.0 < self.candidate_span_deg <= 180.0:
             raise ValueError(f"candidate_span_deg must be in (0, 180], got {self.candidate_span_deg!r}")
-        for name in ("goal_weight", "turn_weight", "obstacle_weight", "commit_weight", "memory_s",
-                     "vertical_window_m", "vertical_window_slope", "floor_clearance_m", "climb_per_m",
-                     "traffic_weight"):  # fmt: skip
+        for name in ("goal_weight", "turn_weight", "obstacle_weight", "commit_weight", "memory_s", "traffic_turn_s",
+                     "vertical_window_m", "vertical_window_slope", "above_window_slope", "floor_clearance_m",
+                     "climb_per_m", "traffic_weight", "scan_amplitude_deg", "scan_margin"):  # fmt: skip
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
 
@@ -221,6 +258,7 @@ class AvoidancePilot:
         self._prev: FloatArray | None = None
         self._memory: FloatArray | None = None
         self._calls = 0
+        self._prev_traffic: FloatArray | None = None
 
     def fork(self) -> AvoidancePilot:
         """A fresh pilot of the same configuration (one per vehicle where each flies its own calls)."""
@@ -245,12 +283,26 @@ class AvoidancePilot:
         tr = None
         if traffic is not None:
             tr = np.asarray(traffic, dtype=np.float64).reshape(len(x), -1, 6) if np.size(traffic) else None
+        turn = self._traffic_turn_rates(x, tr) if tr is not None else None
         memory = self._remember(x)
         costs = self.heading_costs(x, memory)
         if tr is not None:
-            costs = costs + self.config.traffic_weight * self.traffic_penalty(x, tr)
+            costs = costs + self.config.traffic_weight * self.traffic_penalty(x, tr, turn)
         yaw = self._cand_rad[np.argmin(costs, axis=1)]
-        yaw_cmd = np.clip(yaw / math.radians(self.config.full_yaw_deg), -1.0, 1.0)
+        c = self.config
+        if c.scan_amplitude_deg > 0.0:
+            pts, relevant = self.obstacle_points(x)
+            p = np.concatenate([np.where(relevant[..., None], pts, np.nan), memory], axis=1)
+            with np.errstate(invalid="ignore"):
+                ahead = (p[..., 0] > 0.0) & (np.hypot(p[..., 0], p[..., 1]) < c.lookahead_m)
+            phase = 2.0 * math.pi * (self._calls - 1) * c.decision_dt_s / c.scan_period_s + 2.4 * np.arange(len(x))
+            swung = yaw + math.radians(c.scan_amplitude_deg) * np.sin(phase)
+            # the swing stays off where it costs more than the scan margin (traffic that way)
+            step = math.radians(c.candidate_step_deg)
+            k = np.clip(np.round((swung - self._cand_rad[0]) / step), 0, len(self._cand_rad) - 1).astype(int)
+            extra = costs[np.arange(len(x)), k] - costs.min(axis=1)
+            yaw = np.where(ahead.any(axis=1) | (extra > c.scan_margin), yaw, swung)
+        yaw_cmd = np.clip(yaw / math.radians(c.full_yaw_deg), -1.0, 1.0)
         out = np.stack([yaw_cmd, self.pitch_cmd(x)], axis=-1).astype(np.float32)
         return out[0] if single else out
 
@@ -296,10 +348,14 @@ class AvoidancePilot:
             with np.errstate(invalid="ignore"):
                 mem[mem[..., 0] < -50.0] = np.nan  # well behind: no longer in the way
             self._memory = mem
-        if c.memory_every > 0 and self._calls % c.memory_every == 0:
+        if c.memory_every > 0:
+            # a slot holds each ray's latest hit over memory_every decisions: a balloon between two
+            # rays shows in one decision only, and a snapshot of every k-th would miss it
             pts, relevant = self.obstacle_points(x)
             slot = (self._calls // c.memory_every) % slots
-            self._memory[:, slot] = np.where(relevant[..., None], pts, np.nan)
+            if self._calls % c.memory_every == 0:
+                self._memory[:, slot] = np.nan
+            self._memory[:, slot] = np.where(relevant[..., None], pts, self._memory[:, slot])
         self._calls += 1
         self._prev = x.copy()
         return self._memory.reshape(m, -1, 3)
@@ -332,7 +388,8 @@ class AvoidancePilot:
         c = self.config
         _, _, pts, hit = self._parts(x)
         ahead = np.maximum(np.hypot(pts[..., 0], pts[..., 1]), 0.0)
-        window = c.vertical_window_m + c.vertical_window_slope * ahead
+        slope = np.where(pts[..., 2] < 0.0, c.above_window_slope, c.vertical_window_slope)  # z down: < 0 above
+        window = c.vertical_window_m + slope * ahead
         return pts, hit & (np.abs(pts[..., 2]) <= window)
 
     def heading_costs(self, x: FloatArray, memory_ned: FloatArray | None = None) -> FloatArray:
@@ -346,7 +403,10 @@ class AvoidancePilot:
         p = np.where(relevant[..., None], pts, np.nan)[..., :2]  # (M, R, 2)
         if memory_ned is not None:
             p = np.concatenate([p, memory_ned[..., :2]], axis=1)
-        bearing = np.arctan2(rel[:, 1], rel[:, 0])  # (M,)
+        track = self.track_rad(x)
+        p = _rotate_xy(p, -track)
+        bearing = np.arctan2(rel[:, 1], rel[:, 0]) - track  # (M,) about the reference direction
+        bearing = (bearing + math.pi) % (2.0 * math.pi) - math.pi
         dist_h = np.hypot(rel[:, 0], rel[:, 1])
         # a checkpoint inside the turn circle abeam cannot be turned onto: fly on to open the turn
         inside = dist_h < 2.0 * c.turn_radius_m * np.abs(np.sin(bearing)) * 1.05
@@ -362,6 +422,14 @@ class AvoidancePilot:
         closeness = np.sqrt(np.clip(1.0 - np.nan_to_num(along, nan=c.lookahead_m) / c.lookahead_m, 0.0, 1.0))
         pen = np.where(near, (1.0 - np.nan_to_num(d) / c.clearance_m) * closeness, 0.0).max(axis=1)  # (M, C)
         return np.asarray(cost + c.obstacle_weight * pen)
+
+    def track_rad(self, x: FloatArray) -> FloatArray:
+        """(M,) the direction candidates are taken about, rad right of the nose: the ground track
+        (track_frame), else 0 (the nose)."""
+        if not self.config.track_frame:
+            return np.zeros(len(x))
+        vel, _, _, _ = self._parts(x)
+        return np.asarray(np.where(np.hypot(vel[:, 0], vel[:, 1]) > 1.0, np.arctan2(vel[:, 1], vel[:, 0]), 0.0))
 
     def _path_distances(self, p: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Closest approach (M, P, C) of each candidate's path to points p (M, P, 2), and how far along
@@ -393,7 +461,22 @@ class AvoidancePilot:
             along = np.where((qx <= 0.0) & (s <= 0.0), np.inf, along)
         return np.asarray(d), np.asarray(along)
 
-    def traffic_penalty(self, x: FloatArray, traffic: FloatArray) -> FloatArray:
+    def _traffic_turn_rates(self, x: FloatArray, traffic: FloatArray) -> FloatArray | None:
+        """(M, K) each aircraft's turn rate, rad/s (positive right), from how its velocity turned since the
+        last call (its heading-frame angle's change plus the UAV's own heading change); None on a first
+        call or another traffic shape. Stores traffic for the next call."""
+        c = self.config
+        prev, self._prev_traffic = self._prev_traffic, traffic.copy()
+        if prev is None or self._prev is None or prev.shape != traffic.shape or self._prev.shape != x.shape:
+            return None
+        dpsi = self.yaw_change_rad(self._prev, x)[:, None]
+        with np.errstate(invalid="ignore"):
+            d = np.arctan2(traffic[..., 4], traffic[..., 3]) - np.arctan2(prev[..., 4], prev[..., 3]) + dpsi
+            d = (d + math.pi) % (2.0 * math.pi) - math.pi
+            lim = G_M_S2 * math.tan(math.radians(c.bank_limit_deg)) / 20.0  # the bank limit's rate near cruise
+            return np.asarray(np.clip(np.nan_to_num(d / c.decision_dt_s), -lim, lim))
+
+    def traffic_penalty(self, x: FloatArray, traffic: FloatArray, turn_rad_s: FloatArray | None = None) -> FloatArray:
         """(M, C) worst traffic conflict of each candidate heading, 0..1 (0: none).
 
         Each candidate is flown straight on at the UAV's horizontal speed, each aircraft of traffic
@@ -404,17 +487,36 @@ class AvoidancePilot:
         c = self.config
         vel, _, _, _ = self._parts(x)
         speed = np.hypot(vel[:, 0], vel[:, 1])  # (M,)
-        p = traffic[:, :, None, 0:2]  # (M, K, 1, 2)
-        own = speed[:, None, None, None] * self._cand_u[None, None, :, :]  # (M, 1, C, 2) each candidate's velocity
-        w = traffic[:, :, None, 3:5] - own  # (M, K, C, 2) relative velocity
+        track = self.track_rad(x)
+        p0 = _rotate_xy(traffic[:, :, 0:2], -track)  # (M, K, 2) about the reference direction
+        v0 = _rotate_xy(traffic[:, :, 3:5], -track)
+        t = np.linspace(0.0, c.traffic_horizon_s, int(round(c.traffic_horizon_s / 0.25)) + 1)  # (T,)
+        # each aircraft along its turn (held traffic_turn_s, then straight), or straight without turn rates
+        w = np.zeros(p0.shape[:2]) if turn_rad_s is None else np.asarray(turn_rad_s, dtype=float)
+        th = np.minimum(t, c.traffic_turn_s)  # (T,) time spent turning
+        ang = w[..., None] * th  # (M, K, T) turned so far
         with np.errstate(invalid="ignore", divide="ignore"):
-            ww = np.maximum((w * w).sum(-1), 1e-9)
-            t = np.clip(-(p * w).sum(-1) / ww, 0.0, c.traffic_horizon_s)  # (M, K, C)
-            d = np.hypot(p[..., 0] + w[..., 0] * t, p[..., 1] + w[..., 1] * t)
-            dz = np.abs(traffic[:, :, None, 2] + (traffic[:, :, None, 5] - vel[:, None, None, 2]) * t)
+            small = np.abs(w[..., None]) < 1e-3
+            fs = np.where(small, th, np.sin(ang) / np.where(small, 1.0, w[..., None]))  # int cos(w s) ds
+            fc = np.where(small, 0.5 * w[..., None] * th**2, (1.0 - np.cos(ang)) / np.where(small, 1.0, w[..., None]))
+            vx, vy = v0[..., 0:1], v0[..., 1:2]  # (M, K, 1)
+            rest = t - th  # straight on after the turn, along the turned velocity
+            ca, sa = np.cos(ang), np.sin(ang)
+            ox = p0[..., 0:1] + vx * fs - vy * fc + (vx * ca - vy * sa) * rest  # (M, K, T)
+            oy = p0[..., 1:2] + vy * fs + vx * fc + (vy * ca + vx * sa) * rest
+            ux = speed[:, None, None] * self._cand_u[None, :, 0, None] * t  # (M, C, T) own x along each candidate
+            uy = speed[:, None, None] * self._cand_u[None, :, 1, None] * t
+            rx, ry = ox[:, :, None, :] - ux[:, None], oy[:, :, None, :] - uy[:, None]  # (M, K, C, T) relative
+            # the closest approach on each sample interval, the relative motion taken as straight over it
+            dx, dy = np.diff(rx, axis=-1), np.diff(ry, axis=-1)
+            u = np.clip(-(rx[..., :-1] * dx + ry[..., :-1] * dy) / np.maximum(dx * dx + dy * dy, 1e-12), 0.0, 1.0)
+            d = np.hypot(rx[..., :-1] + u * dx, ry[..., :-1] + u * dy)  # (M, K, C, T - 1)
+            tc = t[:-1] + u * np.diff(t)
+            climb = traffic[:, :, None, 5, None] - vel[:, None, None, 2, None]  # (M, K, 1, 1) relative, m/s down
+            dz = np.abs(traffic[:, :, None, 2, None] + climb * tc)
             conflict = (d < c.separation_m) & (dz < c.traffic_vertical_m)
-            pen = np.where(conflict, (1.0 - d / c.separation_m) * np.sqrt(1.0 - t / c.traffic_horizon_s), 0.0)
-        return np.asarray(np.nan_to_num(pen).max(axis=1, initial=0.0))
+            pen = np.where(conflict, (1.0 - d / c.separation_m) * np.sqrt(1.0 - tc / c.traffic_horizon_s), 0.0)
+        return np.asarray(np.nan_to_num(pen).max(axis=(1, 3), initial=0.0))
 
     @property
     def candidates_deg(self) -> FloatArray:
@@ -438,6 +540,13 @@ class AvoidancePilot:
         gamma_cmd = np.where(above.any(axis=1), -lim, gamma_cmd)
         gamma_cmd = np.where(below.any(axis=1), lim, gamma_cmd)
         return np.asarray(np.clip(c.pitch_gain * (np.sin(gamma_cmd) - sin_gamma), -1.0, 1.0))
+
+
+def _rotate_xy(v: FloatArray, angle_rad: FloatArray) -> FloatArray:
+    """v (M, ..., 2) turned by angle_rad (M,) about z (positive: x towards y), a copy."""
+    a = np.asarray(angle_rad, dtype=float).reshape((-1,) + (1,) * (v.ndim - 2))
+    cs, sn = np.cos(a), np.sin(a)
+    return np.stack([cs * v[..., 0] - sn * v[..., 1], sn * v[..., 0] + cs * v[..., 1]], axis=-1)
 
 
 __all__ = ["AvoidanceConfig", "AvoidancePilot"]

@@ -21,14 +21,16 @@ def observe(
     ray_m: dict[int, float] | None = None,
     euler_deg: tuple[float, float, float] = (0.0, 0.0, 0.0),
     pos_ned_m: tuple[float, float, float] = (0.0, 0.0, -100.0),
+    track_deg: float | None = None,
 ) -> np.ndarray:
-    """One (54,) observation of a UAV at pos heading north at 23 m/s; rays free except those in ray_m (index -> m)."""
+    """One (54,) observation of a UAV at pos flying 23 m/s along track_deg (default its yaw); rays free
+    except those in ray_m (index -> m)."""
     d = np.full(15, RANGE)
     for k, v in (ray_m or {}).items():
         d[k] = v
     e = np.radians(euler_deg)
-    yaw = e[2]
-    vel = 23.0 * np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    track = e[2] if track_deg is None else math.radians(track_deg)
+    vel = 23.0 * np.array([math.cos(track), math.sin(track), 0.0])
     cp = np.asarray(pos_ned_m) + np.asarray(checkpoint_ned_m)
     return build_observations(vel, np.asarray(pos_ned_m), e, cp, d[:, None] * DIRS)
 
@@ -84,6 +86,59 @@ def test_remembers_an_obstacle_that_fell_between_the_rays() -> None:
     pilot.reset()
     assert pilot(turned)[0] == fresh
     assert pilot.fork()(turned)[0] == fresh  # a fork starts with an empty memory
+
+
+def test_remembers_a_hit_seen_in_one_decision_between_two_snapshots() -> None:
+    # a balloon shows in the second decision only (memory_every = 5: not a snapshot decision), then
+    # falls between the rays; the UAV must still steer off the line it lies on
+    clear = observe((400.0, 0.0, 0.0))
+    seen = observe((400.0 - 2.3, 0.0, 0.0), ray_m={2: 90.0}, pos_ned_m=(2.3, 0.0, -100.0))
+    gone = observe((400.0 - 4.6, 0.0, 0.0), pos_ned_m=(4.6, 0.0, -100.0))
+    pilot = AvoidancePilot()
+    assert pilot(clear)[0] == 0.0
+    assert pilot(seen)[0] != 0.0
+    assert pilot(gone)[0] != 0.0  # still detouring: the hit of decision 2 is remembered
+    assert AvoidancePilot()(gone)[0] == 0.0
+
+
+def test_headings_are_taken_about_the_ground_track() -> None:
+    # the nose swung 10 deg right of the track (a yaw transient); the checkpoint lies on the track:
+    # no turn about the track, where a pilot taking headings about the nose turns 10 deg left
+    obs = observe((400.0, 0.0, 0.0), euler_deg=(0.0, 0.0, 10.0), track_deg=0.0)
+    about_track = AvoidancePilot()(obs)[0]
+    about_nose = AvoidancePilot(AvoidanceConfig(track_frame=False))(obs)[0]
+    assert about_track == 0.0
+    assert about_nose <= -0.2  # 5-10 deg left, back onto the nose's line to the checkpoint
+
+
+def test_a_hit_above_counts_as_in_the_way_within_the_window_above() -> None:
+    # the up plane's centre ray (30 deg up) hits 115 m out: a point 100 m ahead and 57 m up, the side
+    # of a tower (or a balloon); the window above is 22 m + above_window_slope per metre ahead
+    obs = observe((400.0, 0.0, 0.0), ray_m={7: 115.0})[None].astype(float)
+    _, in_way = AvoidancePilot(AvoidanceConfig(above_window_slope=0.1)).obstacle_points(obs)
+    assert not in_way[0, 7]  # 57 > 22 + 10
+    _, in_way = AvoidancePilot(AvoidanceConfig(above_window_slope=0.5)).obstacle_points(obs)
+    assert in_way[0, 7]  # 57 <= 22 + 50
+    # below, the narrow window stays (the down rays see the ground)
+    _, in_way = AvoidancePilot(AvoidanceConfig(above_window_slope=0.5)).obstacle_points(
+        observe((400.0, 0.0, 0.0), ray_m={12: 115.0})[None].astype(float))  # fmt: skip
+    assert not in_way[0, 12]
+
+
+def test_the_scan_swings_the_heading_in_free_flight_only() -> None:
+    cfg = AvoidanceConfig(scan_amplitude_deg=20.0, scan_period_s=4.0)
+    pilot = AvoidancePilot(cfg)
+    clear = observe((400.0, 0.0, 0.0))
+    yaw = np.array([pilot(clear)[0] for _ in range(40)])  # one period at 10 Hz
+    # yaw_cmd = swing / full_yaw_deg: +-20 / 25 over the period, a sine from 0
+    assert yaw[0] == pytest.approx(0.0, abs=1e-6)
+    assert yaw.max() == pytest.approx(0.8, abs=0.01) and yaw.min() == pytest.approx(-0.8, abs=0.01)
+    assert int(np.argmax(yaw)) == 10 and int(np.argmin(yaw)) == 30  # a quarter and three quarters in
+    # with a wall ahead the pilot avoids it and does not swing: the command is the detour's, unmodulated
+    wall = observe(ray_m={2: 80.0, 1: 95.0})
+    scanning, plain = AvoidancePilot(cfg), AvoidancePilot()
+    for _ in range(12):
+        assert scanning(wall)[0] == plain(wall)[0]
 
 
 def test_spec_and_bad_input() -> None:
@@ -160,6 +215,25 @@ def test_traffic_penalty_is_the_closest_approach_of_each_candidate() -> None:
     empty = np.full((1, 1, 6), np.nan)
     for tr in (above, away, empty):
         assert not pilot.traffic_penalty(x, tr).any()
+
+
+def test_traffic_seen_turning_is_predicted_along_its_turn() -> None:
+    pilot = AvoidancePilot()
+    x = np.atleast_2d(observe()).astype(np.float64)  # heading north at 23 m/s
+    cand = pilot.candidates_deg
+    straight_on = int(np.argmin(np.abs(cand))), int(np.argmin(np.abs(cand - 30.0)))
+    # 30 m ahead and 30 m right, flying north at 20 m/s: straight on it never comes within 25 m, but
+    # turning left at 0.3 rad/s it crosses the UAV's line ahead; passing behind it (30 deg right) is clear
+    tr = np.array([[[30.0, 30.0, 0.0, 20.0, 0.0, 0.0]]])
+    assert pilot.traffic_penalty(x, tr)[0, straight_on[0]] == 0.0
+    turning = pilot.traffic_penalty(x, tr, np.array([[-0.3]]))[0]
+    assert turning[straight_on[0]] > 0.3 and turning[straight_on[1]] == 0.0
+    # the turn rate is read from two decisions: its velocity turned 0.03 rad left in 0.1 s
+    pilot(x, traffic=tr)
+    turned = tr.copy()
+    turned[0, 0, 3:5] = 20.0 * np.array([math.cos(-0.03), math.sin(-0.03)])
+    rate = pilot._traffic_turn_rates(x, turned)
+    assert rate is not None and rate[0, 0] == pytest.approx(-0.3, abs=1e-6)
 
 
 def test_turns_off_the_line_of_an_aircraft_coming_head_on() -> None:
