@@ -69,7 +69,9 @@ paper's course, turbulence seeds 0-19):
 With the first four, every collision left on the training courses was between two UAVs (two side by
 side at the start, turning round one building towards each other; two orbiting a missed checkpoint);
 predicting each along its turn removed them. On the paper's course all 120 UAVs pass every checkpoint
-with no collision: the baseline's bar (>= 5 of 6 through, none crashed).
+with no collision: the baseline's bar (>= 5 of 6 through, none crashed); so do all 120 on the four test
+courses (5 episodes each). The price is time: its completion time there is 260.8 s [255.8, 265.8] and its
+flight 6.0 km per UAV, against the procedural PPO's 194.0 s and 4.8 km for its arrivals (the detours, and the scan).
 
 State: the memory, per row of the observation batch. One instance flies one fixed set of UAVs
 (the rows of every call, in the same order); call :meth:`AvoidancePilot.reset` at a new episode,
