@@ -619,15 +619,16 @@ def make_pilots(
 ) -> list[PolicyPilot]:
     """One :class:`PolicyPilot` per vehicle 0..count-1, sharing the policy and Course3D's preset.
 
-    A policy with a memory (one that has ``fork()``, as the scripted
-    :class:`flightsim.avoidance.AvoidancePilot`) gives each vehicle its own fork: the pilots call it
-    one vehicle at a time.
+    A policy with a memory (one that has ``fork(uav)``, as the scripted
+    :class:`flightsim.avoidance.AvoidancePilot`) gives each vehicle its own fork, told the vehicle's
+    fleet index (per-UAV state such as the scripted pilot's scan phase follows it, as in-process):
+    the pilots call it one vehicle at a time.
     """
     cmd, obs = load_preset_configs(preset, ray_range_m)
     fork = getattr(policy, "fork", None)
     return [
         PolicyPilot(
-            fork() if callable(fork) else policy,
+            fork(i) if callable(fork) else policy,
             PilotConfig(
                 index=i, port_offset=port_offset, speedup=speedup, origin=origin, command=cmd, observation=obs,
                 n_rays=n_rays, discrete=discrete, decision_hz=decision_hz,

@@ -218,10 +218,17 @@ class AvoidancePilot:
     """
 
     def __init__(
-        self, config: AvoidanceConfig | None = None, n_rays: int = 15, ray_dirs_body: ArrayLike | None = None
+        self,
+        config: AvoidanceConfig | None = None,
+        n_rays: int = 15,
+        ray_dirs_body: ArrayLike | None = None,
+        first_uav: int = 0,
     ) -> None:
         """ray_dirs_body: (n_rays, 3) unit ray directions, body frame (default the paper's 15:
-        :func:`flightsim.policy_io.ray_directions_body`), to read the attitude from the rays."""
+        :func:`flightsim.policy_io.ray_directions_body`), to read the attitude from the rays.
+        first_uav: the fleet index of the first row of every call (each UAV's scan phase follows its
+        index, so a pilot per vehicle swings as the same UAV's row of one batched pilot)."""
+        self.first_uav = int(first_uav)
         self.config = config if config is not None else AvoidanceConfig()
         self.n_rays = int(n_rays)
         dirs = ray_directions_body() if ray_dirs_body is None else np.asarray(ray_dirs_body, dtype=float)
@@ -262,9 +269,10 @@ class AvoidancePilot:
         self._calls = 0
         self._prev_traffic: FloatArray | None = None
 
-    def fork(self) -> AvoidancePilot:
-        """A fresh pilot of the same configuration (one per vehicle where each flies its own calls)."""
-        return AvoidancePilot(self.config, self.n_rays, self.ray_dirs_body)
+    def fork(self, uav: int = 0) -> AvoidancePilot:
+        """A fresh pilot of the same configuration for the fleet's UAV ``uav`` (one per vehicle where each
+        flies its own calls: the policy autopilot's)."""
+        return AvoidancePilot(self.config, self.n_rays, self.ray_dirs_body, first_uav=uav)
 
     uses_traffic = True
     """Callers that know the other aircraft pass them as ``traffic`` (the evaluation, the policy autopilot)."""
@@ -297,7 +305,8 @@ class AvoidancePilot:
             p = np.concatenate([np.where(relevant[..., None], pts, np.nan), memory], axis=1)
             with np.errstate(invalid="ignore"):
                 ahead = (p[..., 0] > 0.0) & (np.hypot(p[..., 0], p[..., 1]) < c.lookahead_m)
-            phase = 2.0 * math.pi * (self._calls - 1) * c.decision_dt_s / c.scan_period_s + 2.4 * np.arange(len(x))
+            uav = self.first_uav + np.arange(len(x))  # each UAV at its own phase, 2.4 rad from the last
+            phase = 2.0 * math.pi * (self._calls - 1) * c.decision_dt_s / c.scan_period_s + 2.4 * uav
             swung = yaw + math.radians(c.scan_amplitude_deg) * np.sin(phase)
             # the swing stays off where it costs more than the scan margin (traffic that way)
             step = math.radians(c.candidate_step_deg)

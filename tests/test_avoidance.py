@@ -134,6 +134,14 @@ def test_the_scan_swings_the_heading_in_free_flight_only() -> None:
     assert yaw[0] == pytest.approx(0.0, abs=1e-6)
     assert yaw.max() == pytest.approx(0.8, abs=0.01) and yaw.min() == pytest.approx(-0.8, abs=0.01)
     assert int(np.argmax(yaw)) == 10 and int(np.argmin(yaw)) == 30  # a quarter and three quarters in
+    # each UAV swings at its own phase; a fork for UAV k (the policy autopilot's, one vehicle a call)
+    # swings as row k of one batched pilot
+    batched, forks = AvoidancePilot(cfg), [AvoidancePilot(cfg).fork(k) for k in range(3)]
+    three = np.stack([clear] * 3)
+    for _ in range(7):
+        rows = batched(three)[:, 0]
+        assert len(set(np.round(rows, 6))) > 1 or rows[0] == 0.0
+        np.testing.assert_allclose(rows, [f(clear)[0] for f in forks], atol=1e-6)
     # with a wall ahead the pilot avoids it and does not swing: the command is the detour's, unmodulated
     wall = observe(ray_m={2: 80.0, 1: 95.0})
     scanning, plain = AvoidancePilot(cfg), AvoidancePilot()
