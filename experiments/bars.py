@@ -80,6 +80,28 @@ class Bar:
         return f"{'PASS' if self.passed else 'FAIL'} {self.name} [{self.policy}]: {v} (bar {op} {self.threshold:g})"
 
 
+class _Judge:
+    """Collects :class:`Bar` s: a figure against a minimum or a maximum (a missing figure fails)."""
+
+    def __init__(self) -> None:
+        self.bars: list[Bar] = []
+
+    def at_least(self, name: str, pol: str, v: float | None, t: float) -> None:
+        self.bars.append(Bar(name, pol, v, t, v is not None and v >= t - 1e-12, True))
+
+    def at_most(self, name: str, pol: str, v: float | None, t: float) -> None:
+        self.bars.append(Bar(name, pol, v, t, v is not None and v <= t + 1e-12, False))
+
+    def each_scenario(self, name: str, table: Table, pol: str, t: float) -> None:
+        """``at_least`` on pol's share at target in every scenario of table (``name <scenario>``)."""
+        for s in table.scenarios:
+            try:
+                v: float | None = table.cell(pol, s).at_target
+            except KeyError:
+                v = None
+            self.at_least(f"{name} {s}", pol, v, t)
+
+
 def best_policy(n6: Table, baselines: tuple[str, ...] = ("scripted",)) -> str | None:
     """The algorithm with the most UAVs at target on the 6-UAV maps (fewer collisions breaks a tie)."""
     algos = [p for p in n6.policies if p not in baselines]
@@ -94,14 +116,8 @@ def check_p2d_bars(
     """Every bar of ``bars`` (default: the preset) for the policies of ``n6`` (and the best one's cells of
     ``n20``, when given; a bar on a missing figure fails)."""
     b = bars if bars is not None else P2DBars.load()
-    out: list[Bar] = []
-
-    def at_least(name: str, pol: str, v: float | None, t: float) -> None:
-        out.append(Bar(name, pol, v, t, v is not None and v >= t - 1e-12, True))
-
-    def at_most(name: str, pol: str, v: float | None, t: float) -> None:
-        out.append(Bar(name, pol, v, t, v is not None and v <= t + 1e-12, False))
-
+    j = _Judge()
+    at_least, at_most = j.at_least, j.at_most
     algos = [p for p in n6.policies if p not in baselines]
     for p in algos:
         at_least("each.at_target", p, n6.mean(p, "at_target"), b.each.at_target_min)
@@ -112,24 +128,19 @@ def check_p2d_bars(
         at_least("best.at_target", best, n6.mean(best, "at_target"), b.best.at_target_min)
         at_most("best.collision", best, n6.mean(best, "collision_rate"), b.best.collision_max)
         if n20 is not None:
-            for s in n20.scenarios:
-                try:
-                    v: float | None = n20.cell(best, s).at_target
-                except KeyError:
-                    v = None
-                at_least(f"best.n20_at_target {s}", best, v, b.best.n20_at_target_min)
+            j.each_scenario("best.n20_at_target", n20, best, b.best.n20_at_target_min)
     avs = [v for p in algos if (v := n6.mean(p, "av_m_s")) is not None]
     if len(avs) >= 2:
         at_least("speed.av_spread", "all", max(avs) - min(avs), b.speed.av_spread_min_m_s)
-    return out
+    return j.bars
 
 
 @dataclass(frozen=True)
-class _C3Each:
+class _C3Shares:
     at_target_min: float
-    """Every algorithm on the shipped course: at least this share of UAVs through all checkpoints."""
+    """On the shipped course: at least this share of UAVs through all checkpoints."""
     collision_max: float
-    """Every algorithm on the shipped course: at most this share crashed."""
+    """On the shipped course: at most this share crashed."""
 
 
 @dataclass(frozen=True)
@@ -149,26 +160,20 @@ class _C3Best:
 
 
 @dataclass(frozen=True)
-class _C3Baseline:
-    at_target_min: float
-    """The scripted pilot on the shipped course: at least this share through."""
-    collision_max: float
-    """The scripted pilot on the shipped course: at most this share crashed."""
-
-
-@dataclass(frozen=True)
 class Course3DBars:
     """The Course3D bars (``experiments/presets/course3d_bars.toml``)."""
 
-    each: _C3Each
+    each: _C3Shares
+    """Every algorithm."""
     many: _C3Many
     best: _C3Best
-    baseline: _C3Baseline
+    baseline: _C3Shares
+    """The scripted pilot."""
 
     @classmethod
     def load(cls, path: str | Path = COURSE3D_BARS_PATH) -> Course3DBars:
         """Read a bars file (PresetError naming the file and key on bad input)."""
-        sections = {"each": _C3Each, "many": _C3Many, "best": _C3Best, "baseline": _C3Baseline}
+        sections = {"each": _C3Shares, "many": _C3Many, "best": _C3Best, "baseline": _C3Shares}
         return cls(**load_sections(path, sections))
 
 
@@ -185,34 +190,18 @@ def check_course3d_bars(
     is the one with the most UAVs through over the shipped course and the test courses (the mean over
     those cells; fewer collisions breaks a tie)."""
     b = bars if bars is not None else Course3DBars.load()
-    out: list[Bar] = []
-
-    def at_least(name: str, pol: str, v: float | None, t: float) -> None:
-        out.append(Bar(name, pol, v, t, v is not None and v >= t - 1e-12, True))
-
-    def at_most(name: str, pol: str, v: float | None, t: float) -> None:
-        out.append(Bar(name, pol, v, t, v is not None and v <= t + 1e-12, False))
-
+    j = _Judge()
+    for p in shipped.policies:
+        shares, kind = (b.baseline, "baseline") if p in baselines else (b.each, "each")
+        j.at_least(f"{kind}.at_target", p, shipped.mean(p, "at_target"), shares.at_target_min)
+        j.at_most(f"{kind}.collision", p, shipped.mean(p, "collision_rate"), shares.collision_max)
     algos = [p for p in shipped.policies if p not in baselines]
-    for p in algos:
-        at_least("each.at_target", p, shipped.mean(p, "at_target"), b.each.at_target_min)
-        at_most("each.collision", p, shipped.mean(p, "collision_rate"), b.each.collision_max)
     if algos:
         n = sum((shipped.mean(p, "at_target") or 0.0) >= b.many.at_target_min - 1e-12 for p in algos)
-        out.append(Bar(f"many.at_target (algorithms >= {b.many.at_target_min:g})", "all", float(n),
-                       float(b.many.count), n >= b.many.count, True))  # fmt: skip
-        both = Table(cells=shipped.cells + tests.cells)
-        best = best_policy(both, baselines)
+        j.at_least(f"many.at_target (algorithms >= {b.many.at_target_min:g})", "all", float(n), float(b.many.count))
+        best = best_policy(Table(cells=shipped.cells + tests.cells), baselines)
         assert best is not None
-        for s in tests.scenarios:
-            try:
-                v: float | None = tests.cell(best, s).at_target
-            except KeyError:
-                v = None
-            at_least(f"best.test_at_target {s}", best, v, b.best.test_at_target_min)
+        j.each_scenario("best.test_at_target", tests, best, b.best.test_at_target_min)
         sv = severe.mean(best, "at_target") if severe is not None else None
-        at_least("best.severe_at_target", best, sv, b.best.severe_at_target_min)
-    for p in (p for p in shipped.policies if p in baselines):
-        at_least("baseline.at_target", p, shipped.mean(p, "at_target"), b.baseline.at_target_min)
-        at_most("baseline.collision", p, shipped.mean(p, "collision_rate"), b.baseline.collision_max)
-    return out
+        j.at_least("best.severe_at_target", best, sv, b.best.severe_at_target_min)
+    return j.bars

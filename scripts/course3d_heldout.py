@@ -22,7 +22,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
-from p2d_heldout import run_table  # noqa: E402  (this folder is the script's sys.path[0])
+from p2d_heldout import run_table, write_page  # noqa: E402  (this folder is the script's sys.path[0])
 
 SHIPPED = "scenarios/course3d.toml"
 TESTS = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "scenarios" / "course3d_test").glob("test_*.toml"))
@@ -88,10 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         if severe is not None:
             page += [f"## The paper's course at turbulence severity {args.severity} (the best algorithm, {best})", "",
                      severe.markdown()]  # fmt: skip
-        page += ["## Bars (`experiments/presets/course3d_bars.toml`)", "", "```", *(b.line() for b in bars), "```", ""]
-        args.write.parent.mkdir(parents=True, exist_ok=True)
-        args.write.write_text("\n".join(page))
-        print(f"wrote {args.write}")
+        write_page(args.write, page, bars, "experiments/presets/course3d_bars.toml")
     return 1 if args.strict and not all(b.passed for b in bars) else 0
 
 

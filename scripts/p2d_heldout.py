@@ -21,6 +21,7 @@ import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # run from a checkout without installing
@@ -70,6 +71,14 @@ def run_table(
         merged.cells += cells
     merged.write(out)
     return "swarm " + " ".join(shlex.quote(a) for a in command(policies, scenarios, episodes, seed, out, extra))
+
+
+def write_page(path: Path, page: list[str], bars: list[Any], bars_file: str) -> None:
+    """Write a judgement page: ``page``'s lines, then the bars (:class:`experiments.bars.Bar`) from bars_file."""
+    page = [*page, f"## Bars (`{bars_file}`)", "", "```", *(b.line() for b in bars), "```", ""]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(page))
+    print(f"wrote {path}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -125,10 +134,7 @@ def main(argv: list[str] | None = None) -> int:
         ]
         if n20 is not None:
             page += ["## 20 UAVs", "", n20.markdown()]
-        page += ["## Bars (`experiments/presets/p2d_bars.toml`)", "", "```", *(b.line() for b in bars), "```", ""]
-        args.write.parent.mkdir(parents=True, exist_ok=True)
-        args.write.write_text("\n".join(page))
-        print(f"wrote {args.write}")
+        write_page(args.write, page, bars, "experiments/presets/p2d_bars.toml")
     return 1 if args.strict and not all(b.passed for b in bars) else 0
 
 

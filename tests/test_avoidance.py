@@ -140,7 +140,7 @@ def test_the_scan_swings_the_heading_in_free_flight_only() -> None:
     three = np.stack([clear] * 3)
     for _ in range(7):
         rows = batched(three)[:, 0]
-        assert len(set(np.round(rows, 6))) > 1 or rows[0] == 0.0
+        assert len(set(np.round(rows, 6))) == 3  # phases 2.4 rad apart: three different swings
         np.testing.assert_allclose(rows, [f(clear)[0] for f in forks], atol=1e-6)
     # with a wall ahead the pilot avoids it and does not swing: the command is the detour's, unmodulated
     wall = observe(ray_m={2: 80.0, 1: 95.0})
