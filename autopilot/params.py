@@ -9,6 +9,7 @@ reinterpreted as a float), as PX4 does and as AUTOPILOT_VERSION advertises
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import struct
@@ -23,6 +24,12 @@ from pymavlink.dialects.v20 import common as mavlink
 log = logging.getLogger(__name__)
 
 PARAMS_FILE = Path(__file__).with_name("params.toml")
+AIRFRAMES_DIR = Path(__file__).with_name("airframes")
+"""Airframe files: ``<aircraft model>.toml`` with a ``[defaults]`` table, PX4's airframe defaults."""
+
+
+class ParamError(ValueError):
+    """A parameter file or override names an unknown parameter or a value outside its range."""
 
 
 @dataclass(frozen=True)
@@ -77,6 +84,73 @@ def load_param_defs(path: Path = PARAMS_FILE) -> dict[str, ParamDef]:
     return defs
 
 
+def check_value(d: ParamDef, value: float) -> str | None:
+    """None when ``value`` is a valid value of ``d``, else why not (one line)."""
+    if not math.isfinite(value):
+        return f"{d.name}: value must be finite"
+    if d.type == "int32" and value != int(value):
+        return f"{d.name}: integer parameter, got {value!r}"
+    if not d.min <= value <= d.max:
+        return f"{d.name}: {value:g} outside [{d.min:g}, {d.max:g}]"
+    return None
+
+
+def with_defaults(defs: dict[str, ParamDef], values: dict[str, float], where: str) -> dict[str, ParamDef]:
+    """``defs`` with the defaults in ``values`` (name -> value); ParamError naming ``where`` on a bad one."""
+    out = dict(defs)
+    for name, value in values.items():
+        d = defs.get(name)
+        if d is None:
+            raise ParamError(f"{where}: unknown parameter {name!r}")
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ParamError(f"{where}: {name}: not a number: {value!r}") from None
+        why = check_value(d, v)
+        if why is not None:
+            raise ParamError(f"{where}: {why}")
+        out[name] = dataclasses.replace(d, default=v)
+    return out
+
+
+def airframe_param_defs(
+    model: str, defs: dict[str, ParamDef] | None = None, directory: Path = AIRFRAMES_DIR
+) -> dict[str, ParamDef]:
+    """The parameter definitions of an aircraft model: its airframe file's defaults over the generic ones.
+
+    A model without a file in ``directory`` (:data:`AIRFRAMES_DIR`) keeps the generic defaults. ParamError
+    on a bad file.
+    """
+    base = defs if defs is not None else load_param_defs()
+    path = directory / f"{model}.toml"
+    if not path.is_file():
+        return base
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except tomllib.TOMLDecodeError as e:
+        raise ParamError(f"{path}: {e}") from None
+    extra = set(data) - {"defaults"}
+    if extra:
+        raise ParamError(f"{path}: unknown table(s) {sorted(extra)} (only [defaults])")
+    return with_defaults(base, data.get("defaults", {}), str(path))
+
+
+def parse_param_assignments(items: list[str], where: str = "--param") -> dict[str, float]:
+    """``["NAME=VALUE", ...]`` -> {name: value}; ParamError naming ``where`` on a malformed item."""
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise ParamError(f"{where}: expected NAME=VALUE, got {item!r}")
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise ParamError(f"{where}: {name}: not a number: {value.strip()!r}") from None
+    return out
+
+
 class ParamStore:
     """Current values of every parameter of one vehicle; listeners hear about each change."""
 
@@ -99,14 +173,11 @@ class ParamStore:
         d = self.defs.get(name)
         if d is None:
             return f"unknown parameter {name!r}"
-        if not math.isfinite(value):
-            return f"{name}: value must be finite"
+        why = check_value(d, value)
+        if why is not None:
+            return why
         if d.type == "int32":
-            if value != int(value):
-                return f"{name}: integer parameter, got {value!r}"
             value = float(int(value))
-        if not d.min <= value <= d.max:
-            return f"{name}: {value:g} outside [{d.min:g}, {d.max:g}]"
         self.values[name] = value
         for cb in self._listeners:
             cb(name, value)

@@ -5,9 +5,12 @@ MAVSDK), with its own identity (the vehicle's sysid, compid MAV_COMP_ID_ONBOARD_
 PX4 companion computer). Every decision step (the training control rate, 10 Hz of simulated time
 by default) it builds the Course3D observation with :func:`flightsim.policy_io.build_observations`
 from telemetry, runs the policy, and sends the (yaw_cmd, pitch_cmd) through
-:class:`flightsim.policy_io.AttitudeCommander` as SET_ATTITUDE_TARGET (quaternion; rates and thrust
-ignored: the vehicle's speed loop holds FW_AIRSPD_TRIM, set to the commanded airspeed with
-DO_CHANGE_SPEED), as Course3D's AttitudeSpeedHold tracks roll/pitch/airspeed setpoints.
+:class:`flightsim.policy_io.AttitudeCommander` as SET_ATTITUDE_TARGET: the quaternion, and the thrust
+from Course3D's own speed loop (:func:`flightsim.control.airspeed_pid`, the PI on airspeed that
+AttitudeSpeedHold flies in-process, run here at the decision rate on VFR_HUD's airspeed), so the speed
+sags in a climb over MAVLink exactly as it does in training; body rates ignored. A real PX4 vehicle
+needs the thrust in attitude OFFBOARD anyway. With ``PilotConfig.speed_gains = None`` the thrust is
+ignored and the vehicle's own speed loop holds FW_AIRSPD_TRIM (set with DO_CHANGE_SPEED).
 
 Inputs (NED about the scenario origin, as the SITL's LOCAL_POSITION_NED):
 
@@ -72,6 +75,7 @@ from autopilot.geo import LocalGeodetic  # noqa: E402
 from autopilot.modes import FlightMode, mode_from_custom_mode  # noqa: E402
 from autopilot.traffic import ICAO_BASE, TrafficTable  # noqa: E402
 from deploy.onnx_policy import load_policy  # noqa: E402
+from flightsim.control import PID, AttitudeSpeedGains, airspeed_pid  # noqa: E402
 from flightsim.geodesy import GeodeticOrigin  # noqa: E402
 from flightsim.policy_io import (  # noqa: E402
     ACTION_NAMES,
@@ -107,12 +111,12 @@ _STREAMS = (
 )
 HOLD_MODES = (FlightMode.LOITER, FlightMode.POSCTL)
 """The modes the pilot takes a vehicle over from: AUTO.LOITER (after a takeoff), POSCTL (an air start)."""
-_ATT_ONLY_MASK = (
+_ATT_THRUST_MASK = (
     M.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
     | M.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
     | M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
-    | M.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
 )
+_ATT_ONLY_MASK = _ATT_THRUST_MASK | M.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
 
 
 # --- what the policy is and which spec it must fit ------------------------------------------------
@@ -321,6 +325,10 @@ class PilotConfig:
     n_rays: int = 15
     discrete: bool = False
     """The policy returns choices {0, 1, 2} per component instead of [-1, 1]."""
+    speed_gains: AttitudeSpeedGains | None = field(default_factory=AttitudeSpeedGains)
+    """The speed loop whose throttle goes out as the setpoint's thrust (Course3D's, as in-process: PI on
+    the airspeed error to ``command.airspeed_cmd_m_s``, integral from the throttle trim at each takeover);
+    None: the thrust field is ignored and the vehicle holds its own airspeed setpoint."""
 
 
 class PolicyPilot:
@@ -336,6 +344,9 @@ class PolicyPilot:
         )
         self.tel = Telemetry(config.n_rays, traffic=TrafficTable(own_icao=ICAO_BASE + self.sysid))
         self.commander = AttitudeCommander(config.command, 1)
+        self.speed_pid: PID | None = airspeed_pid(config.speed_gains) if config.speed_gains is not None else None
+        self.thrust = math.nan
+        """The thrust [0, 1] sent with the setpoints (NaN before the first decision or without a speed loop)."""
         self.phase = Phase.CONNECTING
         self.items_ned_m: list[FloatArray] = []
         """The downloaded mission's positions (K, 3) NED m about the scenario origin."""
@@ -529,6 +540,9 @@ class PolicyPilot:
                 return
             assert tel.euler_rad is not None
             self.commander.reset(yaw_rad=tel.euler_rad[2])
+            if self.speed_pid is not None:
+                assert self.cfg.speed_gains is not None
+                self.speed_pid.reset(self.cfg.speed_gains.throttle_trim)  # as an episode's hold starts
             self._command(M.MAV_CMD_DO_CHANGE_SPEED, 0, self.cfg.command.airspeed_cmd_m_s, -1)
             self.phase = Phase.ENGAGING
             self._engage_wall_s = -math.inf
@@ -573,6 +587,8 @@ class PolicyPilot:
         self._sp = self.commander.update(
             cmd[0:1], cmd[1:2], dt, airspeed_m_s=tel.airspeed_m_s, yaw_rad=tel.euler_rad[2:3]
         )
+        if self.speed_pid is not None and tel.airspeed_m_s is not None:
+            self.thrust = self.speed_pid.update(cfg.command.airspeed_cmd_m_s - tel.airspeed_m_s, dt)
         self.last_obs, self.last_action = obs, cmd
         self.decisions += 1
         # the next decision on the simulated-time grid (no drift when telemetry arrives late)
@@ -590,8 +606,10 @@ class PolicyPilot:
     def _send_setpoint(self, now: float) -> None:
         q = self._sp.quaternion_wxyz()[0]
         t_ms = int(max(self.tel.time_s, 0.0) * 1000) & 0xFFFFFFFF
+        with_thrust = math.isfinite(self.thrust)
+        mask, thrust = (_ATT_THRUST_MASK, self.thrust) if with_thrust else (_ATT_ONLY_MASK, 0.0)
         self.conn.mav.set_attitude_target_send(
-            t_ms, self.sysid, 1, _ATT_ONLY_MASK, [float(x) for x in q], 0.0, 0.0, 0.0, 0.0
+            t_ms, self.sysid, 1, mask, [float(x) for x in q], 0.0, 0.0, 0.0, float(thrust)
         )
         self._last_cmd_wall_s = now
 

@@ -55,6 +55,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as M
 
 from autopilot.node import Ports, VehicleNode
+from autopilot.params import ParamStore, airframe_param_defs, with_defaults
 from autopilot.ray_frame import RayFrame, ray_quaternions
 from autopilot.signing import LinkSigning, key_for
 from autopilot.traffic import TrafficReport
@@ -105,6 +106,9 @@ class SitlConfig:
     signing_keys: list[bytes] | None = None
     """MAVLink 2 signing keys of the GCS links (autopilot.signing.load_keys: one per vehicle, or one for
     all); None: unsigned until a SETUP_SIGNING arrives. The API links stay unsigned."""
+    params: dict[str, float] = field(default_factory=dict)
+    """Parameter values every vehicle starts with (``swarm sitl --param NAME=VALUE``), over the airframe's
+    defaults (autopilot/airframes/<aircraft>.toml) and the generic ones (autopilot/params.toml)."""
     rx_datagrams_per_tick: int = RX_DATAGRAMS_PER_TICK
     """Datagrams each link parses per receive tick; the oldest of the rest are dropped (floods,
     autopilot.transport)."""
@@ -150,6 +154,8 @@ class Sitl:
         self.vehicles: list[Vehicle] = []
         self.nodes: list[VehicleNode] = []
         poses = start_poses(scn)[: self.count]
+        # the airframe's defaults, then the run's own values (ParamError, a ValueError, on a bad one)
+        defs = with_defaults(airframe_param_defs(scn.fleet.aircraft), cfg.params, "--param")
         try:
             for i, pose in enumerate(poses):
                 p = to3(pose.pos_ned_m)
@@ -157,7 +163,7 @@ class Sitl:
                 heading = math.radians(pose.heading_deg)
                 if not cfg.air_start:  # air start: keep the airframe the swarm built at its start pose
                     self._park(i, pad, heading)
-                v = Vehicle(i, self.swarm.origin, pad, heading, ground)
+                v = Vehicle(i, self.swarm.origin, pad, heading, ground, params=ParamStore(defs))
                 self.vehicles.append(v)
                 self.nodes.append(VehicleNode(v, Ports.px4(i, cfg.port_offset, cfg.host), cfg.remote_host, self.count))
             self._refresh_poses()

@@ -28,7 +28,13 @@ succeeded within ``--budget-s`` reports the budget and ``reached: false``.
 
 Prints one JSON object ``{algo: {ours_s, peer_s, ratio, reached_ours, reached_peer, ...}}``
 (ratio = peer_s / ours_s: how many times faster ours is) as its last line, and with ``--out``
-writes it there as ``time_to_success.json`` with the machine it ran on.
+writes it there as ``time_to_success.json`` with the machine it ran on (and its load average before
+and after each training: the two sides run one after the other, so a busy machine shows there).
+
+``--seeds 0,1,2`` repeats every algorithm over several seeds (the order of the two sides alternates
+from seed to seed, so a drift in the machine's load falls on both): ``ours_s`` and ``peer_s`` are
+then the medians over the seeds (a side that did not reach counts as the budget), ``ratio`` their
+quotient, ``reached_*`` true when every seed reached, and ``seeds`` holds each seed's row.
 
 MADDPG's and MAPPO's peers are BenchMARL's (``--algos maddpg,mappo``; MAPPO is timed against our
 parameter-shared PPO): the same env through TorchRL's PettingZoo wrapper (bench/_benchmarl.py), our
@@ -43,6 +49,7 @@ import json
 import os
 import platform
 import queue
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -251,11 +258,12 @@ def run_benchmarl_peer(env_name: str, algo: str, seed: int, eval_every: int, eva
 # --- the parent: run each side under the budget, stop it at its first success ----------------------
 
 
-def time_side(side: str, env_name: str, algo: str, args: argparse.Namespace) -> dict[str, Any]:
-    """{time_s, reached, evals: [(time_s, success, step)]} of one side's training."""
+def time_side(side: str, env_name: str, algo: str, args: argparse.Namespace, seed: int) -> dict[str, Any]:
+    """{time_s, reached, evals: [(time_s, success, step)], load: (before, after)} of one side's training."""
+    load_before = _load1()
     with tempfile.TemporaryDirectory(prefix=f"tts_{side}_{algo}_") as tmp:
         cmd = [sys.executable, __file__, "--child", side, "--env", env_name, "--algos", algo]
-        cmd += ["--seed", str(args.seed), "--eval-every", str(args.eval_every)]
+        cmd += ["--seed", str(seed), "--eval-every", str(args.eval_every)]
         cmd += ["--eval-episodes", str(args.eval_episodes), "--run-dir", tmp]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
         t0 = time.monotonic()
@@ -287,7 +295,43 @@ def time_side(side: str, env_name: str, algo: str, args: argparse.Namespace) -> 
         if proc.returncode not in (0, -9, None) and not reached:
             tail = err.strip().splitlines()[-1] if err.strip() else f"exit {proc.returncode}"
             raise RuntimeError(f"{side} {algo} training failed: {tail}")
-    return {"time_s": t_s, "reached": reached, "evals": evals}
+    return {"time_s": t_s, "reached": reached, "evals": evals, "load": [load_before, _load1()]}
+
+
+def _load1() -> float | None:
+    """The 1-minute load average (None where the OS has none)."""
+    try:
+        return round(os.getloadavg()[0], 2)
+    except OSError:
+        return None
+
+
+def time_algo(algo: str, args: argparse.Namespace) -> dict[str, Any]:
+    """One algorithm's row over ``args.seed_list`` (module docstring)."""
+    rows: list[dict[str, Any]] = []
+    for k, seed in enumerate(args.seed_list):
+        row: dict[str, Any] = {"seed": seed}
+        sides = args.side_list if k % 2 == 0 else args.side_list[::-1]
+        for side in sides:
+            r = time_side(side, args.env, algo, args, seed)
+            note(f"{algo} seed {seed} {side}: {'reached' if r['reached'] else 'not reached'} at {r['time_s']:.0f} s "
+                 f"({len(r['evals'])} evaluations)")  # fmt: skip
+            row[f"{side}_s"], row[f"reached_{side}"] = r["time_s"], r["reached"]
+            row[f"evals_{side}"], row[f"load_{side}"] = r["evals"], r["load"]
+        if "ours_s" in row and "peer_s" in row:
+            row["ratio"] = row["peer_s"] / row["ours_s"]
+        rows.append(row)
+    if len(rows) == 1:
+        return rows[0]
+    out: dict[str, Any] = {}
+    for side in args.side_list:
+        out[f"{side}_s"] = float(statistics.median(r[f"{side}_s"] for r in rows))
+        out[f"reached_{side}"] = all(r[f"reached_{side}"] for r in rows)
+    if "ours_s" in out and "peer_s" in out:
+        out["ratio"] = out["peer_s"] / out["ours_s"]
+        out["ratio_per_seed"] = [r["ratio"] for r in rows]
+    out["seeds"] = rows
+    return out
 
 
 def machine() -> dict[str, Any]:
@@ -314,7 +358,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
     ap.add_argument("--budget-s", type=float, default=1800.0, help="wall seconds per side and algorithm")
     ap.add_argument("--eval-every", type=int, default=20_000, help="env steps (summed over copies) between evals")
     ap.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0, help="the seed of a one-seed run (see --seeds)")
+    ap.add_argument("--seeds", default=None, help="comma-separated seeds (default: --seed); medians over them")
     ap.add_argument("--sides", default="ours,peer", help="ours, peer or both (default)")
     ap.add_argument("--out", type=Path, help="write time_to_success.json (figures and machine) here")
     ap.add_argument("--child", choices=["ours", "peer"], help=argparse.SUPPRESS)
@@ -329,6 +374,12 @@ def parse(argv: list[str]) -> argparse.Namespace:
     args.side_list = [s.strip() for s in args.sides.split(",") if s.strip()]
     if not args.side_list or any(s not in ("ours", "peer") for s in args.side_list):
         raise BenchError(f"--sides: expected ours and/or peer, got {args.sides!r}")
+    try:
+        args.seed_list = [int(x) for x in args.seeds.split(",") if x.strip()] if args.seeds else [args.seed]
+    except ValueError:
+        raise BenchError(f"--seeds: expected comma-separated integers, got {args.seeds!r}") from None
+    if not args.seed_list:
+        raise BenchError("--seeds: no seed given")
     if args.budget_s <= 0 or args.eval_every < 1 or args.eval_episodes < 1:
         raise BenchError("--budget-s must be > 0, --eval-every and --eval-episodes >= 1")
     return args
@@ -349,22 +400,11 @@ def main(argv: list[str]) -> int:
         else:
             run_peer(args.env, algo, args.seed, args.eval_every, args.eval_episodes)
         return 0
-    result: dict[str, Any] = {}
-    for algo in args.algo_list:
-        row: dict[str, Any] = {}
-        for side in args.side_list:
-            r = time_side(side, args.env, algo, args)
-            note(f"{algo} {side}: {'reached' if r['reached'] else 'not reached'} at {r['time_s']:.0f} s "
-                 f"({len(r['evals'])} evaluations)")  # fmt: skip
-            row[f"{side}_s"], row[f"reached_{side}"] = r["time_s"], r["reached"]
-            row[f"evals_{side}"] = r["evals"]
-        if "ours_s" in row and "peer_s" in row:
-            row["ratio"] = row["peer_s"] / row["ours_s"]
-        result[algo] = row
+    result: dict[str, Any] = {algo: time_algo(algo, args) for algo in args.algo_list}
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         doc = {"env": args.env, "budget_s": args.budget_s, "eval_every": args.eval_every}
-        doc.update(eval_episodes=args.eval_episodes, seed=args.seed, machine=machine(), results=result)
+        doc.update(eval_episodes=args.eval_episodes, seeds=args.seed_list, machine=machine(), results=result)
         (args.out / "time_to_success.json").write_text(json.dumps(doc, indent=1) + "\n")
     emit(result)
     return 0

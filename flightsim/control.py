@@ -100,6 +100,17 @@ class AttitudeSpeedGains:
     """Pitch commands are clipped to +-this, rad."""
 
 
+def airspeed_pid(gains: AttitudeSpeedGains) -> PID:
+    """The throttle loop of :class:`AttitudeSpeedHold`: a PI on the airspeed error (m/s) -> throttle [0, 1].
+
+    Its integral starts at ``gains.throttle_trim`` (call ``reset(gains.throttle_trim)`` to restart it). The
+    policy autopilot flies the same loop over MAVLink, so a policy's speed behaves alike in both paths.
+    """
+    pid = PID(gains.speed_kp, gains.speed_ki, 0.0, 0.0, 1.0, 0.0, 1.0)
+    pid.reset(gains.throttle_trim)
+    return pid
+
+
 class AttitudeSpeedHold:
     """Maps (roll_cmd_rad, pitch_cmd_rad, airspeed_cmd_m_s) to (aileron, elevator, rudder, throttle).
 
@@ -114,7 +125,7 @@ class AttitudeSpeedHold:
         self.roll_pid = PID(g.roll_kp, g.roll_ki, g.roll_kd, -1.0, 1.0, -0.3, 0.3)
         self.pitch_pid = PID(g.pitch_kp, g.pitch_ki, g.pitch_kd, -1.0, 1.0, -1.0, 1.0)
         self.beta_pid = PID(g.beta_kp, g.beta_ki, 0.0, -1.0, 1.0, -0.5, 0.5)
-        self.speed_pid = PID(g.speed_kp, g.speed_ki, 0.0, 0.0, 1.0, 0.0, 1.0)
+        self.speed_pid = airspeed_pid(g)
         self.reset()
 
     def reset(self) -> None:

@@ -410,6 +410,7 @@ def fly(
     ray_hz: float | None = None,
     signing_key: Path | None = None,
     gcs_port: int | None = None,
+    params: dict[str, float] | None = None,
 ) -> FlightResult:
     """Fly one episode over MAVLink; returns the ground station, the run info and the trajectories.
 
@@ -426,6 +427,7 @@ def fly(
     station asks the rays at for its OHP samples (default GroundStationConfig's 2 Hz). gcs_port: the
     ground station's own port (default 14550 + port_offset, where the vehicles send; with another, a relay
     forwards between them, and the loop does not wait for the ground station's telemetry of each period).
+    params: vehicle parameters the started SITL's vehicles begin with (``swarm sitl --param``; not with connect).
     """
     if not isinstance(scn, Scenario):
         scenario_path = Path(scn)
@@ -443,7 +445,7 @@ def fly(
     clock_speedup = 1.0 if lockstep else speedup
     info: dict[str, Any] = {"speedup": speedup, "time_model": "lockstep" if lockstep else "real time",
                             "port_offset": port_offset, "seed": seed, "connect": connect,
-                            "start": "air" if air_start else "ground"}  # fmt: skip
+                            "start": "air" if air_start else "ground", "params": dict(params or {})}  # fmt: skip
     try:
         try:
             keys = None
@@ -467,6 +469,8 @@ def fly(
                 pace.append("--air-start")
             if signing_key is not None:
                 pace += ["--signing-key", str(signing_key)]
+            for name, value in (params or {}).items():
+                pace += ["--param", f"{name}={value!r}"]
             proc = start_sitl(scenario_path, count, port_offset, *pace, "--seed", str(seed))
         gs_cfg = GroundStationConfig(speedup=clock_speedup, episode_limit_s=episode_limit_s)
         if ray_hz is not None:

@@ -19,6 +19,7 @@ from typing import Any
 
 from swarmcli.errors import RunFailed, UserError
 from swarmcli.runs import new_run_dir
+from swarmcli.sitl_cmd import add_param_argument, checked_params
 
 
 def add_parser(sub: Any) -> None:
@@ -58,6 +59,7 @@ def add_parser(sub: Any) -> None:
         "--signing-key", metavar="FILE", type=Path, default=None,
         help="MAVLink 2 signing of the GCS link (the SITL started with the same key file; see swarm sitl --help)",
     )  # fmt: skip
+    add_param_argument(p)
     p.add_argument(
         "--connect", action="store_true",
         help="use a running 'swarm sitl' instead of starting one: 'swarm sitl --lockstep' (a SITL without "
@@ -169,6 +171,9 @@ def _validate(args: argparse.Namespace) -> tuple[Any, int, Any, str, bool]:
             raise UserError(f"--signing-key: {exc}") from None
         if len(keys) not in (1, count):
             raise UserError(f"--signing-key: {args.signing_key}: {len(keys)} keys for {count} vehicles")
+    if args.param and args.connect:
+        raise UserError("--param: only for a SITL swarm fly starts (with --connect: swarm sitl --param)")
+    args.param_values = checked_params(scn, args.param)
     policy, name, discrete = _load_policy(args.policy, scn)
     return scn, count, policy, name, discrete
 
@@ -190,7 +195,7 @@ def run(args: argparse.Namespace) -> int:
             kill=_parse_kill(args.kill_pilot, count), air_start=air_start_of(args),
             # comparing: the GS samples the rays for OHP at the decision rate, as in-process records them
             ray_hz=scn.timing.control_hz if args.compare_inprocess else None, signing_key=args.signing_key,
-            gcs_port=args.gcs_port,
+            gcs_port=args.gcs_port, params=args.param_values,
         )  # fmt: skip
     except FlightSetupError as exc:
         raise UserError(str(exc)) from None

@@ -64,9 +64,32 @@ def add_parser(sub: Any) -> None:
         help="datagrams each link parses per control step; the oldest of the rest are dropped, counted and "
         "warned about (flood protection; default 64)",
     )  # fmt: skip
+    add_param_argument(p)
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S simulated seconds")
     p.add_argument("-v", "--verbose", action="count", default=0, help="log more (-v info, -vv debug)")
     p.set_defaults(func=run)
+
+
+def add_param_argument(p: argparse.ArgumentParser) -> None:
+    """``--param NAME=VALUE`` (repeatable): a vehicle parameter's start value, as ``param set`` in PX4's
+    startup script (shared by swarm sitl and swarm fly)."""
+    p.add_argument(
+        "--param", action="append", default=[], metavar="NAME=VALUE",
+        help="start every vehicle with parameter NAME at VALUE (repeatable), over the airframe's defaults "
+        "(autopilot/airframes/<aircraft>.toml) and the generic ones (PARAM_REQUEST_READ then answers with it)",
+    )  # fmt: skip
+
+
+def checked_params(scn: Any, items: list[str]) -> dict[str, float]:
+    """--param items checked against the scenario airframe's parameters; UserError (one line) if bad."""
+    from autopilot.params import ParamError, airframe_param_defs, parse_param_assignments, with_defaults
+
+    try:
+        values = parse_param_assignments(items)
+        with_defaults(airframe_param_defs(scn.fleet.aircraft), values, "--param")
+    except ParamError as exc:
+        raise UserError(str(exc)) from None
+    return values
 
 
 class _RateLimit(logging.Filter):
@@ -120,6 +143,7 @@ def run(args: argparse.Namespace) -> int:
     ratio = scn.timing.physics_hz / args.control_hz if args.control_hz > 0 else 0.0
     if args.control_hz <= 0 or abs(ratio - round(ratio)) > 1e-9:
         raise UserError(f"--control-hz: must divide the scenario's physics_hz ({scn.timing.physics_hz:g})")
+    params = checked_params(scn, args.param)
     level = logging.WARNING if args.verbose == 0 else logging.INFO if args.verbose == 1 else logging.DEBUG
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     for h in logging.getLogger().handlers:
@@ -131,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = SitlConfig(
         count=args.count, speedup=args.speedup, lockstep=args.lockstep, port_offset=args.port_offset,
         host=args.host, remote_host=args.remote_host, control_hz=args.control_hz, seed=args.seed,
-        wait_attach=args.wait_attach, air_start=args.air_start,
+        wait_attach=args.wait_attach, air_start=args.air_start, params=params,
     )  # fmt: skip
     if args.rx_per_tick is not None:
         cfg.rx_datagrams_per_tick = args.rx_per_tick

@@ -82,11 +82,12 @@ CASES: dict[str, tuple[list[str], list[dict[str, Any]]]] = {
             }
         ],
     ),
-    # an SB3 and a BenchMARL peer, a few seconds a side: both sides train, are evaluated and report
-    # (neither reaches 0.8)
+    # an SB3 and a BenchMARL peer, a few seconds a side and two seeds: both sides train, are evaluated and
+    # report (neither reaches 0.8), the medians over the seeds and each seed's row
     "time_to_success.py": (
-        ["--algos", "ppo,maddpg", "--budget-s", "6", "--eval-every", "400", "--eval-episodes", "1"],
+        ["--algos", "ppo,maddpg", "--budget-s", "6", "--eval-every", "400", "--eval-episodes", "1", "--seeds", "0,1"],
         [{"ppo.ours_s": POS, "ppo.peer_s": POS, "ppo.ratio": POS, "ppo.reached_ours": ANY, "ppo.reached_peer": ANY,
+          "ppo.seeds": ANY, "ppo.ratio_per_seed": ANY,
           "maddpg.ours_s": POS, "maddpg.peer_s": POS, "maddpg.ratio": POS}],
     ),
 }  # fmt: skip

@@ -10,6 +10,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -178,3 +179,66 @@ def test_the_pilots_traffic_from_adsb_equals_the_in_process_traffic() -> None:
     assert got.shape == (1, 2, 6)
     # through the wire: 1e-7 deg (~1 cm), mm, cm/s, a track in cdeg (speed x 1e-4 rad), float32 pose
     np.testing.assert_allclose(got[0], expected[0, 1:], atol=0.05)
+
+
+def _pilot_on_udp(speed_gains: Any, port: int) -> tuple[Any, Any]:
+    """A PolicyPilot (zero action) whose setpoints go out over real UDP to a pymavlink listener on port."""
+    from autopilot.policy_pilot import PilotConfig, PolicyPilot
+    from flightsim.geodesy import GeodeticOrigin
+
+    listener = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=1)
+    out = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=191)
+    cfg = PilotConfig(index=0, origin=GeodeticOrigin(47.0, 8.0, 500.0), speed_gains=speed_gains)
+    pilot = PolicyPilot(lambda obs: np.zeros((len(obs), 2)), cfg, connection=out)
+    tel = pilot.tel
+    tel.pos_ned_m, tel.vel_ned_m_s, tel.euler_rad = np.array([0.0, 0.0, -100.0]), np.array([23.0, 0, 0]), np.zeros(3)
+    tel.ray_dist_m[:] = 100.0
+    tel.t_pos_s = tel.t_att_s = 1.0
+    tel.mission_seq, pilot.items_ned_m = 0, [np.array([500.0, 0.0, -100.0])]
+    return pilot, listener
+
+
+def _setpoint(listener: Any) -> Any:
+    m = listener.recv_match(type="SET_ATTITUDE_TARGET", blocking=True, timeout=5.0)
+    assert m is not None, "no SET_ATTITUDE_TARGET on the wire"
+    return m
+
+
+def test_the_pilots_thrust_is_course3ds_speed_loop_over_the_wire() -> None:
+    """The pilot's SET_ATTITUDE_TARGET carries the thrust of Course3D's PI on airspeed (kp 0.12, ki 0.04,
+    integral from the trim 0.65), by hand: airspeed 24 m/s against 23 -> 0.65 - 0.04 * 0.1 - 0.12 = 0.526;
+    then 21 m/s: integral 0.646 + 0.008 = 0.654, + 0.24 = 0.894. The thrust field is used (no THROTTLE_IGNORE)."""
+    from flightsim.control import AttitudeSpeedGains
+
+    pilot, listener = _pilot_on_udp(AttitudeSpeedGains(), 45311)
+    try:
+        pilot.tel.airspeed_m_s = 24.0
+        pilot._decide(0.0)
+        m = _setpoint(listener)
+        assert not m.type_mask & M.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+        assert m.thrust == pytest.approx(0.526, abs=1e-6)
+        pilot.tel.airspeed_m_s = 21.0
+        pilot._decide(0.1)
+        assert _setpoint(listener).thrust == pytest.approx(0.894, abs=1e-6)
+        # saturated: far too slow -> full throttle, and the integral does not wind up meanwhile
+        pilot.tel.airspeed_m_s = 10.0
+        pilot._decide(0.2)
+        assert _setpoint(listener).thrust == pytest.approx(1.0)
+        pilot.tel.airspeed_m_s = 23.0
+        pilot._decide(0.3)
+        assert _setpoint(listener).thrust == pytest.approx(0.654, abs=1e-6)
+    finally:
+        pilot.close()
+        listener.close()
+
+
+def test_the_pilot_without_a_speed_loop_leaves_the_thrust_to_the_vehicle() -> None:
+    pilot, listener = _pilot_on_udp(None, 45312)
+    try:
+        pilot.tel.airspeed_m_s = 24.0
+        pilot._decide(0.0)
+        m = _setpoint(listener)
+        assert m.type_mask & M.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE and m.thrust == 0.0
+    finally:
+        pilot.close()
+        listener.close()

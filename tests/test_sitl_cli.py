@@ -35,6 +35,27 @@ def test_bad_count_is_one_line_exit_2(tmp_path: Path) -> None:
         assert len(r.stderr.strip().splitlines()) == 1 and "--count" in r.stderr
 
 
+def test_bad_param_is_one_line_naming_it_exit_2(tmp_path: Path) -> None:
+    scn = open_scenario(tmp_path / "open.toml")
+    cases = {
+        "FW_NOPE=1": "unknown parameter 'FW_NOPE'",
+        "FW_P_LIM_MAX=90": "FW_P_LIM_MAX: 90 outside [5, 60]",
+        "FW_P_TC": "expected NAME=VALUE",
+        "FW_P_TC=fast": "FW_P_TC: not a number",
+    }
+    for item, why in cases.items():
+        r = _run(str(scn), "--param", item, "--duration", "0.1")
+        assert r.returncode == 2, (item, r.stderr)
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and "--param" in lines[0] and why in lines[0], (item, lines)
+    # swarm fly checks the same before it starts anything
+    r = subprocess.run(
+        [sys.executable, "-m", "swarmcli", "fly", str(scn), "--policy", "scripted", "--param", "FW_NOPE=1"],
+        cwd=ROOT, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert r.returncode == 2 and "unknown parameter 'FW_NOPE'" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
 def test_short_run_prints_ports_and_exits(tmp_path: Path) -> None:
     scn = open_scenario(tmp_path / "open.toml")
     r = _run(str(scn), "--count", "2", "--port-offset", str(OFFSET), "--lockstep", "--duration", "2")

@@ -24,7 +24,7 @@ M = mavutil.mavlink
 @pytest.fixture(scope="module")
 def sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
     scn = open_scenario(tmp_path_factory.mktemp("sitl") / "open.toml")
-    proc = start_sitl(scn, 2, OFFSET, "--speedup", "4")
+    proc = start_sitl(scn, 2, OFFSET, "--speedup", "4", "--param", "FW_P_TC=0.4")
     conn = None
     try:
         conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14540 + OFFSET}", source_system=245)
@@ -81,6 +81,10 @@ def test_full_parameter_list_read_and_set(sitl: Any) -> None:
             got[m.param_id] = m.param_value
     assert set(got) == set(defs)
     assert got["FW_AIRSPD_TRIM"] == pytest.approx(23.0)
+    # the Aerosonde's airframe defaults (autopilot/airframes/aerosonde_uav.toml), then the run's --param
+    assert defs["FW_P_LIM_MAX"].default == 30.0 and got["FW_P_LIM_MAX"] == pytest.approx(45.0)
+    assert got["FW_PR_I"] == pytest.approx(1.5)
+    assert got["FW_P_TC"] == pytest.approx(0.4)
     sitl.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 80.0, M.MAV_PARAM_TYPE_REAL32)
     m = recv(sitl, "PARAM_VALUE", cond=lambda m: m.param_id == "MIS_TAKEOFF_ALT")
     assert m.param_value == pytest.approx(80.0)

@@ -35,6 +35,29 @@ def test_param_set_changes_gains_and_checks_ranges() -> None:
     assert store.decode("NAV_DLL_ACT", store.encode("NAV_DLL_ACT"), M.MAV_PARAM_TYPE_INT32) == store["NAV_DLL_ACT"]
 
 
+def test_airframe_defaults_over_the_generic_ones_and_bad_files(tmp_path: Path) -> None:
+    from autopilot.params import ParamError, airframe_param_defs, load_param_defs
+
+    generic = load_param_defs()
+    aero = airframe_param_defs("aerosonde_uav")
+    assert generic["FW_P_LIM_MAX"].default == 30.0 and aero["FW_P_LIM_MAX"].default == 45.0
+    assert aero["FW_P_LIM_MIN"].default == -45.0 and aero["FW_P_TC"].default == 0.3
+    assert aero["FW_AIRSPD_TRIM"] == generic["FW_AIRSPD_TRIM"]  # untouched parameters stay generic
+    assert ParamStore(aero)["FW_PR_I"] == 1.5
+    assert airframe_param_defs("no_such_model", directory=tmp_path) == generic
+    for text, why in {
+        "[defaults]\nFW_NOPE = 1\n": "unknown parameter 'FW_NOPE'",
+        "[defaults]\nFW_P_TC = 9.0\n": "FW_P_TC: 9 outside [0.2, 2]",
+        "[defaults]\nFW_P_TC = 'x'\n": "FW_P_TC: not a number",
+        "[params]\nFW_P_TC = 0.3\n": "unknown table(s) ['params']",
+        "[defaults\n": "bad.toml",
+    }.items():
+        (tmp_path / "bad.toml").write_text(text)
+        with pytest.raises(ParamError, match=None) as info:
+            airframe_param_defs("bad", directory=tmp_path)
+        assert str(tmp_path / "bad.toml") in str(info.value) and why in str(info.value), str(info.value)
+
+
 def test_px4_mode_names_as_pymavlink_reads_them() -> None:
     names = {FlightMode.MISSION: "MISSION", FlightMode.LOITER: "LOITER", FlightMode.RTL: "RTL",
              FlightMode.OFFBOARD: "OFFBOARD", FlightMode.TAKEOFF: "TAKEOFF", FlightMode.MANUAL: "MANUAL",
