@@ -178,12 +178,15 @@ def test_compare_inprocess_air_start_checkpoint_times_match_inprocess(tmp_path: 
     scn_path = open_scenario(tmp_path / "open.toml")
     pol = write_tiny_policy(tmp_path / "guidance.onnx")
     out = tmp_path / "parity"
-    r = _fly(scn_path, pol, out, PARITY_OFFSET, "--count", "1", "--max-time", "60", "--compare-inprocess")
+    # --param reaches the SITL's command line (the airframe's own value, so the flight is the same)
+    r = _fly(scn_path, pol, out, PARITY_OFFSET, "--count", "1", "--max-time", "60", "--compare-inprocess",
+             "--param", "FW_P_TC=0.3")  # fmt: skip
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     assert "Air start" in r.stdout and "relative" in r.stdout
     doc = json.loads((out / "metrics.json").read_text())
     run = doc["mavlink"]["run"]
     assert run["start"] == "air" and run["lockstep"]["preflight"] == "all", run
+    assert run["params"] == {"FW_P_TC": 0.3}, run
     assert run["lockstep"]["late_periods"] == 0 and "late_mission_current" not in run["lockstep"], run
     (sitl,) = doc["mavlink"]["episodes"][0]["metrics"]["uavs"]
     (inproc,) = doc["inprocess"]["episodes"][0]["metrics"]["uavs"]
