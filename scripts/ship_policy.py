@@ -37,6 +37,8 @@ sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 SHIPPED = ROOT / "policies" / "shipped"
 CURVE_KEYS = ("eval/", "train/episode_return", "train/success_rate")
 PLATEAU_EVALS = 5  # evaluations compared in the README's convergence column
+HELDOUT_PAGES = (("p2d", "P2D on maps training never saw"), ("course3d", "Course3D on courses training never saw"))
+"""The held-out pages (scripts/p2d_heldout.py, scripts/course3d_heldout.py) the README inlines after its table."""
 
 
 def swarm(*argv: str) -> None:
@@ -202,7 +204,7 @@ def write_table(dest: Path) -> None:
         "fly these.\n\n"
         f"The training evaluation's success rate over its last k evaluations (k <= {PLATEAU_EVALS}) against the k "
         "before them shows where\na run stopped on a plateau (the run's own periodic evaluation: procedural worlds "
-        "for P2D, the training course\nfor Course3D).\n\n"
+        "or courses for runs\non them, the training scenario otherwise).\n\n"
         "| env | algo | steps trained of --steps | eval success, last k vs k before "
         "| seed | weights | episodes | UAVs completed | collision rate | return per UAV |\n"
         "|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
@@ -210,12 +212,13 @@ def write_table(dest: Path) -> None:
     notes = [(r["env"], r["algo"], r["note"]) for r in map(json.loads, map(Path.read_text, records)) if r.get("note")]
     if notes:
         text += "\n" + "".join(f"- {env} {algo}: {note}\n" for env, algo, note in notes)
-    heldout = dest / "p2d" / "heldout.md"
-    if heldout.is_file():
-        # the page's own title becomes this section's; its sections one level down
-        body = heldout.read_text().split("\n", 1)[1]
-        body = "\n".join("#" + line if line.startswith("#") else line for line in body.split("\n"))
-        text += "\n## P2D on maps training never saw ([p2d/heldout.md](p2d/heldout.md))\n" + body.rstrip() + "\n"
+    for env, title in HELDOUT_PAGES:
+        heldout = dest / env / "heldout.md"
+        if heldout.is_file():
+            # the page's own title becomes this section's; its sections one level down
+            body = heldout.read_text().split("\n", 1)[1]
+            body = "\n".join("#" + line if line.startswith("#") else line for line in body.split("\n"))
+            text += f"\n## {title} ([{env}/heldout.md]({env}/heldout.md))\n" + body.rstrip() + "\n"
     (dest / "README.md").write_text(text)
 
 

@@ -35,6 +35,8 @@ def test_the_table_shows_the_plateau_and_inlines_the_heldout_page(tmp_path: Path
         rows = ["step,time_s,key,value"] + [f"{i},1.0,eval/success_rate,{v}" for i, v in enumerate(values)]
         (dest / "p2d" / f"{algo}.curves.csv").write_text("\n".join(rows) + "\n")
     (dest / "p2d" / "heldout.md").write_text("# Title\n\nintro\n\n## 6 UAVs\n\n| a |\n")
+    (dest / "course3d").mkdir()
+    (dest / "course3d" / "heldout.md").write_text("# Course title\n\ncourses\n\n## Bars\n\n| b |\n")
     res = subprocess.run([sys.executable, "scripts/ship_policy.py", "--table", "--dest", str(dest)], cwd=ROOT,
                          capture_output=True, text=True, timeout=120)  # fmt: skip
     assert res.returncode == 0, res.stderr
@@ -47,3 +49,6 @@ def test_the_table_shows_the_plateau_and_inlines_the_heldout_page(tmp_path: Path
     # the page follows the table, its sections one level down, its own title replaced
     tail = text.split("## P2D on maps training never saw", 1)[1]
     assert "intro" in tail and "\n### 6 UAVs\n" in tail and "# Title" not in text
+    # then Course3D's page, the same way, after P2D's
+    tail = tail.split("## Course3D on courses training never saw ([course3d/heldout.md](course3d/heldout.md))\n", 1)[1]
+    assert "courses" in tail and "\n### Bars\n" in tail and "# Course title" not in text and "intro" not in tail
