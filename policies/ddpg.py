@@ -109,6 +109,13 @@ class Agent:
         soft_update(self.actor_target, self.actor, cfg.tau)
         return {"loss/critic": critic_loss.item(), "loss/actor": actor_loss.item()}
 
+    def q_values(self, obs: NDArray[np.float32], act: NDArray[Any], active: NDArray[np.bool_]) -> NDArray[np.float32]:
+        """The critic's Q of each agent's action: obs (B, N, obs_dim), act (B, N, act_dim) -> (B, N)
+        (``active`` unused: each agent's value is its own; :mod:`policies.critic_check`)."""
+        x = torch.cat([torch.as_tensor(obs, dtype=torch.float32), torch.as_tensor(act, dtype=torch.float32)], -1)
+        with torch.no_grad():
+            return np.asarray(self.critic(x.reshape(-1, x.shape[-1]))[0].reshape(obs.shape[:2]).numpy())
+
     def export_module(self) -> nn.Module:
         return self.actor
 

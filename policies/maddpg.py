@@ -205,6 +205,15 @@ class Agent:
         soft_update(self.actor_target, self.actor, cfg.tau)
         return {"loss/critic": critic_loss.item(), "loss/actor": actor_loss.item()}
 
+    def q_values(self, obs: NDArray[np.float32], act: NDArray[Any], active: NDArray[np.bool_]) -> NDArray[np.float32]:
+        """The centralised critic's Q_i of the joint action: obs (B, N, obs_dim), act (B, N, act_dim),
+        active (B, N) (the agents present) -> (B, N) (:mod:`policies.critic_check`)."""
+        o = torch.as_tensor(obs, dtype=torch.float32)
+        a = torch.as_tensor(act, dtype=torch.float32)
+        with torch.no_grad():
+            q = self._q(self.critic, o, a, torch.as_tensor(active, dtype=torch.float32))
+        return np.asarray(q.numpy())
+
     def export_module(self) -> nn.Module:
         return self.actor
 

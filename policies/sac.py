@@ -132,6 +132,15 @@ class Agent:
         soft_update(self.critic_target, self.critic, cfg.tau)
         return out
 
+    def q_values(self, obs: NDArray[np.float32], act: NDArray[Any], active: NDArray[np.bool_]) -> NDArray[np.float32]:
+        """The twin critics' smaller Q of each agent's action (what the actor maximises): obs (B, N,
+        obs_dim), act (B, N, act_dim) -> (B, N); a soft value, entropy bonus included
+        (:mod:`policies.critic_check`; ``active`` unused)."""
+        x = torch.cat([torch.as_tensor(obs, dtype=torch.float32), torch.as_tensor(act, dtype=torch.float32)], -1)
+        with torch.no_grad():
+            q = self.critic(x.reshape(-1, x.shape[-1])).min(0).values
+        return np.asarray(q.reshape(obs.shape[:2]).numpy())
+
     def export_module(self) -> nn.Module:
         return self.actor
 
