@@ -40,6 +40,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--write", type=Path, help="write the Markdown page here")
     p.add_argument("--strict", action="store_true", help="exit 1 when a bar fails")
     p.add_argument("--jobs", type=int, default=1, help="policies evaluated at once (default 1; one core each)")
+    p.add_argument("--reuse", action="store_true", help="keep the tables in --out of policies whose arguments, "
+                   "policy file and code are unchanged (a new policy among shipped ones flies alone)")  # fmt: skip
     args = p.parse_args(argv)
     if args.episodes < 1 or args.test_episodes < 1:
         p.error("--episodes and --test-episodes: expected >= 1")
@@ -49,15 +51,15 @@ def main(argv: list[str] | None = None) -> int:
     from experiments.table import Table
 
     pols = list(args.policy)
-    cmd_s = run_table(pols, [SHIPPED], args.episodes, args.seed, args.out / "shipped", args.jobs)
-    cmd_t = run_table(pols, TESTS, args.test_episodes, args.seed, args.out / "tests", args.jobs)
+    cmd_s = run_table(pols, [SHIPPED], args.episodes, args.seed, args.out / "shipped", args.jobs, reuse=args.reuse)
+    cmd_t = run_table(pols, TESTS, args.test_episodes, args.seed, args.out / "tests", args.jobs, reuse=args.reuse)
     shipped, tests = Table.read(args.out / "shipped"), Table.read(args.out / "tests")
     best = best_policy(Table(cells=shipped.cells + tests.cells))
     severe, cmd_v = None, ""
     if args.severity and best is not None:
         k = shipped.policies.index(best)
         extra = ("--scenario-set", f"wind.turbulence_severity={args.severity}")
-        cmd_v = run_table([pols[k]], [SHIPPED], args.episodes, args.seed, args.out / "severe", 1, extra)
+        cmd_v = run_table([pols[k]], [SHIPPED], args.episodes, args.seed, args.out / "severe", 1, extra, args.reuse)
         severe = Table.read(args.out / "severe")
     bars = check_course3d_bars(shipped, tests, severe)
     for b in bars:

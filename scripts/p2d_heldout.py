@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
+import json
 import shlex
 import subprocess
 import sys
@@ -39,6 +41,35 @@ def command(
     return argv + ["--episodes", str(episodes), "--seed", str(seed), "--out", str(out), "--quiet", *extra]
 
 
+CODE_DIRS = ("flightsim", "experiments", "swarmcli", "scenarios")
+"""What an evaluation's result depends on besides its arguments and policy file (``--reuse``'s key)."""
+REUSE_KEY = "reuse_key.json"
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def code_hash() -> str:
+    """sha256 over the evaluation's code and data (:data:`CODE_DIRS`: every .py and .toml, by path)."""
+    h = hashlib.sha256()
+    for d in CODE_DIRS:
+        for f in sorted((ROOT / d).rglob("*")):
+            if f.suffix in (".py", ".toml") and f.is_file():
+                h.update(str(f.relative_to(ROOT)).encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def part_key(argv: list[str], policy: str, code: str) -> dict[str, Any]:
+    """What makes a part's table: its ``swarm evaluate`` arguments (but the folder), the policy file's
+    sha256 (and its sidecar's) and :func:`code_hash`."""
+    files = {} if policy == "scripted" else {
+        q: _sha256(ROOT / q) for q in (policy, policy + ".json") if (ROOT / q).is_file()
+    }  # fmt: skip
+    i = argv.index("--out")
+    return {"argv": argv[:i] + argv[i + 2 :], "files": files, "code": code}
+
+
 def run_table(
     policies: list[str],
     scenarios: list[str],
@@ -47,25 +78,40 @@ def run_table(
     out: Path,
     jobs: int,
     extra: tuple[str, ...] = (),
+    reuse: bool = False,
 ) -> str:
     """The policies x scenarios table in ``out`` (table.json): one ``swarm evaluate`` per policy, ``jobs``
-    at a time (each in out/part<k>/), merged in the given order; returns the one-command equivalent.
-    extra: more ``swarm evaluate`` arguments (``--scenario-set ...``)."""
+    at a time (each in out/part-<policy>-<hash>/), merged in the given order; returns the one-command
+    equivalent. extra: more ``swarm evaluate`` arguments (``--scenario-set ...``). reuse: keep a part
+    whose folder holds a table made with the same key (:func:`part_key`: arguments, policy file, code)
+    instead of flying it again."""
     from experiments.table import Table
 
-    parts = [command([p], scenarios, episodes, seed, out / f"part{k}", extra) for k, p in enumerate(policies)]
+    dirs = [out / f"part-{Path(p).stem}-{hashlib.sha256(p.encode()).hexdigest()[:8]}" for p in policies]
+    parts = [command([p], scenarios, episodes, seed, d, extra) for p, d in zip(policies, dirs, strict=True)]
+    code = code_hash()
+    keys = [part_key(argv, p, code) for argv, p in zip(parts, policies, strict=True)]
 
-    def run(argv: list[str]) -> int:
+    def run(job: tuple[list[str], dict[str, Any], Path]) -> int:
+        argv, key, d = job
+        saved = d / REUSE_KEY
+        if reuse and (d / "table.json").is_file() and saved.is_file() and json.loads(saved.read_text()) == key:
+            print(f"reused {d} (same arguments, policy file and code)", flush=True)
+            return 0
+        (d / REUSE_KEY).unlink(missing_ok=True)
         print("$ swarm " + " ".join(shlex.quote(a) for a in argv), flush=True)
-        return subprocess.run([sys.executable, "-m", "swarmcli", *argv], cwd=ROOT).returncode
+        rc = subprocess.run([sys.executable, "-m", "swarmcli", *argv], cwd=ROOT).returncode
+        if rc == 0:
+            (d / REUSE_KEY).write_text(json.dumps(key, indent=1) + "\n")
+        return rc
 
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-        codes = list(pool.map(run, parts))
+        codes = list(pool.map(run, zip(parts, keys, dirs, strict=True)))
     if any(codes):
         sys.exit(next(c for c in codes if c))
     merged = Table(episodes=episodes, seed=seed)
-    for k, pol in enumerate(policies):
-        cells = Table.read(out / f"part{k}").cells
+    for d, pol in zip(dirs, policies, strict=True):
+        cells = Table.read(d).cells
         if cells and cells[0].policy in merged.policies:  # two files of one algorithm: name by file
             cells = [dataclasses.replace(c, policy=Path(pol).stem) for c in cells]
         merged.cells += cells
@@ -93,6 +139,8 @@ def main(argv: list[str] | None = None) -> int:
                    "(default 10: all; fewer only for a quick look, the bars need all)")  # fmt: skip
     p.add_argument("--strict", action="store_true", help="exit 1 when a bar fails")
     p.add_argument("--jobs", type=int, default=1, help="policies evaluated at once (default 1; one core each)")
+    p.add_argument("--reuse", action="store_true", help="keep the tables in --out of policies whose arguments, "
+                   "policy file and code are unchanged (a new policy among shipped ones flies alone)")  # fmt: skip
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error(f"--episodes: expected >= 1, got {args.episodes}")
@@ -101,12 +149,13 @@ def main(argv: list[str] | None = None) -> int:
     from experiments.bars import check_p2d_bars
     from experiments.table import Table
 
-    cmd6 = run_table(args.policy, N6[: 2 * args.maps], args.episodes, args.seed, args.out / "n6", args.jobs)
+    n6_maps = N6[: 2 * args.maps]
+    cmd6 = run_table(args.policy, n6_maps, args.episodes, args.seed, args.out / "n6", args.jobs, reuse=args.reuse)
     n6 = Table.read(args.out / "n6")
     n20 = None
     cmd20 = ""
     if not args.no_n20:
-        cmd20 = run_table(args.policy, N20, args.episodes, args.seed, args.out / "n20", args.jobs)
+        cmd20 = run_table(args.policy, N20, args.episodes, args.seed, args.out / "n20", args.jobs, reuse=args.reuse)
         n20 = Table.read(args.out / "n20")
     bars = check_p2d_bars(n6, n20)
     for b in bars:

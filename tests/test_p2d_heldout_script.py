@@ -32,6 +32,16 @@ def test_heldout_script_merges_the_parts_and_judges_the_bars(tmp_path: Path) -> 
     assert "swarm evaluate --policy policies/shipped/p2d/ppo.onnx --policy scripted" in text
     assert "**UAVs at target**" in text and "| scripted |" in text and "each.collision [ppo]" in text
 
+    # --reuse: both parts' arguments, policy files and code are unchanged, so nothing is flown again
+    again = subprocess.run([*cmd, "--reuse"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr[-800:]
+    assert again.stdout.count("reused ") == 2 and "$ swarm evaluate" not in again.stdout
+    assert json.loads((out / "n6" / "table.json").read_text()) == table
+    # another episode count is another key: flown again
+    more = subprocess.run([*cmd[:-2], "--episodes", "2", "--reuse"], cwd=ROOT, capture_output=True, text=True,
+                          timeout=600)  # fmt: skip
+    assert more.returncode == 0 and more.stdout.count("$ swarm evaluate") == 2 and "reused " not in more.stdout
+
 
 @pytest.mark.parametrize("bad", [["--episodes", "0"], ["--maps", "11"]])
 def test_heldout_script_refuses_bad_arguments_in_one_line(bad: list[str]) -> None:
