@@ -87,11 +87,19 @@ class Config:
     """Hidden widths of the actor and the critic."""
     num_envs: int = 1
     """Environment copies stepped together."""
+    grad_clip: float = 0.0
+    """Global gradient-norm clip of the actor's and the critic's steps (0: none; the authors' code,
+    openai/maddpg, clips both at 0.5)."""
+    actor_reg: float = 0.0
+    """Weight of the mean squared pre-tanh action in the actor's loss, which keeps the actor off tanh's
+    flat ends (0: none; the authors' code adds 1e-3 x the mean squared action parameters)."""
 
     def validate(self) -> None:
         check_replay(self)
         if min(self.actor_lr, self.critic_lr) <= 0 or self.noise_std < 0:
             raise ValueError("learning rates must be > 0 and noise_std >= 0")
+        if self.grad_clip < 0 or self.actor_reg < 0:
+            raise ValueError("grad_clip and actor_reg must be >= 0")
         if self.actor_update not in ("per_agent", "joint"):
             raise ValueError(f"actor_update must be 'per_agent' or 'joint', got {self.actor_update!r}")
         if self.critic not in ("heads", "shared", "pooled"):
@@ -193,17 +201,23 @@ class Agent:
             y = d["rew"] + cfg.gamma * (1.0 - d["term"]) * self._q(self.critic_target, nxt, a2, present_next)
         q = self._q(self.critic, obs, act, mask)
         critic_loss = ((q - y).square() * mask).sum() / denom
-        optimize(self.critic_opt, critic_loss)
+        optimize(self.critic_opt, critic_loss, cfg.grad_clip, self.critic.parameters())
 
         with frozen(self.critic):
-            a_pi = self.actor(obs.reshape(bs * n, -1)).reshape(bs, n, -1)
+            pre = self.actor.net(obs.reshape(bs * n, -1)).reshape(bs, n, -1)  # before the actor's tanh
+            a_pi = torch.tanh(pre)
             q_pi = self._q_pi(obs, act, a_pi, mask)
             actor_loss = -(q_pi * mask).sum() / denom
-            optimize(self.actor_opt, actor_loss)
+            if cfg.actor_reg > 0:
+                actor_loss = actor_loss + cfg.actor_reg * (pre.square().mean(-1) * mask).sum() / denom
+            optimize(self.actor_opt, actor_loss, cfg.grad_clip, self.actor.parameters())
 
         soft_update(self.critic_target, self.critic, cfg.tau)
         soft_update(self.actor_target, self.actor, cfg.tau)
-        return {"loss/critic": critic_loss.item(), "loss/actor": actor_loss.item()}
+        out = {"loss/critic": critic_loss.item(), "loss/actor": actor_loss.item()}
+        if cfg.actor_reg > 0:  # loss/actor is no longer -Q alone
+            out["train/q_pi"] = ((q_pi.detach() * mask).sum() / denom).item()
+        return out
 
     def q_values(self, obs: NDArray[np.float32], act: NDArray[Any], active: NDArray[np.bool_]) -> NDArray[np.float32]:
         """The centralised critic's Q_i of the joint action: obs (B, N, obs_dim), act (B, N, act_dim),

@@ -303,6 +303,44 @@ def test_maddpg_single_agent_equals_ddpg(critic: str) -> None:
     torch.testing.assert_close(outs[0], outs[1])
 
 
+def _maddpg_on_bandit(steps: int, **overrides: object) -> Any:
+    """A MADDPG of 2 agents after ``steps`` batched steps of a 2-copy bandit (an update per step)."""
+    from flightsim.envs.api import BatchStep
+    from policies import maddpg
+    from policies.toy_envs import BanditEnv
+
+    env = BanditEnv(2, 2)
+    cfg = maddpg.Config(batch_size=16, hidden=(16,), learning_starts=20, buffer_size=200, num_envs=2, **overrides)
+    ag = maddpg.Agent(env.spec, 2, 2, cfg, seed=5)
+    obs = env.reset(seed=1)
+    for _ in range(steps):
+        a = ag.act(obs, np.ones((2, 2), bool))
+        st: BatchStep = env.step(a)
+        ag.observe(obs, a, st, st.info["final_obs"])
+        obs = st.obs
+    return ag
+
+
+def test_maddpg_clips_gradients_and_regularises_the_pre_tanh_action() -> None:
+    """The authors' code's two extras: the last step's gradients (kept on the parameters) have a
+    global norm within grad_clip; a heavy actor_reg pulls every action to 0 (tanh of a pre-activation
+    driven to 0), where without it the actor's actions on the bandit move away from 0."""
+    from policies import maddpg
+
+    with pytest.raises(ValueError, match="grad_clip and actor_reg"):
+        maddpg.Config(grad_clip=-1.0).validate()
+    ag = _maddpg_on_bandit(30, grad_clip=1e-3)
+    for net in (ag.actor, ag.critic):
+        norm = torch.linalg.vector_norm(torch.cat([p.grad.flatten() for p in net.parameters()]))
+        assert 0 < float(norm) <= 1e-3 * (1 + 1e-5)
+    probe = torch.from_numpy(np.random.default_rng(0).uniform(-1, 1, (256, 2)).astype(np.float32))
+    regularised = _maddpg_on_bandit(150, actor_reg=100.0, actor_lr=1e-2)
+    free_agent = _maddpg_on_bandit(150, actor_lr=1e-2)
+    with torch.no_grad():
+        reg, free = regularised.actor(probe).abs().mean(), free_agent.actor(probe).abs().mean()
+    assert float(reg) < 0.02 < float(free), (float(reg), float(free))
+
+
 def _maddpg(n: int, **overrides: object) -> Any:
     from flightsim.envs.api import SpaceSpec
 
