@@ -121,10 +121,11 @@ class TrainSpec:
     env_options: dict[str, Any] = field(default_factory=dict)
     """Extra keyword arguments for the env constructor."""
     eval_every: int = 0
-    """Env steps between evaluations (0: ten per run)."""
-    eval_episodes: int = 5
+    """Env steps between evaluations (0: ten per run; on resume, the run's)."""
+    eval_episodes: int = 0
+    """Episodes per evaluation (0: 5; on resume, the run's)."""
     checkpoint_every: int = 0
-    """Env steps between checkpoints (0: ten per run); one is always written at the end."""
+    """Env steps between checkpoints (0: ten per run; on resume, the run's); one is always written at the end."""
     log_every: int = 1000
     """Env steps between train/ log rows."""
     tensorboard: bool = True
@@ -328,6 +329,10 @@ def train(job: TrainSpec) -> dict[str, Any]:
         meta = json.loads((out / "run.json").read_text())
         for k in ("env", "algo", "seed", "scenario"):
             setattr(job, k, meta[k])
+        # the evaluation and checkpoint schedule the run was started with, unless given again
+        for k, v in meta.get("schedule", {}).items():
+            if not getattr(job, k):
+                setattr(job, k, int(v))
         job.env_options = meta.get("env_options", {})
         job.allow_test_map = bool(meta.get("allow_test_map", False))
         cfg_values = meta["config"]
@@ -357,6 +362,7 @@ def train(job: TrainSpec) -> dict[str, Any]:
 
     eval_every = job.eval_every or max(job.steps // 10, 1)
     ckpt_every = job.checkpoint_every or max(job.steps // 10, 1)
+    job.eval_episodes = job.eval_episodes or 5
     meta = {
         "env": job.env,
         "algo": job.algo,
@@ -370,6 +376,7 @@ def train(job: TrainSpec) -> dict[str, Any]:
         "config": dataclasses.asdict(cfg),
         "config_source": source,
         "steps": job.steps,
+        "schedule": {"eval_every": eval_every, "eval_episodes": job.eval_episodes, "checkpoint_every": ckpt_every},
     }
     meta["config"]["hidden"] = list(cfg.hidden)
     out.mkdir(parents=True, exist_ok=True)

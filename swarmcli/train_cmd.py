@@ -60,15 +60,17 @@ def add_parser(sub: Any) -> None:
         "--env-opt", metavar="KEY=VALUE", action="append", default=[], help="extra env option (e.g. num_agents=6)"
     )
     p.add_argument(
-        "--eval-every", metavar="N", type=int, default=0, help="env steps between evaluations (default: 10 per run)"
-    )
-    p.add_argument("--eval-episodes", metavar="K", type=int, default=5, help="episodes per evaluation (default 5)")
+        "--eval-every", metavar="N", type=int, default=0,
+        help="env steps between evaluations (default: 10 per run; with --resume the run's)",
+    )  # fmt: skip
+    p.add_argument("--eval-episodes", metavar="K", type=int, default=None,
+                   help="episodes per evaluation (default 5; with --resume the run's)")  # fmt: skip
     p.add_argument(
         "--checkpoint-every",
         metavar="N",
         type=int,
         default=0,
-        help="env steps between checkpoints (default: 10 per run)",
+        help="env steps between checkpoints (default: 10 per run; with --resume the run's)",
     )
     p.add_argument("--threads", metavar="T", type=int, default=1, help="torch threads (default 1)")
     p.add_argument("--no-tensorboard", action="store_true", help="write the CSV log only")
@@ -125,8 +127,10 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--steps must be a positive integer, got {steps}")
     if args.scenario is not None and not Path(args.scenario).is_file():
         raise UserError(f"scenario file not found: {args.scenario}")
-    if args.eval_episodes < 1 or args.threads < 1 or args.eval_every < 0 or args.checkpoint_every < 0:
-        raise UserError("--eval-episodes and --threads must be >= 1; --eval-every, --checkpoint-every >= 0")
+    if args.eval_episodes is not None and args.eval_episodes < 1:
+        raise UserError("--eval-episodes must be >= 1")
+    if args.threads < 1 or args.eval_every < 0 or args.checkpoint_every < 0:
+        raise UserError("--threads must be >= 1; --eval-every, --checkpoint-every >= 0")
 
     from policies.train import TrainError, TrainSpec, train
 
@@ -150,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
         overrides=overrides,
         env_options=env_opts,
         eval_every=args.eval_every,
-        eval_episodes=args.eval_episodes,
+        eval_episodes=args.eval_episodes or 0,
         checkpoint_every=args.checkpoint_every,
         tensorboard=not args.no_tensorboard,
         progress=not args.quiet,

@@ -65,6 +65,22 @@ def test_same_seed_same_result_and_resume_matches_uninterrupted(tmp_path: Path) 
     assert steps == sorted(steps) and steps[-1] == 300
 
 
+def test_resume_keeps_the_runs_evaluation_and_checkpoint_schedule(tmp_path: Path) -> None:
+    """A resumed run evaluates and checkpoints as it was started to (not at the defaults of its new
+    --steps, 10 per run), unless given again."""
+    run = _train(tmp_path, "s", 200, "--no-tensorboard", "--eval-every", "100", "--checkpoint-every", "100")
+    schedule = json.loads((run / "run.json").read_text())["schedule"]
+    assert schedule == {"eval_every": 100, "eval_episodes": 2, "checkpoint_every": 100}
+    assert main(["train", "--resume", str(run), "--steps", "500", "--quiet", "--no-tensorboard"]) == 0
+    assert json.loads((run / "run.json").read_text())["schedule"] == schedule
+    assert [s for s, _ in read_metrics(run)["eval/return"]] == [100, 200, 300, 400, 500]
+    again = ["train", "--resume", str(run), "--steps", "600", "--quiet", "--no-tensorboard", "--eval-every", "50"]
+    assert main(again) == 0
+    assert [s for s, _ in read_metrics(run)["eval/return"]][-2:] == [550, 600]
+    bad = ["train", "--env", "toy:bandit", "--algo", "sac", "--eval-episodes", "0", "--out", str(tmp_path / "x")]
+    assert main(bad) == 2
+
+
 def test_ppo_resume_mid_rollout_is_exact(tmp_path: Path) -> None:
     def run(name: str, steps: int) -> Path:
         out = tmp_path / name
