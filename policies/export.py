@@ -57,7 +57,8 @@ def export_onnx(module: nn.Module, obs_dim: int, path: Path) -> None:
 def export_run(run_dir: Path, out: Path, checkpoint: str = "last") -> dict[str, Any]:
     """Write ``out`` (ONNX) and ``out.json`` (sidecar) from the run's checkpoint; returns the sidecar.
 
-    checkpoint: "last" (the end of training) or "best" (the run's best periodic evaluation).
+    checkpoint: "last" (the end of training), "best" (the run's best periodic evaluation) or an
+    evaluation's env step as digits (its kept weights, ``evals/``).
     """
     agent, meta = agent_from_run(Path(run_dir), checkpoint)
     out = Path(out)

@@ -47,6 +47,9 @@ from policies.config import load_config, to_toml
 
 CHECKPOINT = "checkpoint.pt"
 BEST = "best.pt"
+EVALS = "evals"
+"""Folder of the actor's weights at every periodic evaluation (``step_<N>.pt``, as best.pt), for
+choosing a checkpoint afterwards (:mod:`policies.checkpoint_select`), as SB3's CheckpointCallback keeps them."""
 CHECKPOINT_FORMAT = "swarm-checkpoint/1"
 SWARM_ENVS = ("p2d", "course3d")
 
@@ -135,6 +138,8 @@ class TrainSpec:
     resume: bool = False
     allow_test_map: bool = False
     """Train on a P2D test map (the paper's ten, the held-out ones) anyway; refused otherwise."""
+    keep_evals: bool = True
+    """Keep the actor's weights of every periodic evaluation in ``evals/step_<N>.pt`` (a few hundred kB each)."""
 
 
 def check_not_test_map(env: str, scenario: str | None) -> None:
@@ -265,13 +270,30 @@ def build_agent(algo: str, spec: SpaceSpec, num_envs: int, num_agents: int, cfg:
         raise TrainError(str(exc)) from None
 
 
+def eval_weights_path(run_dir: Path, step: int) -> Path:
+    """Where a run keeps the actor's weights of its evaluation at ``step`` (env steps)."""
+    return Path(run_dir) / EVALS / f"step_{int(step):09d}.pt"
+
+
+def eval_steps(run_dir: Path) -> list[int]:
+    """The env steps of the evaluations whose weights a run kept (:data:`EVALS`), ascending."""
+    out = []
+    for f in (Path(run_dir) / EVALS).glob("step_*.pt"):
+        try:
+            out.append(int(f.stem.removeprefix("step_")))
+        except ValueError:
+            continue
+    return sorted(out)
+
+
 def agent_from_run(run_dir: Path, which: str = "last") -> tuple[Any, dict[str, Any]]:
     """(agent with the checkpoint's weights, run.json metadata) of a run folder (for export/eval).
 
-    which: "last" (checkpoint.pt, the end of training) or "best" (best.pt, the best evaluation).
+    which: "last" (checkpoint.pt, the end of training), "best" (best.pt, the best evaluation) or
+    an evaluation's env step as digits ("600000": evals/step_000600000.pt).
     """
-    if which not in ("last", "best"):
-        raise TrainError(f"checkpoint must be 'last' or 'best', got {which!r}")
+    if which not in ("last", "best") and not which.isdigit():
+        raise TrainError(f"checkpoint must be 'last', 'best' or an evaluation's step, got {which!r}")
     from policies.config import build_config
 
     meta_path = run_dir / "run.json"
@@ -289,9 +311,16 @@ def agent_from_run(run_dir: Path, which: str = "last") -> tuple[Any, dict[str, A
         cfg = build_config(algo_module(meta["algo"]).Config, meta["config"], f"{meta_path}: config")
     except (ValueError, KeyError, TypeError) as exc:
         raise TrainError(f"{meta_path}: unreadable run metadata ({exc})") from None
-    path = run_dir / (CHECKPOINT if which == "last" else BEST)
+    if which in ("last", "best"):
+        path = run_dir / (CHECKPOINT if which == "last" else BEST)
+    else:
+        path = eval_weights_path(run_dir, int(which))
     if which == "best" and not path.is_file():
         raise TrainError(f"{run_dir}: no best.pt (it is written at the run's periodic evaluations)")
+    if which.isdigit() and not path.is_file():
+        kept = eval_steps(run_dir)
+        listed = ", ".join(map(str, kept[:12])) + (" ..." if len(kept) > 12 else "") if kept else "none"
+        raise TrainError(f"{run_dir}: no evaluation weights at step {int(which)} (kept: {listed})")
     ck = load_checkpoint(path)
     agent = build_agent(meta["algo"], spec, meta["num_envs"], meta["num_agents"], cfg, meta["seed"])
     try:
@@ -302,7 +331,7 @@ def agent_from_run(run_dir: Path, which: str = "last") -> tuple[Any, dict[str, A
     except (KeyError, RuntimeError, ValueError, TypeError) as exc:
         raise TrainError(f"{path}: does not fit the run's config ({str(exc)[:160]})") from None
     meta["checkpoint_step"] = ck["step"]
-    meta["checkpoint"] = which
+    meta["checkpoint"] = which if which in ("last", "best") else "eval"
     if "eval" in ck:
         meta["checkpoint_eval"] = ck["eval"]
     return agent, meta
@@ -323,9 +352,12 @@ def train(job: TrainSpec) -> dict[str, Any]:
     if job.resume:
         # a run killed while writing a checkpoint leaves its temp file (the checkpoint itself is whole:
         # save_checkpoint replaces it atomically)
-        for stale in (*out.glob(CHECKPOINT + ".tmp*"), *out.glob(BEST + ".tmp*")):
+        for stale in (*out.glob(CHECKPOINT + ".tmp*"), *out.glob(BEST + ".tmp*"), *out.glob(EVALS + "/*.tmp*")):
             stale.unlink(missing_ok=True)
         ck = load_checkpoint(out / CHECKPOINT)
+        for later in eval_steps(out):  # evaluations after the checkpoint are flown again
+            if later > ck["step"]:
+                eval_weights_path(out, later).unlink()
         meta = json.loads((out / "run.json").read_text())
         for k in ("env", "algo", "seed", "scenario"):
             setattr(job, k, meta[k])
@@ -504,15 +536,16 @@ def train(job: TrainSpec) -> dict[str, Any]:
             if step >= next_eval or step >= job.steps:
                 last_eval = evaluate(agent, eval_env, job.eval_episodes, seed=job.seed + 1_000_003)
                 logger.log(step, elapsed + time.perf_counter() - t0, last_eval)
+                # the actor only: what export and evaluation use (no replay buffer, no optimiser)
+                weights = {"format": CHECKPOINT_FORMAT, "algo": job.algo, "env_name": job.env,
+                           "spec": _spec_dict(spec), "step": step, "eval": last_eval,
+                           "actor": {k: v.detach().clone() for k, v in agent.export_module().state_dict().items()}}
+                if job.keep_evals:
+                    (out / EVALS).mkdir(exist_ok=True)
+                    save_checkpoint(eval_weights_path(out, step), weights)
                 if best_eval is None or eval_score(last_eval) > eval_score(best_eval):
                     best_eval = last_eval
-                    save_checkpoint(
-                        out / BEST,
-                        {"format": CHECKPOINT_FORMAT, "algo": job.algo, "env_name": job.env, "spec": _spec_dict(spec),
-                         "step": step, "eval": last_eval,
-                         # the actor only: what export and evaluation use (no replay buffer, no optimiser)
-                         "actor": {k: v.detach().clone() for k, v in agent.export_module().state_dict().items()}},
-                    )
+                    save_checkpoint(out / BEST, weights)
                 next_eval += eval_every
             if step >= next_ckpt or step >= job.steps:
                 checkpoint()

@@ -1,6 +1,6 @@
 """Ship a trained run as the repo's policy for its environment and algorithm, with its training record.
 
-    python scripts/ship_policy.py RUN_DIR [--checkpoint best|last] [--episodes 20]
+    python scripts/ship_policy.py RUN_DIR [--checkpoint best|last|STEP] [--episodes 20]
     python scripts/ship_policy.py --reevaluate policies/shipped/ENV/ALGO.onnx [--episodes K]
 
 Runs the project's own commands on the run folder that ``swarm train`` wrote: ``swarm export``
@@ -34,6 +34,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # run from a checkout without installing
+from swarmcli.export_cmd import checkpoint_choice  # noqa: E402 - after the path above
+
 SHIPPED = ROOT / "policies" / "shipped"
 CURVE_KEYS = ("eval/", "train/episode_return", "train/success_rate")
 PLATEAU_EVALS = 5  # evaluations compared in the README's convergence column
@@ -55,7 +57,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("run_dir", type=Path, nargs="?", help="a run folder written by 'swarm train'")
     p.add_argument("--table", action="store_true", help="only rewrite the README table from the records")
     p.add_argument("--reevaluate", type=Path, metavar="ONNX", help="evaluate a shipped policy again, update its record")
-    p.add_argument("--checkpoint", choices=("best", "last"), default="best", help="which weights (default best)")
+    p.add_argument("--checkpoint", type=checkpoint_choice, default="best", metavar="{best,last,STEP}",
+                   help="which weights (default best; STEP: an evaluation's kept weights, RUN_DIR/evals/)")  # fmt: skip
     p.add_argument("--episodes", type=int, help="evaluation episodes (default 20; --reevaluate: the record's)")
     p.add_argument("--dest", type=Path, default=SHIPPED, help="shipped-policy folder (default policies/shipped)")
     p.add_argument("--eval-scenario", metavar="FILE", default=None,

@@ -20,10 +20,19 @@ def add_parser(sub: Any) -> None:
     p.add_argument("run_dir", metavar="RUN_DIR", type=Path, help="a run folder written by 'swarm train'")
     p.add_argument("--out", metavar="FILE", type=Path, default=None, help="ONNX file (default RUN_DIR/policy.onnx)")
     p.add_argument(
-        "--checkpoint", choices=("last", "best"), default="last",
-        help="'last': the end of training (default); 'best': the run's best periodic evaluation (best.pt)",
+        "--checkpoint", type=checkpoint_choice, default="last", metavar="{last,best,STEP}",
+        help="'last': the end of training (default); 'best': the run's best periodic evaluation (best.pt); "
+        "STEP: the weights of the evaluation at that env step (RUN_DIR/evals/, 'swarm train' keeps them)",
     )
     p.set_defaults(func=run)
+
+
+def checkpoint_choice(value: str) -> str:
+    """argparse type of --checkpoint: 'last', 'best' or an evaluation's env step (digits, commas allowed)."""
+    v = value.replace(",", "").replace("_", "")
+    if v in ("last", "best") or v.isdigit():
+        return v
+    raise argparse.ArgumentTypeError(f"expected 'last', 'best' or an evaluation's env step, got {value!r}")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -74,6 +74,8 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument("--threads", metavar="T", type=int, default=1, help="torch threads (default 1)")
     p.add_argument("--no-tensorboard", action="store_true", help="write the CSV log only")
+    p.add_argument("--no-eval-weights", action="store_true",
+                   help="keep no weights of each evaluation in RUN/evals/ (best.pt is still kept)")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -157,6 +159,7 @@ def run(args: argparse.Namespace) -> int:
         eval_episodes=args.eval_episodes or 0,
         checkpoint_every=args.checkpoint_every,
         tensorboard=not args.no_tensorboard,
+        keep_evals=not args.no_eval_weights,
         progress=not args.quiet,
         threads=args.threads,
         resume=args.resume is not None,
