@@ -199,9 +199,15 @@ def evaluate_policy(act: Any, spec: SpaceSpec, env: Any, episodes: int, seed: in
     (continuous in [-1, 1]; discrete as indices). Any policy can be scored this way (ours, or a
     peer library's, as bench/time_to_success.py does). Swarm envs also give eval/success_rate and
     eval/collision_rate: the share of agents whose episode ended at their goal or in a collision.
+
+    With B > 1 copies each copy flies its share of the episodes (``(episodes + i) // B`` for copy i,
+    as SB3's evaluate_policy splits them) and its later episodes are ignored: counting the first
+    ``episodes`` to end, whichever copy they come from, would favour short ones (a swarm that crashed early).
     """
     obs = env.reset(seed=seed)
     b, n = obs.shape[:2]
+    target = [(episodes + i) // b for i in range(b)]
+    counted = [0] * b
     ret = np.zeros((b, n))
     length = np.zeros(b)
     returns: list[float] = []
@@ -216,6 +222,10 @@ def evaluate_policy(act: Any, spec: SpaceSpec, env: Any, episodes: int, seed: in
         ret += np.where(st.active, st.rewards, 0.0)
         length += 1
         for i in np.flatnonzero(copies_reset(st.terminated, st.truncated, st.active)):
+            if counted[i] >= target[i]:  # this copy flew its share
+                ret[i], length[i] = 0.0, 0
+                continue
+            counted[i] += 1
             flew = _flew(st.info, i, n)
             returns.append(float(ret[i][flew].mean()))
             lengths.append(float(length[i]))

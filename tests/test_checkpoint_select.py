@@ -7,12 +7,14 @@ import shutil
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
+from flightsim.envs.api import BatchStep, SpaceSpec
 from policies.checkpoint_select import periodic_candidates, select_checkpoint
 from policies.logger import read_metrics
-from policies.train import agent_from_run, eval_steps, eval_weights_path, evaluate, make_env
+from policies.train import agent_from_run, eval_steps, eval_weights_path, evaluate, evaluate_policy, make_env
 from swarmcli.main import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -114,3 +116,37 @@ def test_the_script_writes_selection_json(run: Path, capsys: pytest.CaptureFixtu
     assert select_main([str(tmp_path / "empty"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and "no kept evaluation weights" in err[1]
+
+
+class _TwoLengths:
+    """Two copies of one agent: copy 0's episodes last 1 step and earn 0, copy 1's last 5 and earn 1 in all."""
+
+    num_envs, num_agents = 2, 1
+
+    def __init__(self) -> None:
+        self.spec = SpaceSpec(env="toy", obs_dim=1, act_dim=1, discrete=False, n_choices=0,
+                              obs_names=("x",), act_names=("a",))  # fmt: skip
+        self.t = [0, 0]
+
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        self.t = [0, 0]
+        return np.zeros((2, 1, 1), dtype=np.float32)
+
+    def step(self, actions: np.ndarray) -> BatchStep:
+        self.t = [t + 1 for t in self.t]
+        done = np.array([[True], [self.t[1] == 5]])
+        rew = np.array([[0.0], [0.2]], dtype=np.float32)
+        if self.t[1] == 5:
+            self.t[1] = 0
+        return BatchStep(obs=np.zeros((2, 1, 1), dtype=np.float32), rewards=rew, terminated=done,
+                         truncated=np.zeros((2, 1), bool), active=np.ones((2, 1), bool), info={})  # fmt: skip
+
+
+def test_evaluation_over_copies_takes_each_copys_share() -> None:
+    """Four episodes over two copies: two of each (mean return 0.5, mean length 3), not the first four
+    to end (copy 0's four one-step episodes: 0 and 1)."""
+    env = _TwoLengths()
+    row = evaluate_policy(lambda obs: np.zeros((len(obs), 1)), env.spec, env, episodes=4, seed=0)
+    assert row["eval/return"] == pytest.approx(0.5) and row["eval/length"] == pytest.approx(3.0)
+    row = evaluate_policy(lambda obs: np.zeros((len(obs), 1)), env.spec, env, episodes=3, seed=0)
+    assert row["eval/return"] == pytest.approx(2 / 3)  # copy 1 flies (3 + 1) // 2 = 2 of them
