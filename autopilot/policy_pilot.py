@@ -24,7 +24,8 @@ ray hits              DISTANCE_SENSOR per ray: id = ray index, direction = quate
                       body x, distance cm -> m, max_distance = the ray range (the obs divisor)
 next checkpoint       the mission item MISSION_CURRENT names (downloaded with MISSION_REQUEST_LIST)
 traffic (a policy     ADSB_VEHICLE per other aircraft (:class:`autopilot.traffic.TrafficTable`:
-with uses_traffic)    moved on along its velocity to the decision's time; 2 s without a report: gone)
+with traffic slots    moved on along its velocity to the decision's time; 2 s without a report: gone)
+or uses_traffic)
 ===================== ======================================================================
 
 The checkpoint comes from the vehicle's current mission item, so any ground station that uploads
@@ -88,6 +89,7 @@ from flightsim.policy_io import (  # noqa: E402
     observation_names,
     ray_hits_body_m,
     traffic_in_heading_frame,
+    traffic_slots_of,
 )
 from flightsim.presets import COURSE3D_PRESET, load_sections  # noqa: E402
 
@@ -122,15 +124,15 @@ _ATT_ONLY_MASK = _ATT_THRUST_MASK | M.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
 # --- what the policy is and which spec it must fit ------------------------------------------------
 
 
-def course3d_spec(n_rays: int = 15, discrete: bool = False) -> dict[str, Any]:
+def course3d_spec(n_rays: int = 15, discrete: bool = False, traffic_slots: int = 0) -> dict[str, Any]:
     """Course3D's SpaceSpec fields (as :attr:`flightsim.envs.course3d.Course3DCore.spec`), without the env."""
     return {
         "env": "course3d",
-        "obs_dim": obs_dim(n_rays),
+        "obs_dim": obs_dim(n_rays, traffic_slots),
         "act_dim": 2,
         "discrete": bool(discrete),
         "n_choices": 3 if discrete else 0,
-        "obs_names": list(observation_names(n_rays)),
+        "obs_names": list(observation_names(n_rays, traffic_slots)),
         "act_names": list(ACTION_NAMES),
     }
 
@@ -276,19 +278,26 @@ class Telemetry:
 
 
 def observation_from_telemetry(
-    tel: Telemetry, checkpoint_ned_m: FloatArray, config: ObservationConfig | None = None
+    tel: Telemetry,
+    checkpoint_ned_m: FloatArray,
+    config: ObservationConfig | None = None,
+    traffic_ned: tuple[FloatArray, FloatArray] | None = None,
 ) -> NDArray[np.float32]:
     """(obs_dim,) Course3D observation from telemetry: the shared builder on the MAVLink readings.
 
     The ray divisor is the sensors' max_distance when config leaves the default (Course3D sets it
     from the scenario's ray range, which is what DISTANCE_SENSOR.max_distance carries).
+    traffic_ned: (positions (J, 3) NED m, velocities (J, 3) NED m/s) of the aircraft heard of, for
+    an observation with traffic slots (:meth:`autopilot.traffic.TrafficTable.states_ned`).
     """
     assert tel.pos_ned_m is not None and tel.vel_ned_m_s is not None and tel.euler_rad is not None
     cfg = config if config is not None else ObservationConfig()
     hits = ray_hits_body_m(tel.ray_dist_m, tel.ray_dirs_body)
+    tp, tv = traffic_ned if traffic_ned is not None else (None, None)
     return build_observations(
-        tel.vel_ned_m_s, tel.pos_ned_m, tel.euler_rad, np.asarray(checkpoint_ned_m, float), hits, cfg, np.float32
-    )
+        tel.vel_ned_m_s, tel.pos_ned_m, tel.euler_rad, np.asarray(checkpoint_ned_m, float), hits, cfg, np.float32,
+        traffic_pos_ned_m=None if tp is None else tp[None], traffic_vel_ned_m_s=None if tv is None else tv[None],
+    )  # fmt: skip
 
 
 # --- the pilot ---------------------------------------------------------------------------------------
@@ -382,7 +391,7 @@ class PolicyPilot:
 
     def _request_streams(self) -> None:
         interval_us = 1e6 / self.cfg.decision_hz
-        traffic = (M.MAVLINK_MSG_ID_ADSB_VEHICLE,) if getattr(self.policy, "uses_traffic", False) else ()
+        traffic = (M.MAVLINK_MSG_ID_ADSB_VEHICLE,) if self._hears_traffic() else ()
         for mid in (*_STREAMS, *traffic):
             self._command(M.MAV_CMD_SET_MESSAGE_INTERVAL, mid, interval_us)
         self._command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
@@ -577,7 +586,7 @@ class PolicyPilot:
         obs_cfg = cfg.observation
         if tel.ray_range_m is not None and obs_cfg.ray_range_m != tel.ray_range_m:
             obs_cfg = dataclasses.replace(obs_cfg, ray_range_m=tel.ray_range_m)
-        obs = observation_from_telemetry(tel, cp, obs_cfg)
+        obs = observation_from_telemetry(tel, cp, obs_cfg, self._traffic_ned() if obs_cfg.traffic_slots else None)
         # a pilot that flies around the other aircraft (the scripted one) gets what ADS-B In heard
         policy: Any = self.policy
         tr = {"traffic": self._traffic()} if getattr(policy, "uses_traffic", False) else {}
@@ -595,12 +604,21 @@ class PolicyPilot:
         self._next_decision_s = max(self._next_decision_s + dt, tel.time_s + 0.5 * dt)
         self._send_setpoint(now)
 
+    def _hears_traffic(self) -> bool:
+        """Whether the policy needs ADSB_VEHICLE: its observation has traffic slots, or it flies around traffic."""
+        return self.cfg.observation.traffic_slots > 0 or bool(getattr(self.policy, "uses_traffic", False))
+
+    def _traffic_ned(self) -> tuple[FloatArray, FloatArray]:
+        """(positions (J, 3) NED m, velocities (J, 3) NED m/s) of the aircraft heard of, at the telemetry's time."""
+        tel = self.tel
+        amsl = M.MAV_FRAME_GLOBAL  # ADSB_VEHICLE's geometric altitude: above mean sea level
+        return tel.traffic.states_ned(tel.time_s, lambda lat, lon, alt: self._item_ned(lat, lon, alt, amsl))
+
     def _traffic(self) -> FloatArray:
         """(1, K, 6) the aircraft heard of, in this UAV's heading frame (:func:`traffic_in_heading_frame`)."""
         tel = self.tel
         assert tel.pos_ned_m is not None and tel.euler_rad is not None
-        amsl = M.MAV_FRAME_GLOBAL  # ADSB_VEHICLE's geometric altitude: above mean sea level
-        pos, vel = tel.traffic.states_ned(tel.time_s, lambda lat, lon, alt: self._item_ned(lat, lon, alt, amsl))
+        pos, vel = self._traffic_ned()
         return traffic_in_heading_frame(tel.pos_ned_m[None], tel.euler_rad[None], pos[None], vel[None])
 
     def _send_setpoint(self, now: float) -> None:
@@ -640,9 +658,12 @@ def make_pilots(
     A policy with a memory (one that has ``fork(uav)``, as the scripted
     :class:`flightsim.avoidance.AvoidancePilot`) gives each vehicle its own fork, told the vehicle's
     fleet index (per-UAV state such as the scripted pilot's scan phase follows it, as in-process):
-    the pilots call it one vehicle at a time.
+    the pilots call it one vehicle at a time. A policy whose observation names hold traffic slots
+    (``nbr{i}_seen``) gets that many, built from ADSB_VEHICLE.
     """
     cmd, obs = load_preset_configs(preset, ray_range_m)
+    spec = getattr(policy, "spec", None)
+    obs = dataclasses.replace(obs, traffic_slots=traffic_slots_of((spec or {}).get("obs_names") or ()))
     fork = getattr(policy, "fork", None)
     return [
         PolicyPilot(

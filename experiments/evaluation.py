@@ -241,9 +241,13 @@ def _course3d_runner(
     scn: Any, policy: Policy, count: int | None, episode_limit_s: float | None
 ) -> Callable[[int], EpisodeRecord]:
     from flightsim.envs.course3d import Course3DCore, episode_outcomes
+    from flightsim.policy_io import traffic_slots_of
 
     spec = _spec_of(policy)
-    core = Course3DCore(scn, count=count, discrete=bool(spec.get("discrete", False)), episode_limit_s=episode_limit_s)
+    # a policy that observes traffic flies the env with as many traffic slots as its observation names
+    slots = traffic_slots_of(spec.get("obs_names") or ())
+    core = Course3DCore(scn, count=count, discrete=bool(spec.get("discrete", False)), episode_limit_s=episode_limit_s,
+                        traffic_slots=slots)  # fmt: skip
     _check_policy(policy, core.spec, scn.name)
     # a pilot that flies around the other aircraft gets them as ADS-B In would: every other UAV in the air
     traffic_aware = bool(getattr(policy, "uses_traffic", False))

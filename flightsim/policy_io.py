@@ -15,7 +15,18 @@ index  name              meaning
 3-5    cp_rel_{x,y,z}    (next checkpoint - UAV position) / rel_pos_scale_m
 6-8    cp_dir_{x,y,z}    unit vector from the UAV to the next checkpoint (zeros when on top of it)
 9-...  ray{k}_{x,y,z}    ray k's hit vector (origin to hit, or to the ray's end) / ray_range_m
+...    nbr{i}_...        with ``traffic_slots = K > 0`` (not in the paper): K slots of 7 for the K
+                         nearest other aircraft within ``traffic_range_m`` (traffic, as ADS-B In
+                         reports it), nearest first: ``nbr{i}_{x,y,z}`` its position minus ours /
+                         traffic_range_m, ``nbr{i}_{vx,vy,vz}`` its ground velocity minus ours /
+                         (2 velocity_scale_m_s), ``nbr{i}_seen`` 1 (an empty slot is all 0)
 ====== ================= ===========================================================================
+
+Traffic. The 15 rays rarely see another UAV (an airframe box of ~3 m between rays 35 deg apart), so
+a policy of the paper's observation is blind to the swarm until a collision; most of the shipped
+Course3D policies' collisions are mid-air pairs. The traffic slots give the policy what the
+scripted avoidance pilot flies around (:mod:`flightsim.avoidance`) and what a PX4 vehicle's ADS-B
+In receiver forwards (ADSB_VEHICLE, :mod:`autopilot.traffic`).
 
 Frame choice. The default ``"heading"`` frame has x along the nose projected on the horizontal
 plane, y to the right (horizontal), z down: NED turned by the yaw angle only. Compared with NED it
@@ -44,6 +55,7 @@ SET_ATTITUDE_TARGET (:meth:`AttitudeSetpoints.quaternion_wxyz`, :meth:`AttitudeS
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -82,25 +94,88 @@ class ObservationConfig:
     """Ray-vector divisor, m: the rays' maximum range (the paper's 250), so every ray vector has norm <= 1."""
     clip: float = 4.0
     """Every scaled component is clipped to [-clip, clip] (bounds of the observation space)."""
+    traffic_slots: int = 0
+    """K: observe the K nearest other aircraft within traffic_range_m, 7 values each (see the module
+    docstring); 0: the paper's observation."""
+    traffic_range_m: float = 150.0
+    """Range of the traffic slots, m, and their position divisor: 6 s of closing at the Aerosonde's
+    cruise speed, head on."""
 
     def __post_init__(self) -> None:
         if self.frame not in ("heading", "body"):
             raise ValueError(f"frame must be 'heading' or 'body', got {self.frame!r}")
-        for name in ("velocity_scale_m_s", "rel_pos_scale_m", "ray_range_m", "clip"):
+        for name in ("velocity_scale_m_s", "rel_pos_scale_m", "ray_range_m", "clip", "traffic_range_m"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if isinstance(self.traffic_slots, bool) or not isinstance(self.traffic_slots, int) or self.traffic_slots < 0:
+            raise ValueError(f"traffic_slots must be an integer >= 0, got {self.traffic_slots!r}")
 
 
-def obs_dim(n_rays: int = N_RAYS_PAPER) -> int:
-    """Length of one UAV's observation for ``n_rays`` rays (54 for 15)."""
-    return 9 + 3 * n_rays
+TRAFFIC_WIDTH = 7
+"""Values per traffic slot: relative position (3), relative velocity (3), seen (1)."""
 
 
-def observation_names(n_rays: int = N_RAYS_PAPER) -> tuple[str, ...]:
-    """Names of the ``obs_dim(n_rays)`` components in order (axes x, y, z of the observation frame)."""
+def obs_dim(n_rays: int = N_RAYS_PAPER, traffic_slots: int = 0) -> int:
+    """Length of one UAV's observation for ``n_rays`` rays and K traffic slots (54 for 15 and none)."""
+    return 9 + 3 * n_rays + TRAFFIC_WIDTH * traffic_slots
+
+
+def observation_names(n_rays: int = N_RAYS_PAPER, traffic_slots: int = 0) -> tuple[str, ...]:
+    """Names of the ``obs_dim(n_rays, traffic_slots)`` components in order (axes x, y, z of the observation frame)."""
     names = [f"{group}_{axis}" for group in ("vel", "cp_rel", "cp_dir") for axis in "xyz"]
     names += [f"ray{k:02d}_{axis}" for k in range(n_rays) for axis in "xyz"]
+    names += [f"nbr{i}_{c}" for i in range(traffic_slots) for c in ("x", "y", "z", "vx", "vy", "vz", "seen")]
     return tuple(names)
+
+
+def traffic_slots_of(obs_names: Sequence[str]) -> int:
+    """K of observation names (a policy's spec): how many ``nbr{i}_seen`` they hold."""
+    return sum(1 for x in obs_names if x.startswith("nbr") and x.endswith("_seen"))
+
+
+def traffic_observation(
+    pos_ned_m: ArrayLike,
+    vel_ned_m_s: ArrayLike,
+    euler_rad: ArrayLike,
+    traffic_pos_ned_m: ArrayLike,
+    traffic_vel_ned_m_s: ArrayLike,
+    config: ObservationConfig,
+) -> FloatArray:
+    """(M, 7 K) the traffic slots of M UAVs (K = config.traffic_slots), nearest first.
+
+    pos_ned_m, vel_ned_m_s, euler_rad: (M, 3) the UAVs' positions (NED m), ground velocities (NED
+    m/s) and roll, pitch, yaw (rad). traffic_pos_ned_m, traffic_vel_ned_m_s: (M, J, 3) the J aircraft
+    each UAV knows of, NED m and m/s; NaN rows (and aircraft beyond traffic_range_m) are empty. A slot:
+    the aircraft's position minus the UAV's over traffic_range_m, its velocity minus the UAV's over
+    twice velocity_scale_m_s, both in the observation frame, then 1; empty slots are all 0. Equal
+    distances keep the aircraft's order.
+    """
+    cfg = config
+    k = cfg.traffic_slots
+    pos = np.asarray(pos_ned_m, dtype=float).reshape(-1, 3)
+    m = len(pos)
+    out = np.zeros((m, k, TRAFFIC_WIDTH))
+    tp = np.asarray(traffic_pos_ned_m, dtype=float).reshape(m, -1, 3)
+    if k == 0 or tp.shape[1] == 0:
+        return out.reshape(m, k * TRAFFIC_WIDTH)
+    tv = np.asarray(traffic_vel_ned_m_s, dtype=float).reshape(m, -1, 3)
+    rel = tp - pos[:, None, :]
+    with np.errstate(invalid="ignore"):
+        d = np.sqrt(np.einsum("mjc,mjc->mj", rel, rel))
+        seen = np.isfinite(d) & (d <= cfg.traffic_range_m) & np.isfinite(tv).all(axis=-1)
+    order = np.argsort(np.where(seen, d, np.inf), axis=1, kind="stable")[:, :k]  # (M, min(J, K))
+    j = order.shape[1]
+    rows = np.arange(m)[:, None]
+    sel = seen[rows, order]
+    r_no = rotation_ned_from_obs(np.asarray(euler_rad, dtype=float).reshape(m, 3), cfg.frame)
+    rel_o = np.einsum("mji,mkj->mki", r_no, np.where(sel[..., None], rel[rows, order], 0.0))
+    dv = tv[rows, order] - np.asarray(vel_ned_m_s, dtype=float).reshape(m, 1, 3)
+    vel_o = np.einsum("mji,mkj->mki", r_no, np.where(sel[..., None], dv, 0.0))
+    out[:, :j, 0:3] = rel_o / cfg.traffic_range_m
+    out[:, :j, 3:6] = vel_o / (2.0 * cfg.velocity_scale_m_s)
+    out[:, :j, 6] = sel
+    np.clip(out, -cfg.clip, cfg.clip, out=out)
+    return out.reshape(m, k * TRAFFIC_WIDTH)
 
 
 def rotation_ned_from_obs(euler_rad: ArrayLike, frame: ObsFrame = "heading") -> FloatArray:
@@ -177,15 +252,21 @@ def build_observations(
     ray_hit_body_m: ArrayLike,
     config: ObservationConfig | None = None,
     dtype: type[np.floating] = np.float32,
+    traffic_pos_ned_m: ArrayLike | None = None,
+    traffic_vel_ned_m_s: ArrayLike | None = None,
 ) -> NDArray[np.floating]:
-    """Observations (..., 9 + 3 R) for UAVs (...,) from plain inputs.
+    """Observations (..., 9 + 3 R + 7 K) for UAVs (...,) from plain inputs.
 
     vel_ned_m_s: (..., 3) ground velocity, NED m/s. pos_ned_m: (..., 3) position, NED m.
     euler_rad: (..., 3) roll, pitch, yaw, rad (Z-Y-X). checkpoint_ned_m: (..., 3) the next
     checkpoint's centre, NED m. ray_hit_body_m: (..., R, 3) ray hit vectors in the body frame, m
-    (see :func:`ray_hits_body_m`). Returns values scaled and clipped as :class:`ObservationConfig` says.
+    (see :func:`ray_hits_body_m`). traffic_pos_ned_m, traffic_vel_ned_m_s: (..., J, 3) the aircraft
+    each UAV knows of (NaN rows: none), needed when config.traffic_slots = K > 0
+    (:func:`traffic_observation`). Returns values scaled and clipped as :class:`ObservationConfig` says.
     """
     cfg = config if config is not None else ObservationConfig()
+    if cfg.traffic_slots and (traffic_pos_ned_m is None or traffic_vel_ned_m_s is None):
+        raise ValueError(f"{cfg.traffic_slots} traffic slots need the traffic (positions and velocities)")
     vel = np.asarray(vel_ned_m_s, dtype=float)
     rel_ned = np.asarray(checkpoint_ned_m, dtype=float) - np.asarray(pos_ned_m, dtype=float)
     rays = np.asarray(ray_hit_body_m, dtype=float)
@@ -211,6 +292,13 @@ def build_observations(
         axis=-1,
     )
     np.clip(out, -cfg.clip, cfg.clip, out=out)
+    if cfg.traffic_slots:
+        m = int(np.prod(lead, dtype=np.int64))
+        tp = np.asarray(traffic_pos_ned_m, dtype=float).reshape(m, -1, 3)
+        tv = np.asarray(traffic_vel_ned_m_s, dtype=float).reshape(m, -1, 3)
+        tr = traffic_observation(np.asarray(pos_ned_m, dtype=float).reshape(m, 3), vel.reshape(m, 3), e.reshape(m, 3),
+                                 tp, tv, cfg)  # fmt: skip
+        out = np.concatenate([out, tr.reshape(*lead, -1)], axis=-1)
     return out.astype(dtype, copy=False)
 
 
@@ -396,12 +484,15 @@ __all__ = [
     "G_M_S2",
     "N_RAYS_PAPER",
     "OBS_DIM_PAPER",
+    "TRAFFIC_WIDTH",
     "AttitudeCommander",
     "AttitudeSetpoints",
     "CommandConfig",
     "ObservationConfig",
     "build_observations",
     "traffic_in_heading_frame",
+    "traffic_observation",
+    "traffic_slots_of",
     "coordinated_bank_rad",
     "discrete_to_command",
     "max_yaw_rate_rad_s",

@@ -100,6 +100,7 @@ def add_parser(sub: Any) -> None:
 def _load_policy(arg: str, scn: Any) -> tuple[Any, str, bool]:
     """(policy, name, discrete) for --policy, every problem as a UserError."""
     from autopilot.policy_pilot import course3d_spec, load_onnx_policy
+    from flightsim.policy_io import traffic_slots_of
 
     if arg == "scripted":
         from flightsim.avoidance import AvoidancePilot
@@ -114,7 +115,7 @@ def _load_policy(arg: str, scn: Any) -> tuple[Any, str, bool]:
     try:
         pol = load_onnx_policy(path)
         discrete = bool(pol.spec.get("discrete", False))
-        pol.check(course3d_spec(n_rays, discrete))
+        pol.check(course3d_spec(n_rays, discrete, traffic_slots_of(pol.spec.get("obs_names") or ())))
     except (PolicyFileError, PolicySpecError) as exc:
         raise UserError(f"--policy: {exc}") from None
     return pol, str(pol.meta.get("algo", "policy")), discrete

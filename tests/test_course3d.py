@@ -411,3 +411,46 @@ def test_a_swarm_takes_a_new_course_only_with_the_same_rays_and_rates() -> None:
     rays = other.model_copy(update={"sensors": other.sensors.model_copy(update={"rays": three})})
     with pytest.raises(ValueError, match="must keep the ray layout"):
         swarm.reset(scenario=rays)
+
+
+# --- traffic slots --------------------------------------------------------------------------------
+
+
+def test_traffic_slots_observe_the_other_uavs_and_charge_near_misses_below_their_distance() -> None:
+    """Four UAVs abreast heading north at 0 / 12 / 60 / 400 m east, zero actions: the traffic slots hold
+    the others in range nearest first; the only reward difference to the blind env is the UAV near-miss
+    penalty of the two 12 m apart (the third is 48 m from its nearest, beyond 20 m)."""
+    scn = corridor(east_m=(0.0, 12.0, 60.0, 400.0))
+    blind = Course3DCore(scn, preset=PAPER, seed=1)
+    seeing = Course3DCore(scn, preset=PAPER, seed=1, traffic_slots=2)
+    assert seeing.spec.obs_dim == 54 + 14 and seeing.spec.obs_names[-1] == "nbr1_seen"
+    o_blind, o = blind.reset(seed=1), seeing.reset(seed=1)
+    np.testing.assert_array_equal(o[:, :54], o_blind)
+    slots = o[:, 54:].reshape(4, 2, 7)
+    # heading north, level: x north, y east; UAV 0 sees UAV 1 12 m right, then UAV 2 60 m right
+    np.testing.assert_allclose(slots[0, :, :3], [[0, 12 / 150, 0], [0, 60 / 150, 0]], atol=2e-3)
+    np.testing.assert_allclose(slots[1, :, :3], [[0, -12 / 150, 0], [0, 48 / 150, 0]], atol=2e-3)
+    np.testing.assert_array_equal(slots[:3, :, 6], 1.0)
+    np.testing.assert_array_equal(slots[3], 0.0)  # 340 m from the nearest: nobody in range
+    k, d_max = PAPER.reward.near_miss_scale_m, PAPER.reward.near_miss_uav_distance_m
+    for _ in range(5):
+        _, r_blind, *_ = blind.step(np.zeros((4, 2)))
+        _, r, *_ = seeing.step(np.zeros((4, 2)))
+        p = seeing.last_step.truth.pos_ned_m
+        d01 = float(np.linalg.norm(p[0] - p[1]))
+        assert 10.0 < d01 < 14.0
+        expected = np.array([k * (1 / d01 - 1 / d_max)] * 2 + [0.0, 0.0])
+        np.testing.assert_allclose(r_blind - r, expected, rtol=1e-9, atol=1e-12)
+
+
+def test_a_crashed_uav_leaves_the_traffic() -> None:
+    wall = {"shape": "box", "center_ned_m": [60.0, 40.0, -100.0], "size_m": [10.0, 20.0, 60.0]}
+    core = Course3DCore(corridor([wall], east_m=(0.0, 40.0)), preset=PAPER, traffic_slots=1)
+    obs = core.reset()
+    assert obs[0, 54 + 6] == 1.0 and obs[0, 54 + 1] == pytest.approx(40 / 150, abs=2e-3)
+    for _ in range(60):
+        obs, *_ = core.step(np.zeros((2, 2)))
+        if not core.last_step.truth.alive[1]:
+            break
+    assert not core.last_step.truth.alive[1] and core.last_step.truth.alive[0]
+    np.testing.assert_array_equal(obs[0, 54:], 0.0)

@@ -181,6 +181,46 @@ def test_the_pilots_traffic_from_adsb_equals_the_in_process_traffic() -> None:
     np.testing.assert_allclose(got[0], expected[0, 1:], atol=0.05)
 
 
+def test_a_policy_with_traffic_slots_observes_adsb_as_the_env_observes_the_swarm(tmp_path: Path) -> None:
+    """A policy file whose spec has 3 traffic slots: swarm fly's check takes it, make_pilots gives its
+    pilots 3 slots and ADSB_VEHICLE, and a pilot's observation from the wire's traffic (its own pose
+    and velocity from telemetry) is the Course3D env's within the wire's resolution."""
+    from autopilot.policy_pilot import make_pilots, observation_from_telemetry
+    from autopilot.telemetry import adsb_vehicles
+    from autopilot.traffic import TrafficReport
+    from autopilot.vehicle import Vehicle
+    from deploy.onnx_policy import load_policy
+    from flightsim.envs.course3d import Course3DCore
+    from flightsim.scenario import load_scenario
+    from swarmcli.fly_cmd import _load_policy
+
+    core = Course3DCore(count=4, seed=5, traffic_slots=3)
+    path = write_tiny_policy(tmp_path / "t.onnx", core.obs_dim, dict(core.spec.__dict__))
+    policy, _, _ = _load_policy(str(path), load_scenario(ROOT / "scenarios" / "course3d.toml"))
+    assert isinstance(policy, type(load_policy(path)))
+    for _ in range(20):
+        core.step(np.array([[0.6, 0.3], [-0.4, -0.2], [0.0, 0.5], [0.2, 0.0]]))
+    t = core.last_step.truth
+    pilot = make_pilots(policy, 1, origin=core.scenario.origin, ray_range_m=core.scenario.sensors.rays.range_m)[0]
+    assert pilot.cfg.observation.traffic_slots == 3 and pilot._hears_traffic()
+    enc, dec = M.MAVLink(None, 1, 1), M.MAVLink(None, 255, 190)
+    v = Vehicle(0, core.scenario.origin, np.zeros(3), 0.0, 0.0)
+    v.traffic = [TrafficReport(j + 1, t.pos_ned_m[j], t.vel_ned_m_s[j]) for j in range(1, 4)]
+    att = M.MAVLink_attitude_message(2000, *t.euler_rad[0], 0.0, 0.0, 0.0)
+    pos = M.MAVLink_local_position_ned_message(2000, *t.pos_ned_m[0], *t.vel_ned_m_s[0])
+    for m in [att, pos, *adsb_vehicles(v)]:
+        pilot.tel.update(dec.parse_buffer(m.pack(enc))[0], 0.0)
+    pilot.tel.ray_dist_m[:] = core.last_step.rays.distance_m[0]
+    pilot.tel.ray_dirs_body[:] = core.dirs_body
+    cp, _ = core.course.target()
+    obs = observation_from_telemetry(pilot.tel, cp[0], pilot.cfg.observation, pilot._traffic_ned())
+    assert obs.shape == (75,)
+    assert core.obs[0, 54 + 6 :: 7].tolist() == [1.0, 1.0, 1.0]  # all three in range: the comparison means something
+    # 1e-7 deg (~1 cm), mm, cm/s and a cdeg track: ~0.05 m and m/s, over 150 m and 60 m/s
+    np.testing.assert_allclose(obs[54:], core.obs[0, 54:], atol=2e-3)
+    np.testing.assert_allclose(obs[:54], core.obs[0, :54], atol=2e-3)
+
+
 def _pilot_on_udp(speed_gains: Any, port: int) -> tuple[Any, Any]:
     """A PolicyPilot (zero action) whose setpoints go out over real UDP to a pymavlink listener on port."""
     from autopilot.policy_pilot import PilotConfig, PolicyPilot

@@ -22,6 +22,8 @@ from flightsim.policy_io import (
     observation_names,
     ray_directions_body,
     ray_hits_body_m,
+    traffic_observation,
+    traffic_slots_of,
 )
 from flightsim.rays import RayLayout
 
@@ -237,3 +239,47 @@ def test_policy_autopilot_reads_the_preset_as_training_does(tmp_path: Path) -> N
         PresetError, match=r"bad.toml: command.bank_limt_deg: unknown key \(did you mean 'bank_limit_deg'"
     ):
         load_preset_configs(bad)
+
+
+# --- traffic slots ----------------------------------------------------------------------------------
+
+
+def test_traffic_slots_are_the_nearest_aircraft_in_range_in_the_heading_frame() -> None:
+    """A UAV heading east (yaw 90 deg) at 23 m/s; aircraft 30 m east (ahead), 50 m north (left), 200 m away
+    (out of range), and a NaN row: slots nearest first, empty ones zero."""
+    cfg = ObservationConfig(traffic_slots=3, traffic_range_m=150.0, velocity_scale_m_s=30.0)
+    pos = np.array([[100.0, 200.0, -120.0]])
+    vel = np.array([[0.0, 23.0, 0.0]])
+    euler = np.radians([[0.0, 0.0, 90.0]])
+    tp = np.array([[[150.0, 200.0, -120.0], [100.0, 230.0, -110.0], [100.0, 400.0, -120.0], [np.nan] * 3]])
+    tv = np.array([[[23.0, 0.0, 0.0], [0.0, 23.0, 0.0], [0.0, 0.0, 0.0], [np.nan] * 3]])
+    got = traffic_observation(pos, vel, euler, tp, tv, cfg).reshape(3, 7)
+    # slot 0: the second aircraft (the nearer), 30 m east (ahead) and 10 m below (z down: +10), at our velocity
+    np.testing.assert_allclose(got[0], [30.0 / 150.0, 0.0, 10.0 / 150.0, 0.0, 0.0, 0.0, 1.0], atol=1e-12)
+    # slot 1: the first, 50 m north = 50 m to the left (y = -50); flying north at 23 against our east: relative
+    # velocity (23, -23) NED = (-23 forward, -23 right) in the frame
+    np.testing.assert_allclose(got[1], [0.0, -50.0 / 150.0, 0.0, -23.0 / 60.0, -23.0 / 60.0, 0.0, 1.0], atol=1e-12)
+    np.testing.assert_array_equal(got[2], np.zeros(7))  # 200 m away: beyond the range, and the NaN row
+    assert traffic_observation(pos, vel, euler, tp[:, :0], tv[:, :0], cfg).shape == (1, 21)
+
+
+def test_traffic_slots_extend_the_observation_and_its_names() -> None:
+    assert obs_dim(15, 3) == 54 + 21 and len(observation_names(15, 3)) == 75
+    names = observation_names(15, 2)
+    assert names[:54] == observation_names() and names[54:61] == tuple(
+        f"nbr0_{c}" for c in ("x", "y", "z", "vx", "vy", "vz", "seen")
+    )
+    assert traffic_slots_of(names) == 2 and traffic_slots_of(observation_names()) == 0
+    cfg = ObservationConfig(traffic_slots=2)
+    args = (np.array([23.0, 0, 0]), np.array([0.0, 0, -100]), np.zeros(3), np.array([100.0, 0, -100]),
+            np.zeros((15, 3)), cfg)  # fmt: skip
+    with pytest.raises(ValueError, match="traffic"):
+        build_observations(*args)
+    tp, tv = np.array([[40.0, 0.0, -100.0]]), np.zeros((1, 3))
+    full = build_observations(*args, traffic_pos_ned_m=tp, traffic_vel_ned_m_s=tv)
+    assert full.shape == (68,) and full.dtype == np.float32
+    np.testing.assert_array_equal(full[:54], build_observations(*args[:5], ObservationConfig()))
+    np.testing.assert_allclose(full[54:], [40 / 150, 0, 0, -23 / 60, 0, 0, 1] + [0] * 7, atol=1e-7)
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="traffic_slots"):
+            ObservationConfig(traffic_slots=bad)  # type: ignore[arg-type]

@@ -4,13 +4,15 @@ Each agent ``uav{i}`` is one fixed-wing UAV of a :class:`~flightsim.swarm.Swarm`
 step (one control period, 0.1 s at the default 10 Hz) an agent sends (yaw_cmd, pitch_cmd);
 :class:`~flightsim.policy_io.AttitudeCommander` turns them into roll/pitch/airspeed setpoints that
 an :class:`~flightsim.control.AttitudeSpeedHold` per UAV tracks at the physics rate (120 Hz). The
-observation is :func:`~flightsim.policy_io.build_observations` (54 values for 15 rays).
+observation is :func:`~flightsim.policy_io.build_observations` (54 values for 15 rays; with
+``traffic_slots = K``, 7 more for each of the K nearest other UAVs within the preset's range).
 
 Rewards (values in ``presets/course3d.toml``, see :class:`RewardConfig`): + per checkpoint and
-for the goal, -1 on a collision, a 1/d near-miss penalty from the closest ray hit, a time penalty
-every step, -0.5 on a checkpoint timeout, and an optional potential-based progress term per metre
-gained towards the next checkpoint (the paper's sparse terms alone leave a random policy without a
-gradient over the 300-400 m between checkpoints).
+for the goal, -1 on a collision, a 1/d near-miss penalty from the closest ray hit (and, with
+traffic slots, from the nearest other UAV), a time penalty every step, -0.5 on a checkpoint
+timeout, and an optional potential-based progress term per metre gained towards the next
+checkpoint (the paper's sparse terms alone leave a random policy without a gradient over the
+300-400 m between checkpoints).
 
 An agent ends when it reaches its goal, crashes or leaves the world (``terminated``), or when its
 next checkpoint times out or the episode limit is reached (``truncated``: both are time limits the
@@ -29,7 +31,9 @@ fly the scenario file, the default; 'procedural': a new course from :mod:`flight
 every reset, the scenario serving as the template of fleet, sensors, timing and altitude layers;
 batched copies draw their own, and held-out test seeds are never drawn) and ``world_params`` (the
 generator's parameters: a preset path or :class:`~flightsim.course_gen.CourseGenParams`; default
-``presets/course3d_worlds.toml``). A procedural reset cost 0.054 s of CPU against 0.019 s for a
+``presets/course3d_worlds.toml``), ``traffic_slots`` (K: observe the K nearest other UAVs still
+flying, as ADS-B In would report them; default the preset's ``observation.traffic_slots``, 0: the
+paper's observation). A procedural reset cost 0.054 s of CPU against 0.019 s for a
 scenario reset (which rebuilds the aircraft too) and 2.9 ms a step: 0.7 % of a 2500-step episode
 (``bench/course3d_reset.py``), so every reset draws a new course rather than cycling a pool.
 
@@ -60,12 +64,14 @@ from flightsim.episode import Outcome
 from flightsim.hold_bank import AttitudeSpeedHolds
 from flightsim.policy_io import (
     ACTION_NAMES,
+    TRAFFIC_WIDTH,
     AttitudeCommander,
     CommandConfig,
     ObservationConfig,
     discrete_to_command,
     obs_dim,
     observation_names,
+    traffic_observation,
 )
 from flightsim.presets import COURSE3D_PRESET, PresetError, load_sections
 from flightsim.rays import HIT_NONE
@@ -131,10 +137,16 @@ class RewardConfig:
     progress_per_m: float = 0.005
     """Reward per metre the distance to the next checkpoint shrinks (potential-based shaping; the
     potential restarts at each new checkpoint), per m. 0 gives the paper's terms only."""
+    near_miss_uav_distance_m: float = 20.0
+    """With traffic slots (a policy that sees the other UAVs), also k * (1/d - 1/this) while the nearest
+    other UAV still flying is nearer than this, m (d floored as above); 0: never. Below the start lines'
+    30 m spacing, so formation flight costs nothing."""
 
     def __post_init__(self) -> None:
         if not 0.0 < self.near_miss_min_distance_m <= self.near_miss_distance_m:
             raise ValueError("expected 0 < near_miss_min_distance_m <= near_miss_distance_m")
+        if not (self.near_miss_uav_distance_m == 0.0 or self.near_miss_uav_distance_m >= self.near_miss_min_distance_m):
+            raise ValueError("near_miss_uav_distance_m must be 0 or >= near_miss_min_distance_m")
         if self.near_miss_scale_m < 0.0 or self.time_penalty < 0.0 or self.progress_per_m < 0.0:
             raise ValueError("near_miss_scale_m, time_penalty and progress_per_m must be >= 0")
 
@@ -201,6 +213,7 @@ class Course3DCore:
         episode_limit_s: float | None = None,
         worlds: Worlds = "scenario",
         world_params: str | Path | CourseGenParams | None = None,
+        traffic_slots: int | None = None,
     ) -> None:
         if worlds not in WORLDS:
             raise ValueError(f"worlds must be one of {', '.join(WORLDS)}, got {worlds!r}")
@@ -220,7 +233,11 @@ class Course3DCore:
         self.discrete = bool(discrete)
         p = _resolve_preset(preset)
         rays = self.scenario.sensors.rays
-        self.preset = dataclasses.replace(p, observation=dataclasses.replace(p.observation, ray_range_m=rays.range_m))
+        obs_cfg = dataclasses.replace(p.observation, ray_range_m=rays.range_m)
+        if traffic_slots is not None:
+            obs_cfg = dataclasses.replace(obs_cfg, traffic_slots=traffic_slots)
+        self.preset = dataclasses.replace(p, observation=obs_cfg)
+        self.traffic_slots = obs_cfg.traffic_slots
         self.swarm = Swarm(self.scenario, count=count, seed=seed)
         self.n = self.swarm.count
         self.course = CourseProgress(self.scenario, self.n)
@@ -244,7 +261,8 @@ class Course3DCore:
         self.holds = AttitudeSpeedHolds(self.n, gains, 1.0 / self.swarm.physics_hz)
         self.dirs_body = self.swarm.rays.layout.dirs_body
         self.n_rays = self.swarm.rays.layout.n_rays
-        self.obs_dim = obs_dim(self.n_rays)
+        self.obs_dim = obs_dim(self.n_rays, self.traffic_slots)
+        self._not_self = ~np.eye(self.n, dtype=bool)
         self.control_dt_s = 1.0 / self.swarm.control_hz
         self.physics_dt_s = 1.0 / self.swarm.physics_hz
         limit_s = self.scenario.timing.episode_limit_s if episode_limit_s is None else float(episode_limit_s)
@@ -265,7 +283,7 @@ class Course3DCore:
             act_dim=2,
             discrete=self.discrete,
             n_choices=3 if self.discrete else 0,
-            obs_names=observation_names(self.n_rays),
+            obs_names=observation_names(self.n_rays, self.traffic_slots),
             act_names=ACTION_NAMES,
         )
 
@@ -368,6 +386,15 @@ class Course3DCore:
         if near.any():
             dn = np.maximum(d[near], rew.near_miss_min_distance_m)
             r[near] -= rew.near_miss_scale_m * (1.0 / dn - 1.0 / rew.near_miss_distance_m)
+        if self.traffic_slots and rew.near_miss_uav_distance_m > 0.0:
+            # the other UAVs a traffic-aware policy sees: those still flying (ended ones fly on too)
+            rel = t.pos_ned_m[None, :, :] - t.pos_ned_m[:, None, :]
+            known = self._not_self & t.alive[None, :]
+            du = np.where(known, np.sqrt(np.einsum("ijc,ijc->ij", rel, rel)), np.inf).min(axis=1)
+            near_u = active & ~collided & (du < rew.near_miss_uav_distance_m)
+            if near_u.any():
+                dn = np.maximum(du[near_u], rew.near_miss_min_distance_m)
+                r[near_u] -= rew.near_miss_scale_m * (1.0 / dn - 1.0 / rew.near_miss_uav_distance_m)
 
         goal = active & self.course.done
         terminated = collided | out | goal
@@ -418,11 +445,19 @@ class Course3DCore:
             pos, vel = gps.pos_ned_m, gps.vel_ned_m_s
         target, _ = self.course.target()
         cfg = self.preset.observation
-        out = np.empty((self.n, self.obs_dim), dtype=np.float32)
+        base = self.obs_dim - TRAFFIC_WIDTH * self.traffic_slots
+        out = np.empty((self.n, base), dtype=np.float32)
         # build_observations(vel, pos, euler, target, ray_hits_body_m(distances, dirs_body), cfg), compiled
         observe_kernel(vel, pos, t.euler_rad, target, step.rays.distance_m, self.dirs_body, cfg.frame == "body",
                        cfg.velocity_scale_m_s, cfg.rel_pos_scale_m, cfg.ray_range_m, cfg.clip, out)  # fmt: skip
-        return out
+        if not self.traffic_slots:
+            return out
+        # the traffic: every other UAV still flying, its true state (a transponder reports its own GNSS fix)
+        known = (self._not_self & t.alive[None, :])[..., None]
+        tp = np.where(known, t.pos_ned_m[None, :, :], np.nan)
+        tv = np.where(known, t.vel_ned_m_s[None, :, :], np.nan)
+        tr = traffic_observation(pos, vel, t.euler_rad, tp, tv, cfg)
+        return np.concatenate([out, tr.astype(np.float32)], axis=1)
 
 
 def _spaces(core: Course3DCore) -> tuple[gymnasium.spaces.Box, gymnasium.spaces.Space[Any]]:
@@ -457,12 +492,13 @@ class Course3DParallelEnv(ParallelEnv):  # type: ignore[misc]
         render_mode: str | None = None,
         worlds: Worlds = "scenario",
         world_params: str | Path | CourseGenParams | None = None,
+        traffic_slots: int | None = None,
     ) -> None:
         if render_mode is not None:
             raise ValueError(f"Course3D has no render modes, got {render_mode!r}")
         self.render_mode = render_mode
         self.core = Course3DCore(
-            scenario, count, seed, discrete, obs_source, preset, episode_limit_s, worlds, world_params
+            scenario, count, seed, discrete, obs_source, preset, episode_limit_s, worlds, world_params, traffic_slots
         )
         self.possible_agents = [f"uav{i}" for i in range(self.core.n)]
         self.agents = list(self.possible_agents)
@@ -568,6 +604,7 @@ class Course3DBatched:
         worlds: Worlds = "scenario",
         world_params: str | Path | CourseGenParams | None = None,
         workers: int = 1,
+        traffic_slots: int | None = None,
     ) -> None:
         """workers: processes stepping the copies (1: all here; W > 1: the first group here and W - 1
         worker processes with the others, stepped at the same time: :mod:`flightsim.envs.subproc`)."""
@@ -579,7 +616,7 @@ class Course3DBatched:
         prm = resolve_params(world_params) if worlds == "procedural" else world_params
         base = scn.seed if seed is None else int(seed)
         self.cores = [
-            Course3DCore(scn, count, base + b, discrete, obs_source, pre, episode_limit_s, worlds, prm)
+            Course3DCore(scn, count, base + b, discrete, obs_source, pre, episode_limit_s, worlds, prm, traffic_slots)
             for b in range(groups[0][1])
         ]
         self._remote: list[tuple[int, int, RemoteBatched]] = []
@@ -587,7 +624,7 @@ class Course3DBatched:
             for g, (start, k) in enumerate(groups[1:], start=1):
                 args = dict(scenario=scn, num_envs=k, count=count, seed=base + start, discrete=discrete,
                             obs_source=obs_source, preset=pre, episode_limit_s=episode_limit_s, worlds=worlds,
-                            world_params=prm)  # fmt: skip
+                            world_params=prm, traffic_slots=traffic_slots)  # fmt: skip
                 self._remote.append((start, k, RemoteBatched(Course3DBatched, args, f"course3d worker {g}")))
         except BaseException:
             self.close()
