@@ -32,6 +32,7 @@ M = mavutil.mavlink
 SITL_OFFSET = 3700  # distinct per test (API 14540+K+i, GCS 14550+K, lockstep 4560+K)
 FLY_OFFSET = 3720
 PARITY_OFFSET = 3740
+TRAFFIC_OFFSET = 3760
 REACH_TOLERANCE_S = 0.5
 """SITL vs in-process checkpoint reach times on the open course (1 UAV, the linear guidance policy, 60 s:
 4 checkpoints). Measured over seeds 7, 1, 3, 4, 5: at most 0.3 s apart (-0.2 .. +0.3 s: the EKF estimate
@@ -207,3 +208,39 @@ def test_compare_inprocess_air_start_checkpoint_times_match_inprocess(tmp_path: 
         elif kind == "LOCAL_POSITION_NED":
             assert pending is None, f"MISSION_CURRENT {pending} not answered before t={m.time_boot_ms} ms"
     assert answered >= len(a) - 1  # a MISSION_SET_CURRENT per checkpoint reached (not after the goal)
+
+
+def test_a_traffic_aware_policy_flies_over_mavlink_as_in_process(tmp_path: Path) -> None:
+    """Known answer: a policy with 3 traffic slots (the linear guidance plus a turn away from the nearest
+    other UAV, -2 x nbr0_y on the yaw command) on the open course, 2 UAVs abreast 30 m apart converging on
+    checkpoint 1: the pilots build the slots from ADSB_VEHICLE, and both UAVs reach the same checkpoints
+    within REACH_TOLERANCE_S of the in-process run, which builds them from the swarm's truth (measured:
+    0.1-0.2 s apart). The slots matter: the blind guidance reaches checkpoint 1 2.3-2.5 s earlier."""
+    from autopilot.policy_pilot import course3d_spec, guidance_weights
+    from deploy.onnx_policy import load_policy
+    from experiments.evaluation import evaluate
+    from flightsim.policy_io import observation_names
+
+    scn_path = open_scenario(tmp_path / "open.toml")
+    w54, b = guidance_weights()
+    names = observation_names(15, 3)
+    w = np.zeros((len(names), 2))
+    w[:54] = w54
+    w[names.index("nbr0_y"), 0] = -2.0
+    pol = write_tiny_policy(tmp_path / "traffic.onnx", len(names), course3d_spec(15, False, 3), (w, b))
+    out = tmp_path / "traffic"
+    r = _fly(scn_path, pol, out, TRAFFIC_OFFSET, "--count", "2", "--max-time", "56", "--compare-inprocess")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    doc = json.loads((out / "metrics.json").read_text())
+    sitl = doc["mavlink"]["episodes"][0]["metrics"]["uavs"]
+    inproc = doc["inprocess"]["episodes"][0]["metrics"]["uavs"]
+    for s_uav, i_uav in zip(sitl, inproc, strict=True):
+        a, b_ = np.cumsum(s_uav["checkpoint_times_s"]), np.cumsum(i_uav["checkpoint_times_s"])
+        assert len(b_) >= 3 and len(a) == len(b_), (a, b_)  # 3 in 56 s (the 4th at ~60 s)
+        assert np.abs(a - b_).max() <= REACH_TOLERANCE_S, (a, b_)
+    blind = evaluate("course3d", load_scenario(scn_path), load_policy(write_tiny_policy(tmp_path / "g.onnx")), 1,
+                     int(doc["mavlink"]["run"]["seed"]), count=2, episode_limit_s=56.0)  # fmt: skip
+    first_blind = [float(u.checkpoint_times_s[0]) for u in blind.episodes[0].metrics.uavs]
+    first = [float(u["checkpoint_times_s"][0]) for u in inproc]
+    gaps = [abs(x - y) for x, y in zip(first, first_blind, strict=True)]
+    assert max(gaps) > 2 * REACH_TOLERANCE_S, (first, first_blind)

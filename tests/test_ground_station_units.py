@@ -32,12 +32,17 @@ from ground_station.tlog import TlogWriter  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def write_tiny_policy(path: Path, obs_dim: int = 54, spec: dict | None = None) -> Path:
-    """A Course3D actor as ONNX: tanh(obs @ W + b) with the linear guidance weights, plus its sidecar."""
+def write_tiny_policy(
+    path: Path, obs_dim: int = 54, spec: dict | None = None, weights: tuple[np.ndarray, np.ndarray] | None = None
+) -> Path:
+    """A Course3D actor as ONNX: tanh(obs @ W + b), the linear guidance weights or ``weights``, plus its sidecar."""
     import onnx
     from onnx import TensorProto, helper, numpy_helper
 
-    w, b = guidance_weights() if obs_dim == 54 else (np.zeros((obs_dim, 2)), np.zeros(2))
+    if weights is not None:
+        w, b = weights
+    else:
+        w, b = guidance_weights() if obs_dim == 54 else (np.zeros((obs_dim, 2)), np.zeros(2))
     graph = helper.make_graph(
         [helper.make_node("MatMul", ["obs", "W"], ["xw"]), helper.make_node("Add", ["xw", "b"], ["z"]),
          helper.make_node("Tanh", ["z"], ["action"])],
