@@ -24,6 +24,7 @@ from typing import Any
 from policies.train import (
     TrainError,
     agent_from_run,
+    eval_score,
     eval_steps,
     eval_weights_path,
     evaluate,
@@ -43,8 +44,6 @@ def validation_rank(row: dict[str, float]) -> tuple[float, float, float]:
 
 def periodic_candidates(run_dir: Path, top: int) -> list[tuple[int, dict[str, float]]]:
     """The ``top`` kept evaluations with the highest periodic scores: [(step, its periodic evaluation row)]."""
-    from policies.train import eval_score
-
     rows = []
     for step in eval_steps(run_dir):
         ck = load_checkpoint(eval_weights_path(run_dir, step))
@@ -73,13 +72,13 @@ def select_checkpoint(
         raise ValueError("top, episodes and copies must be >= 1")
     run_dir = Path(run_dir)
     cands = periodic_candidates(run_dir, top)
-    _, meta = agent_from_run(run_dir, str(cands[0][0]))
+    first, meta = agent_from_run(run_dir, str(cands[0][0]))
     options = {k: v for k, v in meta.get("env_options", {}).items() if k != "workers"}
     env = make_env(meta["env"], copies, meta.get("scenario"), options)
     out: list[dict[str, Any]] = []
     try:
         for i, (step, periodic) in enumerate(cands):
-            agent, _ = agent_from_run(run_dir, str(step))
+            agent = first if i == 0 else agent_from_run(run_dir, str(step))[0]
             row = {"step": step, "periodic": periodic, "validation": evaluate(agent, env, episodes, seed)}
             out.append(row)
             if progress is not None:
