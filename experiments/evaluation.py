@@ -408,6 +408,7 @@ CSV_COLUMNS = (
     "collisions",
     "checkpoints",
     "return",
+    "hit",
 )
 
 
@@ -434,6 +435,7 @@ def csv_rows(ev: Evaluation) -> list[list[Any]]:
                     u.collisions,
                     len(u.checkpoint_times_s),
                     "" if not math.isfinite(r) else f"{r:.4f}",
+                    u.hit,
                 ]
             )
     return rows

@@ -139,14 +139,14 @@ def write_flight_report(
         "",
         "## UAVs (MAVLink)",
         "",
-        "| UAV | outcome | time (s) | checkpoints | DTG (m) | TDC (m) | AV (m/s) | OHP (1/m) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| UAV | outcome | time (s) | checkpoints | DTG (m) | TDC (m) | AV (m/s) | OHP (1/m) | hit |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for i, u in enumerate(m.uavs):
         o = "–" if u.ohp is None else f"{u.ohp:.4f}"
         lines.append(
             f"| {i + 1} | {u.outcome} | {u.completion_mark} | {len(u.checkpoint_times_s)} | {u.dtg_m:.1f} | "
-            f"{u.tdc_m:.1f} | {u.av_m_s:.2f} | {o} |"
+            f"{u.tdc_m:.1f} | {u.av_m_s:.2f} | {o} | {u.hit or '–'} |"
         )
     lines += [
         "",

@@ -48,7 +48,7 @@ def write_simulation(scn: Any, result: SimulationResult, out: Path) -> Path:
             default=float,
         )
     )
-    cols = ["uav", "outcome", "completion", "dtg_m", "tdc_m", "av_m_s", "ohp", "collisions", "checkpoints"]
+    cols = ["uav", "outcome", "completion", "dtg_m", "tdc_m", "av_m_s", "ohp", "collisions", "checkpoints", "hit"]
     with open(out / "metrics.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(cols)
@@ -64,6 +64,7 @@ def write_simulation(scn: Any, result: SimulationResult, out: Path) -> Path:
                     "" if u.ohp is None else f"{u.ohp:.5f}",
                     u.collisions,
                     len(u.checkpoint_times_s),
+                    u.hit,
                 ]
             )
     pos = a["pos"].transpose(1, 0, 2)  # (N, T, 3)
@@ -92,13 +93,13 @@ def _report_md(scn: Any, result: SimulationResult, fig: str) -> str:
         "",
         f"![course]({fig})",
         "",
-        "| UAV | outcome | completion time (s) | checkpoints | DTG (m) | TDC (m) | AV (m/s) | OHP (1/m) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| UAV | outcome | completion time (s) | checkpoints | DTG (m) | TDC (m) | AV (m/s) | OHP (1/m) | hit |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for i, u in enumerate(m.uavs):
         lines.append(
             f"| {i} | {u.outcome} | {u.completion_mark} | {len(u.checkpoint_times_s)} | {u.dtg_m:.1f} | "
-            f"{u.tdc_m:.1f} | {u.av_m_s:.2f} | {fmt(u.ohp, '.4f')} |"
+            f"{u.tdc_m:.1f} | {u.av_m_s:.2f} | {fmt(u.ohp, '.4f')} | {u.hit or '–'} |"
         )
     mean = m.mean
     lines.append(

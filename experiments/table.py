@@ -6,6 +6,7 @@ name, pooled over the cell's episodes and UAVs:
 
 * ``at_target``: share of UAVs whose episode ended at their goal (0..1);
 * ``collision_rate``: share of UAVs that crashed (0..1);
+* ``uav_collision_rate``: share of UAVs whose first collision was another UAV (0..1; a mid-air pair counts twice);
 * ``path_over_astar``: mean over the UAVs that arrived of path flown / A* reference length (P2D;
   None where none arrived or there is no reference);
 * ``av_m_s``: mean over all UAVs of their average velocity, m/s (the paper's AV);
@@ -43,6 +44,8 @@ class Cell:
     path_over_astar: float | None
     av_m_s: float
     completed_mean: float
+    uav_collision_rate: float | None = None
+    """None in tables written before it was kept."""
 
 
 def cell_of(policy: str, ev: Evaluation) -> Cell:
@@ -60,12 +63,14 @@ def cell_of(policy: str, ev: Evaluation) -> Cell:
         path_over_astar=(sum(arrived) / len(arrived)) if arrived else None,
         av_m_s=sum(u.av_m_s for u in uavs) / n,
         completed_mean=sum(e.metrics.completed for e in ev.episodes) / max(len(ev.episodes), 1),
+        uav_collision_rate=sum(u.hit == "uav" for u in uavs) / n,
     )
 
 
 FIGURES: dict[str, tuple[str, str]] = {
     "at_target": ("UAVs at target", "%"),
     "collision_rate": ("collision rate", "%"),
+    "uav_collision_rate": ("of which with another UAV", "%"),
     "path_over_astar": ("path / A* (arrivals)", "x"),
     "av_m_s": ("average velocity (m/s)", ""),
 }

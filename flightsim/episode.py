@@ -48,8 +48,23 @@ class Trajectory:
     """Time each checkpoint (and finally the goal) was reached, in order, seconds."""
     collisions: int = 0
     """Number of collisions (obstacle, ground or UAV contacts that started) in the episode."""
+    hit: str = ""
+    """What the first collision hit (:data:`COLLISION_KINDS`: 'obstacle', 'ground', 'uav'); '' for none."""
     reference_length_m: float | None = None
     """Length of the A* reference path for this UAV, when there is one."""
+
+
+COLLISION_KINDS = ("obstacle", "ground", "uav")
+"""What a collision can hit."""
+
+
+def collision_kind(detail: str) -> str:
+    """The :data:`COLLISION_KINDS` name of a collision's description, as :class:`flightsim.swarm.SwarmEvent`
+    and the SITL's "Collision with ..." STATUSTEXT word it: 'obstacle 3 (box)', 'ground', 'UAV 2'."""
+    word = detail.strip().split(" ", 1)[0].lower()
+    if word not in COLLISION_KINDS:
+        raise ValueError(f"not a collision description: {detail!r}")
+    return word
 
 
 def course_outcome(done: bool, alive: bool, timed_out: bool) -> Outcome:
@@ -78,6 +93,8 @@ class EpisodeRecorder:
         """(N,) index of each UAV's last sample (-1 while it flies)."""
         self.collisions = np.zeros(n_uavs, dtype=np.int64)
         """(N,) collisions counted so far (:meth:`count_collisions`)."""
+        self.hits = [""] * n_uavs
+        """Per UAV, what its first collision hit ('' none yet)."""
 
     def record(
         self, time_s: float, pos_m: FloatArray, ray_dist_m: FloatArray | None, segment: NDArray[np.int64]
@@ -96,7 +113,13 @@ class EpisodeRecorder:
         those that had not ended before the step. The one place collisions are counted."""
         for e in events:
             if e.kind == "collision" and active[e.uav]:
-                self.collisions[e.uav] += 1
+                self.note_collision(e.uav, collision_kind(e.detail))
+
+    def note_collision(self, uav: int, kind: str) -> None:
+        """One collision of UAV uav, which hit a ``kind`` (:data:`COLLISION_KINDS`)."""
+        self.collisions[uav] += 1
+        if not self.hits[uav]:
+            self.hits[uav] = kind
 
     def end_where(self, ended: NDArray[np.bool_]) -> None:
         """The UAVs of the (N,) mask whose episode had not ended before end at the last sample."""
@@ -132,6 +155,7 @@ class EpisodeRecorder:
                     ray_dist_m=None if r is None else r[:e, i].copy(),
                     reached_time_s=tuple(reached_s[i]),
                     collisions=int(self.collisions[i]),
+                    hit=self.hits[i],
                     reference_length_m=None if reference_lengths_m is None else reference_lengths_m[i],
                 )
             )
@@ -169,6 +193,7 @@ class TrajectoryRecorder:
         reached_s: Iterable[float],
         collisions: int,
         *,
+        hit: str = "",
         last_time_s: float,
         last_pos_m: FloatArray,
         ray_range_m: float,
@@ -182,7 +207,8 @@ class TrajectoryRecorder:
             t, pos = np.array([last_time_s]), np.asarray(last_pos_m, dtype=float)[None].copy()
             seg, rays = np.zeros(1, dtype=np.int64), np.full((1, n_rays), ray_range_m)
         return Trajectory(time_s=t, pos_m=pos, goal_m=np.array(goal_m, dtype=float), segment=seg, outcome=outcome,
-                          ray_dist_m=rays, reached_time_s=tuple(reached_s), collisions=collisions)  # fmt: skip
+                          ray_dist_m=rays, reached_time_s=tuple(reached_s), collisions=collisions, hit=hit)  # fmt: skip
 
 
-__all__ = ["OUTCOMES", "EpisodeRecorder", "Outcome", "Trajectory", "TrajectoryRecorder", "course_outcome"]
+__all__ = ["COLLISION_KINDS", "OUTCOMES", "EpisodeRecorder", "Outcome", "Trajectory", "TrajectoryRecorder",
+           "collision_kind", "course_outcome"]  # fmt: skip

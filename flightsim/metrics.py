@@ -8,6 +8,7 @@ total distance covered (4.4), average velocity (4.5), completion time with crash
 from __future__ import annotations
 
 import math
+from collections import Counter
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -47,6 +48,8 @@ class UavMetrics:
     checkpoint_distances_m: tuple[float, ...]
     """Path length flown on each segment reached, metres."""
     collisions: int
+    hit: str
+    """What the first collision hit ('obstacle', 'ground', 'uav'); '' for none."""
     path_over_reference: float | None
     """TDC over the A* reference path length, when there is one."""
 
@@ -62,6 +65,8 @@ class RunMetrics:
     crashed: int = 0
     collision_rate: float = 0.0
     """Collisions per UAV."""
+    hits: dict[str, int] = field(default_factory=dict)
+    """UAVs per kind of thing their first collision hit ('obstacle', 'ground', 'uav'), the kinds that occurred."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -121,6 +126,7 @@ def uav_metrics(tr: Trajectory) -> UavMetrics:
         checkpoint_times_s=tuple(times),
         checkpoint_distances_m=tuple(dists),
         collisions=tr.collisions,
+        hit=tr.hit,
         path_over_reference=tdc / ref if ref else None,
     )
 
@@ -142,4 +148,5 @@ def run_metrics(trajectories: list[Trajectory]) -> RunMetrics:
         completed=sum(u.outcome == "done" for u in uavs),
         crashed=sum(u.outcome == "crashed" for u in uavs),
         collision_rate=sum(u.collisions for u in uavs) / n,
+        hits=dict(Counter(u.hit for u in uavs if u.hit)),
     )

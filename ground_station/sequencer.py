@@ -50,7 +50,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flightsim.course import CourseProgress
-from flightsim.episode import Outcome, Trajectory, TrajectoryRecorder
+from flightsim.episode import Outcome, Trajectory, TrajectoryRecorder, collision_kind
 from flightsim.scenario import Scenario, start_poses, to3
 from ground_station.link import GcsLink, M
 
@@ -109,6 +109,8 @@ class UavState:
     crash_pending: bool = False
     """A crash was reported in the episode: it ends at the next update (module docstring)."""
     collisions: int = 0
+    hit: str = ""
+    """What the first collision hit (flightsim.episode.COLLISION_KINDS), from its STATUSTEXT."""
     track: TrajectoryRecorder = field(default_factory=TrajectoryRecorder)
     """The UAV's samples in its episode (its own clock), for its Trajectory."""
     texts: list[str] = field(default_factory=list)
@@ -294,7 +296,9 @@ class GroundStation:
             text = text.rstrip("\x00")
             u.texts.append(text)
             if text.startswith("Collision with") or text.startswith("Geofence: left the world"):
-                u.collisions += text.startswith("Collision with")
+                if text.startswith("Collision with"):
+                    u.collisions += 1
+                    u.hit = u.hit or collision_kind(text[len("Collision with ") :])
                 if u.start_s is not None and not u.ended:
                     u.crash_pending = True
                 elif not u.ended:
@@ -427,7 +431,7 @@ class GroundStation:
                 u.track.trajectory(
                     targets[u.index, -1], u.outcome, self.course.reached_s[u.index], u.collisions,
                     last_time_s=u.time_s, last_pos_m=last, ray_range_m=self.scn.sensors.rays.range_m,
-                    n_rays=self.n_rays,
+                    n_rays=self.n_rays, hit=u.hit,
                 )
             )  # fmt: skip
         return out

@@ -454,3 +454,42 @@ def test_a_crashed_uav_leaves_the_traffic() -> None:
             break
     assert not core.last_step.truth.alive[1] and core.last_step.truth.alive[0]
     np.testing.assert_array_equal(obs[0, 54:], 0.0)
+
+
+def test_evaluation_records_what_each_crashed_uav_hit() -> None:
+    """Known answers: a wall ahead of UAV 0, two UAVs head on at the same height 200 m apart beside it;
+    swarm evaluate's per-UAV rows say obstacle, uav, uav, and the table cell counts the mid-air pair."""
+    from experiments.evaluation import csv_rows, evaluate
+    from experiments.table import cell_of
+    from flightsim.episode import collision_kind
+
+    wall = {"shape": "box", "center_ned_m": [80.0, 0.0, -100.0], "size_m": [10.0, 30.0, 60.0]}
+    scn = parse_scenario({
+        "name": "head_on",
+        "origin": {"lat_deg": 47.4, "lon_deg": 8.5, "alt_m": 400.0},
+        "world": {"north_m": [-500.0, 2000.0], "east_m": [-500.0, 500.0], "ceiling_m": 400.0},
+        "obstacles": [wall],
+        "fleet": {"count": 3, "starts": [{"pos_ned_m": [0.0, 0.0, -100.0], "heading_deg": 0.0},
+                                         {"pos_ned_m": [0.0, 150.0, -100.0], "heading_deg": 0.0},
+                                         {"pos_ned_m": [200.0, 150.0, -100.0], "heading_deg": 180.0}]},
+        "course": {"goal": {"pos_ned_m": [1900.0, 0.0, -100.0], "radius_m": 10.0}},
+    })  # fmt: skip
+    zero = Course3DCore(scn).spec
+
+    class Straight:
+        spec = {k: list(v) if isinstance(v, tuple) else v for k, v in zero.__dict__.items()}
+
+        def __call__(self, obs: np.ndarray) -> np.ndarray:
+            return np.zeros((len(obs), 2), dtype=np.float32)
+
+    ev = evaluate("course3d", scn, Straight(), 1, 0, episode_limit_s=20.0)
+    uavs = ev.episodes[0].metrics.uavs
+    assert [(u.outcome, u.hit) for u in uavs] == [("crashed", "obstacle"), ("crashed", "uav"), ("crashed", "uav")]
+    assert ev.episodes[0].metrics.hits == {"obstacle": 1, "uav": 2}
+    assert [row[-1] for row in csv_rows(ev)] == ["obstacle", "uav", "uav"]
+    cell = cell_of("straight", ev)
+    assert cell.collision_rate == 1.0 and cell.uav_collision_rate == pytest.approx(2 / 3)
+    words = ("obstacle 3 (box)", "ground", "UAV 2: crashed")
+    assert [collision_kind(d) for d in words] == ["obstacle", "ground", "uav"]
+    with pytest.raises(ValueError, match="not a collision"):
+        collision_kind("geofence")

@@ -121,3 +121,16 @@ def test_the_hold_of_a_uav_that_ended_goes_again_until_its_heartbeat_shows_loite
     gs.poll(12.2)
     gs.poll(13.3)
     assert hold not in link.take()
+
+
+def test_a_collision_statustext_counts_and_names_what_was_hit(course3d_path: Path) -> None:
+    """The SITL words a crash "Collision with <detail>: crashed" (autopilot/vehicle.py); the ground station's
+    trajectory counts it and keeps the first one's kind."""
+    gs, link = _gs(course3d_path)
+    link.deliver(_heartbeat((6, 0), armed=True))
+    gs.poll(10.0)
+    for text in ("Collision with UAV 3: crashed", "Collision with obstacle 2 (box): crashed"):
+        link.deliver(M.MAVLink_statustext_message(M.MAV_SEVERITY_CRITICAL, text.encode()))
+    gs.poll(10.1)
+    (traj,) = gs.trajectories()
+    assert (traj.collisions, traj.hit) == (2, "uav")

@@ -362,6 +362,7 @@ def test_collision_with_the_world_edge_and_between_uavs() -> None:
     env.reset(seed=0)
     _, _, term, _, info = env.step(act(env))
     assert term["uav_0"] and env.outcome_names[info["uav_0"]["outcome"]] == "crashed"
+    assert [t.hit for t in env.trajectories()] == ["obstacle"]  # the map's edge
     # head-on, 4.2 m apart, closing 1 m per step: the safe distance (1 m) is broken in step 4
     scn = tiny(OPEN9, [(4.5, 2.4, 90.0), (4.5, 6.6, -90.0)], [(0.5, 8.5), (0.5, 0.5)])
     env = P2DParallelEnv(scn, **ONLY_TERMINAL)
@@ -371,6 +372,7 @@ def test_collision_with_the_world_edge_and_between_uavs() -> None:
         assert term["uav_0"] == term["uav_1"] == (k == 4)
     assert rew["uav_0"] == rew["uav_1"] == pytest.approx(env.params.reward_step + env.params.reward_collision)
     assert env.outcome_names[info["uav_1"]["outcome"]] == "crashed"
+    assert [(t.hit, t.collisions) for t in env.trajectories()] == [("uav", 1), ("uav", 1)]
 
 
 def test_time_limit_truncates() -> None:

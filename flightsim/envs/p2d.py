@@ -112,6 +112,10 @@ F64 = NDArray[np.float64]
 
 # outcome codes in the arrays (info["outcome"])
 FLYING, DONE, CRASHED, TIMEOUT = 0, 1, 2, 3
+HIT_NONE, HIT_OBSTACLE, HIT_UAV = 0, 1, 2
+"""Codes of :attr:`hit`: a crash into an obstacle (or the map's edge) or into another UAV (obstacles first)."""
+HIT_KINDS = {HIT_OBSTACLE: "obstacle", HIT_UAV: "uav"}
+"""Each crash code's :data:`flightsim.episode.COLLISION_KINDS` name."""
 OUTCOME_NAMES: tuple[Outcome, ...] = ("running", "done", "crashed", "timeout")
 """Metrics outcome of each code."""
 
@@ -693,6 +697,8 @@ class _Engine:
         self.ep_return = np.zeros((b, n))
         self.ep_len = np.zeros((b, n), dtype=np.int64)
         self.outcome = np.zeros((b, n), dtype=np.int8)
+        self.hit = np.zeros((b, n), dtype=np.int8)
+        """(B, N) what each crashed UAV hit: HIT_NONE, HIT_OBSTACLE (an obstacle cell or the map's edge) or HIT_UAV."""
         self.rngs = [np.random.default_rng([m.seed if streams is None else 0, i]) for i in range(b)]
 
     def _load(self, b: int, m: P2DMap) -> None:
@@ -866,6 +872,7 @@ class _Engine:
         self.ep_return[idx] = 0.0
         self.ep_len[idx] = 0
         self.outcome[idx] = FLYING
+        self.hit[idx] = HIT_NONE
         pos = self.pos[idx]
         self.phi[idx] = self.potential_m(pos, idx)
         d_uav = self._uav_nearest_m(pos, self.active[idx])
@@ -914,6 +921,7 @@ class _Engine:
         clear_end = self.clearance_m(new)
         clear_min = np.minimum(clear_end, self.clearance_m(old + 0.5 * vel))
         crash = acted & (clear_min < p.safe_dist_obstacle_m)
+        crash_obstacle = crash.copy()
         if self.N > 1:
             dp = old[:, :, None, :] - old[:, None, :, :]
             dvel = vel[:, :, None, :] - vel[:, None, :, :]
@@ -972,6 +980,7 @@ class _Engine:
         self.ep_len += acted
         self.outcome = np.where(reached, DONE, np.where(crash, CRASHED, np.where(truncated, TIMEOUT, self.outcome)))
         self.outcome = self.outcome.astype(np.int8)
+        self.hit = np.where(crash, np.where(crash_obstacle, HIT_OBSTACLE, HIT_UAV), self.hit).astype(np.int8)
         self.obs = np.where(acted[..., None], self.observe(), self.obs)
         return reward, terminated, truncated, acted
 
@@ -1271,7 +1280,8 @@ class P2DParallelEnv(ParallelEnv):  # type: ignore[misc]
         t_s = len(self._rec.times_s) * self.map.dt_s
         self._rec.record(t_s, e.pos[0].copy(), e.rays_m(0) if self.record else None, np.zeros(e.N, np.int64))
         crashed = term[0] & (e.outcome[0] == CRASHED)
-        self._rec.collisions[crashed & (self._rec.end < 0)] += 1  # a P2D crash is its one collision
+        for i in np.flatnonzero(crashed & (self._rec.end < 0)):  # a P2D crash is its one collision
+            self._rec.note_collision(int(i), HIT_KINDS[int(e.hit[0, i])])
         self._rec.end_where(term[0] | trunc[0])
         obs = {a: e.obs[0, self._index[a]].copy() for a in live}
         rew = {a: float(reward[0, self._index[a]]) for a in live}
