@@ -34,6 +34,7 @@ def corridor(
     obstacles: list[dict[str, Any]] | None = None,
     checkpoints: list[float] | None = None,
     east_m: tuple[float, ...] = (0.0,),
+    min_separation_m: float = 10.0,
 ) -> Scenario:
     """UAVs at 100 m heading north from (0, east); checkpoints (the last one the goal) at the given north distances."""
     starts = [{"pos_ned_m": [0.0, e, -100.0], "heading_deg": 0.0} for e in east_m]
@@ -44,7 +45,7 @@ def corridor(
             "origin": {"lat_deg": 47.4, "lon_deg": 8.5, "alt_m": 400.0},
             "world": {"north_m": [-500.0, 2000.0], "east_m": [-500.0, 500.0], "ceiling_m": 400.0},
             "obstacles": obstacles or [],
-            "fleet": {"count": len(starts), "starts": starts},
+            "fleet": {"count": len(starts), "starts": starts, "min_separation_m": min_separation_m},
             "course": {
                 "checkpoints": cps[:-1],
                 "goal": cps[-1] if cps else {"pos_ned_m": [1900.0, 0.0, -100.0], "radius_m": 10.0},
@@ -417,19 +418,19 @@ def test_a_swarm_takes_a_new_course_only_with_the_same_rays_and_rates() -> None:
 
 
 def test_traffic_slots_observe_the_other_uavs_and_charge_near_misses_below_their_distance() -> None:
-    """Four UAVs abreast heading north at 0 / 12 / 60 / 400 m east, zero actions: the traffic slots hold
+    """Four UAVs abreast heading north at 0 / 6 / 60 / 400 m east, zero actions: the traffic slots hold
     the others in range nearest first; the only reward difference to the blind env is the UAV near-miss
-    penalty of the two 12 m apart (the third is 48 m from its nearest, beyond 20 m)."""
-    scn = corridor(east_m=(0.0, 12.0, 60.0, 400.0))
+    penalty of the two 6 m apart (the third is 54 m from its nearest, beyond 8 m)."""
+    scn = corridor(east_m=(0.0, 6.0, 60.0, 400.0), min_separation_m=5.0)
     blind = Course3DCore(scn, preset=PAPER, seed=1)
     seeing = Course3DCore(scn, preset=PAPER, seed=1, traffic_slots=2)
     assert seeing.spec.obs_dim == 54 + 14 and seeing.spec.obs_names[-1] == "nbr1_seen"
     o_blind, o = blind.reset(seed=1), seeing.reset(seed=1)
     np.testing.assert_array_equal(o[:, :54], o_blind)
     slots = o[:, 54:].reshape(4, 2, 7)
-    # heading north, level: x north, y east; UAV 0 sees UAV 1 12 m right, then UAV 2 60 m right
-    np.testing.assert_allclose(slots[0, :, :3], [[0, 12 / 150, 0], [0, 60 / 150, 0]], atol=2e-3)
-    np.testing.assert_allclose(slots[1, :, :3], [[0, -12 / 150, 0], [0, 48 / 150, 0]], atol=2e-3)
+    # heading north, level: x north, y east; UAV 0 sees UAV 1 6 m right, then UAV 2 60 m right
+    np.testing.assert_allclose(slots[0, :, :3], [[0, 6 / 150, 0], [0, 60 / 150, 0]], atol=2e-3)
+    np.testing.assert_allclose(slots[1, :, :3], [[0, -6 / 150, 0], [0, 54 / 150, 0]], atol=2e-3)
     np.testing.assert_array_equal(slots[:3, :, 6], 1.0)
     np.testing.assert_array_equal(slots[3], 0.0)  # 340 m from the nearest: nobody in range
     k, d_max = PAPER.reward.near_miss_scale_m, PAPER.reward.near_miss_uav_distance_m
@@ -438,7 +439,7 @@ def test_traffic_slots_observe_the_other_uavs_and_charge_near_misses_below_their
         _, r, *_ = seeing.step(np.zeros((4, 2)))
         p = seeing.last_step.truth.pos_ned_m
         d01 = float(np.linalg.norm(p[0] - p[1]))
-        assert 10.0 < d01 < 14.0
+        assert 5.0 < d01 < 7.0
         expected = np.array([k * (1 / d01 - 1 / d_max)] * 2 + [0.0, 0.0])
         np.testing.assert_allclose(r_blind - r, expected, rtol=1e-9, atol=1e-12)
 

@@ -137,10 +137,10 @@ class RewardConfig:
     progress_per_m: float = 0.005
     """Reward per metre the distance to the next checkpoint shrinks (potential-based shaping; the
     potential restarts at each new checkpoint), per m. 0 gives the paper's terms only."""
-    near_miss_uav_distance_m: float = 20.0
+    near_miss_uav_distance_m: float = 8.0
     """With traffic slots (a policy that sees the other UAVs), also k * (1/d - 1/this) while the nearest
-    other UAV still flying is nearer than this, m (d floored as above); 0: never. Below the start lines'
-    30 m spacing, so formation flight costs nothing."""
+    other UAV still flying is nearer than this, m (d floored as above); 0: never. Below the altitude
+    layers' 12 m and the start lines' 25-45 m, so flying the course in formation costs nothing."""
 
     def __post_init__(self) -> None:
         if not 0.0 < self.near_miss_min_distance_m <= self.near_miss_distance_m:
