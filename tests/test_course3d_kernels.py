@@ -8,13 +8,14 @@ import numpy as np
 import pytest
 
 from flightsim.envs.course3d import Course3DCore
-from flightsim.envs.course3d_kernels import observe_kernel
+from flightsim.envs.course3d_kernels import observe_kernel, traffic_kernel
 from flightsim.policy_io import (
     AttitudeCommander,
     ObservationConfig,
     build_observations,
     ray_directions_body,
     ray_hits_body_m,
+    traffic_observation,
 )
 
 
@@ -68,3 +69,29 @@ def test_commander_kernels_are_attitude_commander_update() -> None:
         assert (hs[:, 2] == cfg.airspeed_cmd_m_s).all()
         assert core.commander.yaw_target_rad.tobytes() == ref.yaw_target_rad.tobytes(), k
         assert core.commander.pitch_target_rad.tobytes() == ref.pitch_target_rad.tobytes(), k
+
+
+@pytest.mark.parametrize("frame", ["heading", "body"])
+def test_traffic_kernel_is_traffic_observation_of_the_other_flying_uavs(frame: str) -> None:
+    rng = np.random.default_rng(5)
+    cfg = ObservationConfig(frame=frame, traffic_slots=3)  # type: ignore[arg-type]
+    n, worst, seen = 6, 0.0, 0
+    for _ in range(300):
+        pos = rng.normal(0.0, 60.0, (n, 3))  # some beyond the 150 m range, most within
+        vel = rng.normal(0.0, 20.0, (n, 3))
+        euler = rng.uniform(-math.pi, math.pi, (n, 3))
+        alive = rng.random(n) > 0.25
+        known = alive[None, :] & ~np.eye(n, dtype=bool)
+        tp = np.where(known[..., None], pos[None], np.nan)
+        tv = np.where(known[..., None], vel[None] + 1.0, np.nan)  # the traffic's own (true) velocity
+        own_vel = vel.copy()
+        want = traffic_observation(pos, own_vel, euler, tp, tv, cfg).astype(np.float32)
+        got = np.full((n, 4 + 21), 7.0, dtype=np.float32)  # columns before 4 are not the kernel's
+        traffic_kernel(pos, own_vel, euler, pos, vel + 1.0, alive, frame == "body", 3, cfg.traffic_range_m,
+                       cfg.velocity_scale_m_s, cfg.clip, 4, got)  # fmt: skip
+        assert (got[:, :4] == 7.0).all()
+        np.testing.assert_array_equal(got[:, 4 + 6 :: 7], want[:, 6::7])  # the same slots filled
+        worst = max(worst, float(np.abs(got[:, 4:].astype(float) - want.astype(float)).max()))
+        seen += int(want[:, 6::7].sum())
+    assert worst < 1e-6  # float32 of values that differ by float64 rounding only
+    assert 0.2 * 300 * n * 3 < seen < 0.8 * 300 * n * 3  # both empty and filled slots were compared

@@ -58,7 +58,7 @@ from flightsim.control import AttitudeSpeedGains
 from flightsim.course import CourseProgress
 from flightsim.course_gen import CourseGenParams, generate_course, resolve_params, training_seed
 from flightsim.envs.api import BatchStep, SpaceSpec
-from flightsim.envs.course3d_kernels import commander_post, commander_pre, observe_kernel
+from flightsim.envs.course3d_kernels import commander_post, commander_pre, observe_kernel, traffic_kernel
 from flightsim.envs.subproc import RemoteBatched, split
 from flightsim.episode import Outcome
 from flightsim.hold_bank import AttitudeSpeedHolds
@@ -71,7 +71,6 @@ from flightsim.policy_io import (
     discrete_to_command,
     obs_dim,
     observation_names,
-    traffic_observation,
 )
 from flightsim.presets import COURSE3D_PRESET, PresetError, load_sections
 from flightsim.rays import HIT_NONE
@@ -445,19 +444,19 @@ class Course3DCore:
             pos, vel = gps.pos_ned_m, gps.vel_ned_m_s
         target, _ = self.course.target()
         cfg = self.preset.observation
-        base = self.obs_dim - TRAFFIC_WIDTH * self.traffic_slots
-        out = np.empty((self.n, base), dtype=np.float32)
-        # build_observations(vel, pos, euler, target, ray_hits_body_m(distances, dirs_body), cfg), compiled
+        out = np.empty((self.n, self.obs_dim), dtype=np.float32)
+        # build_observations(vel, pos, euler, target, ray_hits_body_m(distances, dirs_body), cfg), compiled:
+        # the first 9 + 3 R columns
         observe_kernel(vel, pos, t.euler_rad, target, step.rays.distance_m, self.dirs_body, cfg.frame == "body",
                        cfg.velocity_scale_m_s, cfg.rel_pos_scale_m, cfg.ray_range_m, cfg.clip, out)  # fmt: skip
-        if not self.traffic_slots:
-            return out
-        # the traffic: every other UAV still flying, its true state (a transponder reports its own GNSS fix)
-        known = (self._not_self & t.alive[None, :])[..., None]
-        tp = np.where(known, t.pos_ned_m[None, :, :], np.nan)
-        tv = np.where(known, t.vel_ned_m_s[None, :, :], np.nan)
-        tr = traffic_observation(pos, vel, t.euler_rad, tp, tv, cfg)
-        return np.concatenate([out, tr.astype(np.float32)], axis=1)
+        if self.traffic_slots:
+            # the traffic: every other UAV still flying, its true state (a transponder reports its own GNSS
+            # fix); traffic_observation of it, compiled
+            col = self.obs_dim - TRAFFIC_WIDTH * self.traffic_slots
+            traffic_kernel(pos, vel, t.euler_rad, t.pos_ned_m, t.vel_ned_m_s, t.alive, cfg.frame == "body",
+                           self.traffic_slots, cfg.traffic_range_m, cfg.velocity_scale_m_s, cfg.clip, col,
+                           out)  # fmt: skip
+        return out
 
 
 def _spaces(core: Course3DCore) -> tuple[gymnasium.spaces.Box, gymnasium.spaces.Space[Any]]:

@@ -1,7 +1,9 @@
 """Course3D's per-decision array work as compiled loops (numba): the observation and the command mapping.
 
 :func:`observe_kernel` is :func:`flightsim.policy_io.build_observations` fed with
-:func:`~flightsim.policy_io.ray_hits_body_m` for N UAVs in one call, and :func:`commander_pre` /
+:func:`~flightsim.policy_io.ray_hits_body_m` for N UAVs in one call, :func:`traffic_kernel` its
+traffic slots (:func:`~flightsim.policy_io.traffic_observation`) with the swarm's other UAVs as the
+traffic, and :func:`commander_pre` /
 :func:`commander_post` are :meth:`flightsim.policy_io.AttitudeCommander.update` around numpy's
 ``arctan`` (called between them, since numpy's arctan is not the C library's bit for bit). The
 numpy versions cost ~40 array calls per decision on (N,)- and (N, 3)-sized arrays, which at N = 6 is
@@ -145,4 +147,55 @@ def commander_post(bank: FloatArray, pitch_cmd: FloatArray, yaw_rate: FloatArray
         yaw_target[i] = _wrap_pi(yaw_t)
 
 
-__all__ = ["commander_post", "commander_pre", "observe_kernel"]
+@numba.njit(cache=True, nogil=True)
+def traffic_kernel(pos: FloatArray, vel: FloatArray, euler: FloatArray, traffic_pos: FloatArray,
+                   traffic_vel: FloatArray, known: NDArray[np.bool_], body_frame: bool, slots: int,
+                   range_m: float, velocity_scale: float, clip: float, col: int,
+                   out: NDArray[np.float32]) -> None:  # fmt: skip
+    """traffic_observation of N UAVs whose traffic is the swarm's other aircraft, into out[:, col:col + 7 slots]:
+    pos, vel, euler (N, 3) the UAVs' own; traffic_pos, traffic_vel (M, 3) every aircraft's true state;
+    known (M,) those that are traffic (flying); UAV n never sees aircraft n. The nearest first within
+    range_m (equal distances in index order); empty slots all 0."""
+    m = traffic_pos.shape[0]
+    r_no = np.empty((3, 3))
+    order = np.empty(m, dtype=np.int64)
+    dist = np.empty(m)
+    for n in range(pos.shape[0]):
+        c = 0
+        for j in range(m):
+            if j == n or not known[j]:
+                continue
+            d0, d1, d2 = traffic_pos[j, 0] - pos[n, 0], traffic_pos[j, 1] - pos[n, 1], traffic_pos[j, 2] - pos[n, 2]
+            d = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            if not d <= range_m:  # beyond the range, or NaN
+                continue
+            k = c
+            while k > 0 and dist[k - 1] > d:  # insertion: stable, so equal distances keep index order
+                dist[k] = dist[k - 1]
+                order[k] = order[k - 1]
+                k -= 1
+            dist[k] = d
+            order[k] = j
+            c += 1
+        if body_frame:
+            _rotation(euler[n, 0], euler[n, 1], euler[n, 2], r_no)
+        else:
+            _rotation(0.0, 0.0, euler[n, 2], r_no)
+        for s in range(slots):
+            b = col + 7 * s
+            if s >= c:
+                for i in range(7):
+                    out[n, b + i] = 0.0
+                continue
+            j = order[s]
+            p0, p1, p2 = traffic_pos[j, 0] - pos[n, 0], traffic_pos[j, 1] - pos[n, 1], traffic_pos[j, 2] - pos[n, 2]
+            v0, v1, v2 = traffic_vel[j, 0] - vel[n, 0], traffic_vel[j, 1] - vel[n, 1], traffic_vel[j, 2] - vel[n, 2]
+            for i in range(3):  # R^T x
+                po = (r_no[0, i] * p0 + r_no[1, i] * p1) + r_no[2, i] * p2
+                vo = (r_no[0, i] * v0 + r_no[1, i] * v1) + r_no[2, i] * v2
+                out[n, b + i] = _clip(po / range_m, clip)
+                out[n, b + 3 + i] = _clip(vo / (2.0 * velocity_scale), clip)
+            out[n, b + 6] = 1.0
+
+
+__all__ = ["commander_post", "commander_pre", "observe_kernel", "traffic_kernel"]
