@@ -32,7 +32,7 @@ M = mavutil.mavlink
 SITL_OFFSET = 3700  # distinct per test (API 14540+K+i, GCS 14550+K, lockstep 4560+K)
 FLY_OFFSET = 3720
 PARITY_OFFSET = 3740
-TRAFFIC_OFFSET = 3760
+TRAFFIC_OFFSET = 3820  # (3760: tests/test_sitl_units.py)
 REACH_TOLERANCE_S = 0.5
 """SITL vs in-process checkpoint reach times on the open course (1 UAV, the linear guidance policy, 60 s:
 4 checkpoints). Measured over seeds 7, 1, 3, 4, 5: at most 0.3 s apart (-0.2 .. +0.3 s: the EKF estimate
