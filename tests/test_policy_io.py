@@ -261,6 +261,12 @@ def test_traffic_slots_are_the_nearest_aircraft_in_range_in_the_heading_frame() 
     np.testing.assert_allclose(got[1], [0.0, -50.0 / 150.0, 0.0, -23.0 / 60.0, -23.0 / 60.0, 0.0, 1.0], atol=1e-12)
     np.testing.assert_array_equal(got[2], np.zeros(7))  # 200 m away: beyond the range, and the NaN row
     assert traffic_observation(pos, vel, euler, tp[:, :0], tv[:, :0], cfg).shape == (1, 21)
+    # the body frame: rolled 90 deg right, the right wing (body y) points down, so an aircraft 10 m below
+    # is at body y = +10; its climb of 5 m/s (NED -5 down) is body y -5
+    body = ObservationConfig(frame="body", traffic_slots=1)
+    got = traffic_observation(np.zeros((1, 3)), np.zeros((1, 3)), np.radians([[90.0, 0.0, 0.0]]),
+                              np.array([[[0.0, 0.0, 10.0]]]), np.array([[[0.0, 0.0, -5.0]]]), body)  # fmt: skip
+    np.testing.assert_allclose(got[0], [0.0, 10.0 / 150.0, 0.0, 0.0, -5.0 / 60.0, 0.0, 1.0], atol=1e-12)
 
 
 def test_traffic_slots_extend_the_observation_and_its_names() -> None:
