@@ -55,7 +55,15 @@ class Trajectory:
 
 
 COLLISION_KINDS = ("obstacle", "ground", "uav")
-"""What a collision can hit."""
+"""What a collision can hit; kind k's code in the envs' ``info["hit"]`` arrays is its index + 1 (0: no
+collision), the codes of :data:`flightsim.rays.HIT_OBSTACLE` / ``HIT_GROUND`` / ``HIT_UAV``."""
+HIT_UAV_CODE = 3
+"""``info["hit"]`` code of a collision with another UAV."""
+
+
+def hit_code(kind: str) -> int:
+    """The ``info["hit"]`` code of a :data:`COLLISION_KINDS` name."""
+    return COLLISION_KINDS.index(kind) + 1
 
 
 def collision_kind(detail: str) -> str:
@@ -210,5 +218,5 @@ class TrajectoryRecorder:
                           ray_dist_m=rays, reached_time_s=tuple(reached_s), collisions=collisions, hit=hit)  # fmt: skip
 
 
-__all__ = ["COLLISION_KINDS", "OUTCOMES", "EpisodeRecorder", "Outcome", "Trajectory", "TrajectoryRecorder",
-           "collision_kind", "course_outcome"]  # fmt: skip
+__all__ = ["COLLISION_KINDS", "HIT_UAV_CODE", "OUTCOMES", "EpisodeRecorder", "Outcome", "Trajectory",
+           "TrajectoryRecorder", "collision_kind", "course_outcome", "hit_code"]  # fmt: skip

@@ -41,6 +41,7 @@ import torch
 from threadpoolctl import threadpool_limits
 
 from flightsim.envs.api import SpaceSpec
+from flightsim.episode import HIT_UAV_CODE
 from policies.base import algo_module, from_env_actions
 from policies.buffers import copies_reset, true_next_obs
 from policies.config import load_config, to_toml
@@ -198,7 +199,8 @@ def evaluate_policy(act: Any, spec: SpaceSpec, env: Any, episodes: int, seed: in
     act: (B*N, obs_dim) float32 observations -> (B*N, act_dim) actions as the actor gives them
     (continuous in [-1, 1]; discrete as indices). Any policy can be scored this way (ours, or a
     peer library's, as bench/time_to_success.py does). Swarm envs also give eval/success_rate and
-    eval/collision_rate: the share of agents whose episode ended at their goal or in a collision.
+    eval/collision_rate: the share of agents whose episode ended at their goal or in a collision, and
+    eval/uav_collision_rate the share whose collision was with another UAV.
 
     With B > 1 copies each copy flies its share of the episodes (``(episodes + i) // B`` for copy i,
     as SB3's evaluate_policy splits them) and its later episodes are ignored: counting the first
@@ -214,6 +216,7 @@ def evaluate_policy(act: Any, spec: SpaceSpec, env: Any, episodes: int, seed: in
     lengths: list[float] = []
     goals: list[float] = []
     hits: list[float] = []
+    uav_hits: list[float] = []
     from policies.base import to_env_actions
 
     while len(returns) < episodes:
@@ -232,6 +235,8 @@ def evaluate_policy(act: Any, spec: SpaceSpec, env: Any, episodes: int, seed: in
             if "outcome" in st.info:
                 goals.append(float(np.mean(st.info["outcome"][i][flew] == OUTCOME_GOAL)))
                 hits.append(float(np.mean(st.info["outcome"][i][flew] == OUTCOME_COLLISION)))
+            if "hit" in st.info:
+                uav_hits.append(float(np.mean(st.info["hit"][i][flew] == HIT_UAV_CODE)))
             ret[i] = 0.0
             length[i] = 0
         obs = st.obs
@@ -243,6 +248,8 @@ def evaluate_policy(act: Any, spec: SpaceSpec, env: Any, episodes: int, seed: in
     if goals:
         out["eval/success_rate"] = float(np.mean(goals))
         out["eval/collision_rate"] = float(np.mean(hits))
+    if uav_hits:
+        out["eval/uav_collision_rate"] = float(np.mean(uav_hits))
     return out
 
 

@@ -490,6 +490,14 @@ def test_evaluation_records_what_each_crashed_uav_hit() -> None:
     assert [row[-1] for row in csv_rows(ev)] == ["obstacle", "uav", "uav"]
     cell = cell_of("straight", ev)
     assert cell.collision_rate == 1.0 and cell.uav_collision_rate == pytest.approx(2 / 3)
+    # the batched env's info and the periodic evaluation say the same
+    from flightsim.envs.api import SpaceSpec
+    from policies.train import evaluate_policy
+
+    env = Course3DBatched(scn, num_envs=1, episode_limit_s=20.0)
+    got = evaluate_policy(lambda o: np.zeros((len(o), 2), np.float32), env.spec, env, 1, 0)
+    assert isinstance(env.spec, SpaceSpec) and got["eval/collision_rate"] == 1.0
+    assert got["eval/uav_collision_rate"] == pytest.approx(2 / 3)
     words = ("obstacle 3 (box)", "ground", "UAV 2: crashed")
     assert [collision_kind(d) for d in words] == ["obstacle", "ground", "uav"]
     with pytest.raises(ValueError, match="not a collision"):

@@ -373,6 +373,11 @@ def test_collision_with_the_world_edge_and_between_uavs() -> None:
     assert rew["uav_0"] == rew["uav_1"] == pytest.approx(env.params.reward_step + env.params.reward_collision)
     assert env.outcome_names[info["uav_1"]["outcome"]] == "crashed"
     assert [(t.hit, t.collisions) for t in env.trajectories()] == [("uav", 1), ("uav", 1)]
+    from policies.train import evaluate_policy
+
+    batched = P2DBatched(scn, **ONLY_TERMINAL)
+    got = evaluate_policy(lambda o: np.zeros((len(o), batched.spec.act_dim), np.float32), batched.spec, batched, 1, 0)
+    assert got["eval/collision_rate"] == got["eval/uav_collision_rate"] == 1.0
 
 
 def test_time_limit_truncates() -> None:

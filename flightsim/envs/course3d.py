@@ -60,7 +60,7 @@ from flightsim.course_gen import CourseGenParams, generate_course, resolve_param
 from flightsim.envs.api import BatchStep, SpaceSpec
 from flightsim.envs.course3d_kernels import commander_post, commander_pre, observe_kernel, traffic_kernel
 from flightsim.envs.subproc import RemoteBatched, split
-from flightsim.episode import Outcome
+from flightsim.episode import Outcome, collision_kind, hit_code
 from flightsim.hold_bank import AttitudeSpeedHolds
 from flightsim.policy_io import (
     ACTION_NAMES,
@@ -319,6 +319,8 @@ class Course3DCore:
         self.steps = 0
         self.ended = np.zeros(self.n, dtype=bool)
         self.outcome = np.zeros(self.n, dtype=np.int8)
+        self.hit = np.zeros(self.n, dtype=np.int8)
+        """(N,) what each crashed UAV hit first: flightsim.episode.hit_code (1 obstacle, 2 ground, 3 uav), 0 none."""
         self.episode_return = np.zeros(self.n)
         self.episode_length = np.zeros(self.n, dtype=np.int64)
         self.last_step: SwarmStep = step
@@ -372,6 +374,8 @@ class Course3DCore:
         for e in step.events:
             if e.kind == "collision":
                 collided[e.uav] = True
+                if active[e.uav] and not self.hit[e.uav]:
+                    self.hit[e.uav] = hit_code(collision_kind(e.detail))
             elif self.preset.episode.end_on_out_of_bounds:
                 out[e.uav] = True
         collided &= active
@@ -586,8 +590,9 @@ class Course3DBatched:
     that acted in the step. ``info`` always holds ``reset`` (B,): the copies that ended and restarted
     in this step, and ``next_checkpoint`` (B, N); when any copy reset, also ``final_obs``
     (B, N, obs_dim), ``episode_return`` (B, N), ``episode_length`` (B, N) steps per agent and
-    ``outcome`` (B, N) codes (:data:`OUTCOME_NAMES`), whose rows of copies that did not reset are
-    undefined (as P2DBatched's).
+    ``outcome`` (B, N) codes (:data:`OUTCOME_NAMES`) and ``hit`` (B, N) what crashed UAVs hit
+    (flightsim.episode.hit_code; 0 none), whose rows of copies that did not reset are undefined (as
+    P2DBatched's).
     """
 
     def __init__(
@@ -667,6 +672,7 @@ class Course3DBatched:
                 info["episode_return"][b] = core.episode_return
                 info["episode_length"][b] = core.episode_length
                 info["outcome"][b] = core.outcome
+                info["hit"][b] = core.hit
                 o = core.reset()
             obs[b] = o
             next_cp[b] = core.course.next_index
@@ -678,7 +684,7 @@ class Course3DBatched:
             reset[sl], next_cp[sl] = st.info["reset"], st.info["next_checkpoint"]
             if "final_obs" in st.info:
                 _ensure_final(info, b_, n, d)
-                for key in ("final_obs", "episode_return", "episode_length", "outcome"):
+                for key in ("final_obs", "episode_return", "episode_length", "outcome", "hit"):
                     info[key][sl] = st.info[key]
         return BatchStep(obs=obs, rewards=rew, terminated=term, truncated=trunc, active=active, info=info)
 
@@ -697,6 +703,7 @@ def _ensure_final(info: dict[str, Any], b: int, n: int, d: int) -> None:
         info["episode_return"] = np.zeros((b, n), dtype=np.float32)
         info["episode_length"] = np.zeros((b, n), dtype=np.int64)
         info["outcome"] = np.zeros((b, n), dtype=np.int8)
+        info["hit"] = np.zeros((b, n), dtype=np.int8)
 
 
 __all__ = [

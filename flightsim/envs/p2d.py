@@ -112,8 +112,9 @@ F64 = NDArray[np.float64]
 
 # outcome codes in the arrays (info["outcome"])
 FLYING, DONE, CRASHED, TIMEOUT = 0, 1, 2, 3
-HIT_NONE, HIT_OBSTACLE, HIT_UAV = 0, 1, 2
-"""Codes of :attr:`hit`: a crash into an obstacle (or the map's edge) or into another UAV (obstacles first)."""
+HIT_NONE, HIT_OBSTACLE, HIT_UAV = 0, 1, 3
+"""Codes of :attr:`hit` (``info["hit"]``): a crash into an obstacle (or the map's edge) or into another UAV
+(obstacles first); flightsim.episode.hit_code's ('ground', 2, does not occur in 2D)."""
 HIT_KINDS = {HIT_OBSTACLE: "obstacle", HIT_UAV: "uav"}
 """Each crash code's :data:`flightsim.episode.COLLISION_KINDS` name."""
 OUTCOME_NAMES: tuple[Outcome, ...] = ("running", "done", "crashed", "timeout")
@@ -1357,8 +1358,9 @@ class P2DBatched:
     seed. terminated / truncated are True on the step an agent's episode ends; ``active`` marks the
     agents that acted in the step. ``info`` holds ``reset`` (B,) copies that ended and restarted in
     this step, and for those copies ``final_obs`` (B, N, obs_dim), ``episode_return`` (B, N),
-    ``episode_length`` (B, N) steps and ``outcome`` (B, N) codes (1 done, 2 crashed, 3 timeout;
-    :data:`OUTCOME_NAMES`; 0 for UAVs beyond a procedural world's swarm, which never fly); rows
+    ``episode_length`` (B, N) steps, ``outcome`` (B, N) codes (1 done, 2 crashed, 3 timeout;
+    :data:`OUTCOME_NAMES`; 0 for UAVs beyond a procedural world's swarm, which never fly) and ``hit``
+    (B, N) what a crashed UAV hit (:data:`HIT_OBSTACLE`, :data:`HIT_UAV`; 0 none); rows
     of copies that did not reset are undefined. Same options as :class:`P2DParallelEnv` (but no recording).
     """
 
@@ -1420,6 +1422,7 @@ class P2DBatched:
             info["episode_return"] = e.ep_return.astype(np.float32)
             info["episode_length"] = e.ep_len.copy()
             info["outcome"] = e.outcome.copy()
+            info["hit"] = e.hit.copy()
             e.reset_copies(idx)
         return BatchStep(
             obs=e.obs.copy(),
