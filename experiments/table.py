@@ -70,7 +70,7 @@ def cell_of(policy: str, ev: Evaluation) -> Cell:
 FIGURES: dict[str, tuple[str, str]] = {
     "at_target": ("UAVs at target", "%"),
     "collision_rate": ("collision rate", "%"),
-    "uav_collision_rate": ("of which with another UAV", "%"),
+    "uav_collision_rate": ("mid-air collision rate (with another UAV)", "%"),
     "path_over_astar": ("path / A* (arrivals)", "x"),
     "av_m_s": ("average velocity (m/s)", ""),
 }
