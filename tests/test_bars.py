@@ -69,10 +69,12 @@ def test_the_intervals_over_the_maps_are_t_intervals_of_the_map_means() -> None:
     # the upper end cut to 100 %
     t = Table(cells=[cell("ppo", m, at, 0.0, None, 0.5) for m, at in (("a", 0.6), ("b", 0.8), ("c", 1.0))])
     lines = t.intervals_markdown().splitlines()
-    header = "| policy | n | UAVs at target | collision rate | path / A* (arrivals) | average velocity (m/s) |"
+    header = ("| policy | n | UAVs at target | collision rate | mid-air collision rate (with another UAV) | "
+              "path / A* (arrivals) | average velocity (m/s) |")  # fmt: skip
     assert lines[0] == header
-    # no arrivals' path anywhere: no value; the same velocity everywhere: a zero-width interval
-    assert lines[2] == "| ppo | 3 | 80.0 % [30.3 %, 100.0 %] | 0.0 % [0.0 %, 0.0 %] | – | 0.50 [0.50, 0.50] |"
+    # no arrivals' path anywhere and no mid-air share kept (cells of an older table): no value; the same
+    # velocity everywhere: a zero-width interval
+    assert lines[2] == "| ppo | 3 | 80.0 % [30.3 %, 100.0 %] | 0.0 % [0.0 %, 0.0 %] | – | – | 0.50 [0.50, 0.50] |"
 
 
 def test_course3d_bars_on_hand_built_tables() -> None:
