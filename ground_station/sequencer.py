@@ -298,7 +298,11 @@ class GroundStation:
             if text.startswith("Collision with") or text.startswith("Geofence: left the world"):
                 if text.startswith("Collision with"):
                     u.collisions += 1
-                    u.hit = u.hit or collision_kind(text[len("Collision with ") :])
+                    try:
+                        kind = collision_kind(text[len("Collision with ") :])
+                    except ValueError:  # a vehicle that words it otherwise: counted, its kind unknown
+                        kind = ""
+                    u.hit = u.hit or kind
                 if u.start_s is not None and not u.ended:
                     u.crash_pending = True
                 elif not u.ended:

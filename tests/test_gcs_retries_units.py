@@ -134,3 +134,10 @@ def test_a_collision_statustext_counts_and_names_what_was_hit(course3d_path: Pat
     gs.poll(10.1)
     (traj,) = gs.trajectories()
     assert (traj.collisions, traj.hit) == (2, "uav")
+    gs, link = _gs(course3d_path)  # a crash worded otherwise is counted, its kind unknown, and nothing raises
+    link.deliver(_heartbeat((6, 0), armed=True))
+    gs.poll(10.0)
+    link.deliver(M.MAVLink_statustext_message(M.MAV_SEVERITY_CRITICAL, b"Collision with a kite"))
+    gs.poll(10.1)
+    (traj,) = gs.trajectories()
+    assert (traj.collisions, traj.hit) == (1, "")
