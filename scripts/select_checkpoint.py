@@ -67,13 +67,15 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"{res['algo']} on {res['env']}: {len(res['candidates'])} candidates, {res['episodes']} validation "
           f"episodes each (seeds from {res['seed']}, {res['copies']} copies)\n")  # fmt: skip
-    print("| step | periodic success | periodic collisions | validation success | validation collisions | return |")
-    print("|---|---|---|---|---|---|")
+    print("| step | periodic success | periodic collisions | validation success | validation collisions | "
+          "validation mid-air | return |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|")
     for c in res["candidates"]:
         per, val = c["periodic"], c["validation"]
         mark = " **chosen**" if c["step"] == res["chosen"] else ""
         cells = [f"{c['step']:,}{mark}", _pct(per, "eval/success_rate"), _pct(per, "eval/collision_rate"),
-                 _pct(val, "eval/success_rate"), _pct(val, "eval/collision_rate"), f"{val['eval/return']:.2f}"]
+                 _pct(val, "eval/success_rate"), _pct(val, "eval/collision_rate"),
+                 _pct(val, "eval/uav_collision_rate"), f"{val['eval/return']:.2f}"]  # fmt: skip
         print("| " + " | ".join(cells) + " |")
     print(f"\nchosen: {res['chosen']} (written to {args.run_dir / 'selection.json'}); ship it with\n"
           f"  python scripts/ship_policy.py {args.run_dir} --checkpoint {res['chosen']}")  # fmt: skip
