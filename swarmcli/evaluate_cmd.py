@@ -126,8 +126,9 @@ def run_table(args: argparse.Namespace, policies: list[str], scenarios: list[str
             write_evaluation(ev, cell_args.out, scn_path, pol, args.seed, sidecar, args.scenario_set)
             c = cell_of(labels[pol], ev)
             table.cells.append(c)
+            midair = f" ({100 * c.uav_collision_rate:.0f} % mid-air)" if c.uav_collision_rate else ""
             print(f"{labels[pol]} on {ev.scenario.name}: {100 * c.at_target:.0f} % at target, "
-                  f"{100 * c.collision_rate:.0f} % crashed")  # fmt: skip
+                  f"{100 * c.collision_rate:.0f} % crashed{midair}")  # fmt: skip
     md, _ = table.write(out)
     print(f"table: {md}")
     return 0
